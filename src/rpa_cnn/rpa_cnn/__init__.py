@@ -1,0 +1,1 @@
+"""CNN classifier (PyTorch): model, training, parameter study and a classification service."""

@@ -1,0 +1,9 @@
+# Per-frame status of vps_node (one message per processed image).
+std_msgs/Header header          # stamp = the image's capture stamp
+bool detected                   # target found and pose accepted this frame
+string track_state              # "acquired" or "lost"
+uint8 reset_counter             # increments when the track restarts discontinuously (wraps at 256, as MAVLink's)
+float32 reprojection_error_px   # RMS reprojection error of the accepted pose (NaN when not detected)
+float32 latency_ms              # from image receipt to pose publication
+string detector_path            # "roi", "downscaled", "full" or "" (how the board was found)
+string rejected_reason          # why a detection was rejected by a gate ("" when accepted)

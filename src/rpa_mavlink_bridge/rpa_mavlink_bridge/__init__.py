@@ -1,0 +1,1 @@
+"""MAVLink bridge: forwards VPS poses to ArduCopter as VISION_POSITION_ESTIMATE."""

@@ -1,0 +1,25 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rpa_vision_bringup</name>
+  <version>0.1.0</version>
+  <description>Bring-up of the rpa-vision suite: configuration, process runner, simulated flight, recording and post-flight analysis, deployment.</description>
+  <maintainer email="maintainers@rpa-vision.org">rpa-vision maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rpa_interfaces</exec_depend>
+  <exec_depend>rpa_vps</exec_depend>
+  <exec_depend>rpa_sensor_quality</exec_depend>
+  <exec_depend>rpa_mavlink_bridge</exec_depend>
+  <exec_depend>rpa_cnn</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
