@@ -17,7 +17,7 @@ setup(
     zip_safe=False,
     maintainer="rpa-vision maintainers",
     maintainer_email="maintainers@rpa-vision.org",
-    description="Sensor-quality services: ground sampling distance, Johnson-criteria probabilities and the operational envelope.",
+    description="Sensor-quality services.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

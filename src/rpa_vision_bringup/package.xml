@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
   <exec_depend>rpa_vps</exec_depend>
   <exec_depend>rpa_sensor_quality</exec_depend>

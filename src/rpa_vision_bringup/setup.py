@@ -17,7 +17,7 @@ setup(
     zip_safe=False,
     maintainer="rpa-vision maintainers",
     maintainer_email="maintainers@rpa-vision.org",
-    description="Bring-up of the rpa-vision suite: configuration, process runner, simulated flight, recording and post-flight analysis, deployment.",
+    description="Bring-up of the rpa-vision suite.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

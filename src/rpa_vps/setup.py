@@ -17,7 +17,7 @@ setup(
     zip_safe=False,
     maintainer="rpa-vision maintainers",
     maintainer_email="maintainers@rpa-vision.org",
-    description="Camera side and vision-based positioning: image codec, camera_info, camera ingest, synthetic renderer, calibration, chessboard pose (vps_node).",
+    description="Camera side and vision-based positioning.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -1,1 +1,4 @@
-"""Bring-up of the rpa-vision suite: configuration, process runner, simulated flight, recording and post-flight analysis, deployment."""
+"""Bring-up of the rpa-vision suite.
+
+Configuration, process runner, simulated flight, recording and post-flight analysis, deployment.
+"""

@@ -1,1 +1,4 @@
-"""Camera side and vision-based positioning: image codec, camera_info, camera ingest, synthetic renderer, calibration, chessboard pose (vps_node)."""
+"""Camera side and vision-based positioning.
+
+Image codec, camera_info, camera ingest, synthetic renderer, calibration, chessboard pose (vps_node).
+"""

@@ -1,0 +1,19 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rpa_common</name>
+  <version>0.1.0</version>
+  <description>Shared ROS-shell helpers of the rpa-vision suite: node entry point, diagnostics, QoS profiles, parameter declaration, CLI error handling.</description>
+  <maintainer email="maintainers@rpa-vision.org">rpa-vision maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

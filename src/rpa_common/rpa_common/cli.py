@@ -1,0 +1,33 @@
+"""CLI entry-point wrapper: a user mistake ends in one readable line and exit code 2."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+
+from rpa_common.errors import UserError
+
+
+def cli_main(fn: Callable[[Sequence[str] | None], int | None], argv: Sequence[str] | None = None,
+             prog: str | None = None) -> int:
+    """Run ``fn(argv)`` and turn user errors into ``prog: error: message`` and exit code 2.
+
+    ``UserError``, ``FileNotFoundError``, ``PermissionError``, ``IsADirectoryError`` and
+    ``ValueError`` raised by our own validation are user mistakes; ``KeyboardInterrupt``
+    exits 130 quietly. Anything else is a bug and keeps its traceback.
+    """
+    name = prog or (sys.argv[0].rsplit("/", 1)[-1] if sys.argv else "rpa")
+    try:
+        rc = fn(argv)
+    except UserError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+        what = exc.filename if getattr(exc, "filename", None) else exc
+        print(f"{name}: error: {exc.strerror or type(exc).__name__}: {what}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    return int(rc or 0)

@@ -1,0 +1,62 @@
+"""The entry point every node of the suite shares.
+
+``run_node(MyNode, description=...)`` gives a node:
+- ``--help`` (and ``-h``) that prints the description and the node's parameters
+  without starting ROS, so ``ros2 run pkg exe --help`` is instant;
+- ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy;
+- a :class:`~rpa_common.errors.UserError` at start-up (a bad parameter, a missing
+  file) reported as one line with exit code 2;
+- clean shutdown on SIGINT / SIGTERM: the node is destroyed, rclpy shut down, exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Callable, Sequence
+
+from rpa_common.errors import UserError
+
+
+def run_node(factory: Callable[[], object], description: str, argv: Sequence[str] | None = None,
+             parameters_help: str = "", multithreaded: bool = False) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if argv is None else argv)
+    prog = args[0].rsplit("/", 1)[-1] if args else "node"
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description,
+        epilog=(parameters_help + "\n\n" if parameters_help else "")
+        + "Set parameters with: --ros-args -p name:=value  (or --params-file FILE.yaml)",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.parse_args(remove_ros_args(args)[1:])
+
+    def _term(_sig: int, _frm: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _term)
+    rclpy.init(args=args)
+    node = None
+    rc = 0
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except UserError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        rc = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rc = 0
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return rc

@@ -1,0 +1,90 @@
+"""Helpers for the suite's ROS graph tests (real processes, real rclpy).
+
+Tests run under ``./rpa test``, which sets a test-only ``ROS_DOMAIN_ID`` and
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+
+def resolve(package: str, executable: str) -> str:
+    """``<prefix>/lib/<package>/<executable>``, found through the ament index like ``ros2 run``."""
+    from rpa_common.ros2run import resolve_executable
+
+    return str(resolve_executable(package, executable))
+
+
+@contextmanager
+def node_process(package: str, executable: str, args: Sequence[str] = (),
+                 params: dict[str, Any] | None = None, env: dict[str, str] | None = None,
+                 stop_timeout_s: float = 10.0) -> Iterator[subprocess.Popen]:
+    """Start a node in its own process; SIGINT and reap it on exit (kill if it hangs)."""
+    cmd = [resolve(package, executable), *args]
+    if params:
+        cmd += ["--ros-args"] + [x for k, v in params.items() for x in ("-p", f"{k}:={_param(v)}")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, **(env or {})})
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    proc.output_lines = lines  # type: ignore[attr-defined]
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(stop_timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        reader.join(2)
+
+
+def _param(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(_param(x) for x in v) + "]"
+    return str(v)
+
+
+@contextmanager
+def ros_context(name: str = "rpa_test") -> Iterator[Any]:
+    """An rclpy context + node + executor spinning in a background thread."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node(name, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    t = threading.Thread(target=ex.spin, daemon=True)
+    t.start()
+    try:
+        yield node
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        t.join(5)
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout_s`` passes; return its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval_s)
+    return bool(predicate())
