@@ -21,6 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "sim_flight = rpa_vision_bringup.sim_flight:main",
+            "flight_monitor = rpa_vision_bringup.monitor_node:main",
         ],
     },
 )

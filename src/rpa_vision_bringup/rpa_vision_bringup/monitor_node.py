@@ -1,0 +1,70 @@
+"""``flight_monitor``: watches the suite's topics and reports rate, latency and gaps.
+
+It subscribes to the camera image (sensor-data QoS, like any consumer) and prints
+one line per ``report_period_s``; on shutdown it prints a summary and, if
+``summary_path`` is set, writes it as JSON (the simulated flight reads it).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+from rpa_common.diagnostics import Diagnostics
+from rpa_common.node_main import run_node
+from rpa_common.params import declare
+from rpa_common.qos import SENSOR_QOS
+from sensor_msgs.msg import Image
+
+from rpa_vision_bringup.stats import StreamStats
+
+
+def stamp_s(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+class FlightMonitor(Node):
+    def __init__(self) -> None:
+        super().__init__("flight_monitor")
+        self.image_topic = declare(self, "image_topic", "camera/image_raw", "Image topic to watch")
+        fps = declare(self, "expected_fps", 30.0, "Camera rate, for counting missing frames", 0.1, 1000.0)
+        period = declare(self, "report_period_s", 1.0, "Seconds between report lines", 0.1, 60.0)
+        self.summary_path = declare(self, "summary_path", "", "Write the final summary here as JSON ('' = don't)")
+        self.image = StreamStats(expected_period_s=1.0 / fps)
+        self._last_report = (0, time.monotonic())
+        self.diag = Diagnostics(self, "flight monitor")
+        self.create_subscription(Image, self.image_topic, self._on_image, SENSOR_QOS)
+        self.create_timer(period, self._report)
+
+    def _on_image(self, msg: Image) -> None:
+        self.image.add(stamp_s(msg), time.time())
+
+    def _report(self) -> None:
+        n0, t0 = self._last_report
+        now = time.monotonic()
+        n = self.image.count
+        rate = (n - n0) / (now - t0)
+        self._last_report = (n, now)
+        lat = self.image.latencies_s[n0:n]
+        med = sorted(lat)[len(lat) // 2] * 1000 if lat else float("nan")
+        self.get_logger().info(f"{self.image_topic}: {n} frames, {rate:5.1f} fps, latency median {med:5.1f} ms, "
+                               f"missing {self.image.missing}")
+        self.diag.set("image rate (Hz)", rate)
+        self.diag.set("frames", n)
+        self.diag.set("missing", self.image.missing)
+
+    def close(self) -> None:
+        summary = {"image_topic": self.image_topic, **self.image.summary()}
+        print("SUMMARY " + json.dumps(summary), flush=True)
+        if self.summary_path:
+            Path(self.summary_path).write_text(json.dumps(summary, indent=2))
+
+
+def main(argv=None) -> int:
+    return run_node(FlightMonitor, "Watch the camera stream: rate, latency, missing frames.", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""A small process runner: the bring-up's stand-in for ``ros2 launch``.
+
+``launch``/``launch_ros`` are not available from PyPI, so the bring-up starts each
+node as its own process, resolved exactly like ``ros2 run`` (ament index prefix,
+then ``lib/<pkg>/<exe>``), prefixes every output line with the process name, and
+stops them all with SIGINT (then SIGKILL after a grace period) in reverse order.
+No rclpy import here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+
+@dataclass
+class ProcessSpec:
+    """One process to start: a package executable with ROS parameters and arguments."""
+
+    name: str
+    package: str
+    executable: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    args: Sequence[str] = ()
+    remaps: Mapping[str, str] = field(default_factory=dict)
+    env: Mapping[str, str] = field(default_factory=dict)
+
+    def command(self) -> list[str]:
+        from rpa_common.ros2run import resolve_executable
+
+        cmd = [str(resolve_executable(self.package, self.executable)), *self.args]
+        ros: list[str] = ["-r", f"__node:={self.name}"]
+        for k, v in self.params.items():
+            ros += ["-p", f"{k}:={ros_value(v)}"]
+        for a, b in self.remaps.items():
+            ros += ["-r", f"{a}:={b}"]
+        return [*cmd, "--ros-args", *ros]
+
+
+def ros_value(v: Any) -> str:
+    """A parameter value as ``-p name:=value`` expects it (YAML syntax)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(ros_value(x) for x in v) + "]"
+    if isinstance(v, str) and (v == "" or any(c in v for c in ":,[]{}#") or v.lower() in ("true", "false")):
+        return "'" + v.replace("'", "''") + "'"
+    return str(v)
+
+
+class Runner:
+    """Start processes, relay their output, stop them cleanly."""
+
+    def __init__(self, out: TextIO = sys.stdout, quiet: Sequence[str] = ()) -> None:
+        self.out = out
+        self.quiet = set(quiet)
+        self.procs: list[tuple[ProcessSpec, subprocess.Popen]] = []
+        self._threads: list[threading.Thread] = []
+        self._lock = threading.Lock()
+        self.captured: dict[str, list[str]] = {}
+
+    def start(self, spec: ProcessSpec) -> subprocess.Popen:
+        proc = subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                env={**os.environ, **spec.env}, start_new_session=True)
+        self.procs.append((spec, proc))
+        self.captured[spec.name] = []
+        t = threading.Thread(target=self._relay, args=(spec.name, proc), daemon=True)
+        t.start()
+        self._threads.append(t)
+        return proc
+
+    def _relay(self, name: str, proc: subprocess.Popen) -> None:
+        assert proc.stdout is not None
+        for line in iter(proc.stdout.readline, ""):
+            self.captured[name].append(line.rstrip("\n"))
+            if name not in self.quiet:
+                with self._lock:
+                    self.out.write(f"[{name}] {line}")
+                    self.out.flush()
+
+    def failed(self) -> list[tuple[str, int]]:
+        """Processes that have already exited, with their exit codes."""
+        return [(s.name, p.returncode) for s, p in self.procs if p.poll() is not None]
+
+    def wait_any(self, timeout_s: float) -> list[tuple[str, int]]:
+        """Sleep up to ``timeout_s``; return early (with the list) once any process exits."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            done = self.failed()
+            if done:
+                return done
+            time.sleep(0.1)
+        return []
+
+    def stop(self, grace_s: float = 8.0) -> dict[str, int]:
+        codes: dict[str, int] = {}
+        for _spec, proc in reversed(self.procs):
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(proc.pid, signal.SIGINT)
+        deadline = time.monotonic() + grace_s
+        for spec, proc in reversed(self.procs):
+            try:
+                proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+            codes[spec.name] = proc.returncode
+        for t in self._threads:
+            t.join(2)
+        return codes
+
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,65 @@
+"""Stream statistics for monitoring and post-flight analysis (pure Python)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+@dataclass
+class StreamStats:
+    """Arrivals of one stream: count, rate, latency (receive time - header stamp), gaps.
+
+    ``expected_period_s`` (if known) lets it count frames missing between arrivals:
+    a gap between successive header stamps of more than 1.5 periods counts
+    ``round(gap / period) - 1`` missing frames.
+    """
+
+    expected_period_s: float | None = None
+    count: int = 0
+    first_rx: float = math.nan
+    last_rx: float = math.nan
+    last_stamp: float = math.nan
+    missing: int = 0
+    latencies_s: list[float] = field(default_factory=list)
+    out_of_order: int = 0
+
+    def add(self, stamp_s: float, rx_s: float) -> None:
+        if self.count == 0:
+            self.first_rx = rx_s
+        elif self.expected_period_s and stamp_s > self.last_stamp:
+            gap = stamp_s - self.last_stamp
+            if gap > 1.5 * self.expected_period_s:
+                self.missing += max(0, round(gap / self.expected_period_s) - 1)
+        if self.count and stamp_s <= self.last_stamp:
+            self.out_of_order += 1
+        self.count += 1
+        self.last_rx = rx_s
+        self.last_stamp = max(stamp_s, self.last_stamp) if self.count > 1 else stamp_s
+        self.latencies_s.append(rx_s - stamp_s)
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean arrival rate between the first and the last arrival."""
+        if self.count < 2 or not self.last_rx > self.first_rx:
+            return 0.0
+        return (self.count - 1) / (self.last_rx - self.first_rx)
+
+    def latency_percentile_ms(self, q: float) -> float:
+        if not self.latencies_s:
+            return math.nan
+        xs = sorted(self.latencies_s)
+        k = (len(xs) - 1) * q / 100.0
+        lo, hi = math.floor(k), math.ceil(k)
+        return 1000.0 * (xs[lo] + (xs[hi] - xs[lo]) * (k - lo))
+
+    def summary(self) -> dict[str, float | int]:
+        return {
+            "frames": self.count,
+            "rate_hz": round(self.rate_hz, 3),
+            "missing": self.missing,
+            "out_of_order": self.out_of_order,
+            "latency_median_ms": round(self.latency_percentile_ms(50), 3),
+            "latency_p95_ms": round(self.latency_percentile_ms(95), 3),
+            "latency_max_ms": round(self.latency_percentile_ms(100), 3),
+        }
