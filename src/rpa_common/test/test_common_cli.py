@@ -1,0 +1,55 @@
+import pytest
+from rpa_common.cli import cli_main
+from rpa_common.errors import UserError
+from rpa_common.params import check
+
+
+def test_user_error_is_one_line_and_exit_2(capsys):
+    def fn(argv):
+        raise UserError("board not found in any of 3 images")
+
+    assert cli_main(fn, [], prog="tool") == 2
+    err = capsys.readouterr().err
+    assert err == "tool: error: board not found in any of 3 images\n"
+
+
+def test_missing_file_is_one_line(capsys, tmp_path):
+    def fn(argv):
+        open(tmp_path / "nope.yaml")  # noqa: SIM115
+
+    assert cli_main(fn, [], prog="tool") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("tool: error: No such file or directory") and "nope.yaml" in err
+    assert "\n" not in err
+
+
+def test_return_code_passes_through_and_bugs_keep_their_traceback():
+    assert cli_main(lambda argv: 3, []) == 3
+    assert cli_main(lambda argv: None, []) == 0
+    with pytest.raises(ZeroDivisionError):
+        cli_main(lambda argv: 1 / 0, [])
+
+
+def test_keyboard_interrupt_exits_130():
+    def fn(argv):
+        raise KeyboardInterrupt
+
+    assert cli_main(fn, []) == 130
+
+
+@pytest.mark.parametrize(("value", "kw", "msg"), [
+    (float("nan"), {}, "must be finite"),
+    (-1.0, {"min_value": 0.0}, ">= 0.0"),
+    (31, {"max_value": 30}, "<= 30"),
+    ("fast", {"choices": ("iterative", "ippe")}, "one of iterative, ippe"),
+])
+def test_param_check_names_the_parameter(value, kw, msg):
+    with pytest.raises(UserError, match="parameter 'x'") as e:
+        check("x", value, **kw)
+    assert msg in str(e.value)
+
+
+def test_param_check_accepts_valid_values():
+    check("x", 0.0, min_value=0.0, max_value=1.0)
+    check("x", True, min_value=5)  # bools are not range-checked
+    check("x", "ippe", choices=("ippe",))

@@ -1,0 +1,36 @@
+import math
+
+from rpa_vision_bringup.runner import ros_value
+from rpa_vision_bringup.stats import StreamStats
+
+
+def test_rate_latency_and_missing_frames_against_hand_computation():
+    s = StreamStats(expected_period_s=0.1)
+    # stamps at 0.0, 0.1, 0.2, (0.3 and 0.4 lost), 0.5; each received 5 ms, 7 ms, ... later
+    stamps = [0.0, 0.1, 0.2, 0.5]
+    lat = [0.005, 0.007, 0.009, 0.011]
+    for t, d in zip(stamps, lat, strict=True):
+        s.add(t, t + d)
+    assert s.count == 4
+    assert s.missing == 2
+    assert math.isclose(s.rate_hz, 3 / (0.511 - 0.005))
+    assert math.isclose(s.latency_percentile_ms(50), 8.0)
+    assert math.isclose(s.latency_percentile_ms(100), 11.0)
+    summary = s.summary()
+    assert summary["frames"] == 4 and summary["missing"] == 2
+
+
+def test_out_of_order_and_empty_stream():
+    s = StreamStats()
+    assert s.rate_hz == 0.0 and math.isnan(s.latency_percentile_ms(50))
+    s.add(1.0, 1.0)
+    s.add(0.9, 1.1)
+    assert s.out_of_order == 1
+
+
+def test_ros_value_quotes_what_yaml_would_misread():
+    assert ros_value(True) == "true"
+    assert ros_value([1, 2.5]) == "[1,2.5]"
+    assert ros_value("udpout:127.0.0.1:14550") == "'udpout:127.0.0.1:14550'"
+    assert ros_value("") == "''"
+    assert ros_value("sim") == "sim"
