@@ -23,6 +23,7 @@ setup(
         "console_scripts": [
             "sim_flight = rpa_vision_bringup.sim_flight:main",
             "flight_monitor = rpa_vision_bringup.monitor_node:main",
+            "recorder = rpa_vision_bringup.recorder_node:main",
         ],
     },
 )
