@@ -24,6 +24,7 @@ setup(
             "sim_flight = rpa_vision_bringup.sim_flight:main",
             "flight_monitor = rpa_vision_bringup.monitor_node:main",
             "recorder = rpa_vision_bringup.recorder_node:main",
+            "analyze_flight = rpa_vision_bringup.analyze_cli:main",
         ],
     },
 )
