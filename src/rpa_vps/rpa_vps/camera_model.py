@@ -164,7 +164,12 @@ class CameraModel:
         K[1, :] *= sy
         K[0, 2] = (self.cx + 0.5) * sx - 0.5
         K[1, 2] = (self.cy + 0.5) * sy - 0.5
-        return CameraModel(width, height, K, self.D.copy(), self.distortion_model, self.camera_name, self.R.copy())
+        P = self.P.copy()  # the same for the projection matrix (its Tx, Ty scale with fx, fy)
+        P[0, :] *= sx
+        P[1, :] *= sy
+        P[0, 2] = (self.P[0, 2] + 0.5) * sx - 0.5
+        P[1, 2] = (self.P[1, 2] + 0.5) * sy - 0.5
+        return CameraModel(width, height, K, self.D.copy(), self.distortion_model, self.camera_name, self.R.copy(), P)
 
     # ---- YAML (camera_calibration_parsers format) -----------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -187,7 +192,7 @@ class CameraModel:
         head = "".join(f"# {k}: {v}\n" for k, v in (comments or {}).items())
         d = self.to_dict()
         lines = [f"image_width: {d['image_width']}", f"image_height: {d['image_height']}",
-                 f"camera_name: {d['camera_name']}"]
+                 yaml.safe_dump({"camera_name": d["camera_name"]}, width=10**6).strip()]
         for key in ("camera_matrix", "distortion_model", "distortion_coefficients",
                     "rectification_matrix", "projection_matrix"):
             v = d[key]
@@ -287,6 +292,18 @@ class CameraModel:
 
 
 def _num(x: float) -> str:
-    if float(x).is_integer() and abs(x) < 1e15:
-        return f"{float(x):.1f}".rstrip("0").rstrip(".") if x != 0 else "0"
-    return repr(float(x))
+    """Shortest text that reads back to the same double; integers without a point (as yaml-cpp
+    writes them), and exponents with a point in the mantissa (``1.0e-05``), which YAML 1.1
+    readers such as PyYAML need to see a float rather than a string."""
+    x = float(x)
+    if x.is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    s = repr(x)
+    if "e" in s:
+        mant, exp = s.split("e")
+        if "." not in mant:
+            mant += ".0"
+        if exp[0] not in "+-":
+            exp = "+" + exp
+        s = f"{mant}e{exp}"
+    return s

@@ -13,6 +13,7 @@ imports ``sensor_msgs`` lazily.
 
 from __future__ import annotations
 
+import array as _array
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -68,15 +69,16 @@ def image_to_array(msg: Any) -> np.ndarray:
             f"step {step} is shorter than one row of {w} {enc.name} pixels ({row_bytes} bytes)")
     if step % enc.dtype.itemsize:
         raise ImageCodecError(f"step {step} is not a multiple of the {enc.dtype.itemsize}-byte sample size")
-    data = msg.data
-    buf = memoryview(data) if not isinstance(data, np.ndarray) else data
-    n = buf.nbytes if isinstance(buf, memoryview) else data.nbytes
+    try:
+        flat = _as_bytes(msg.data)
+    except (TypeError, ValueError) as exc:
+        raise ImageCodecError(f"image data is not a byte buffer ({type(msg.data).__name__}: {exc})") from None
+    n = flat.size
     if n != h * step:
         raise ImageCodecError(f"image data is {n} bytes; height {h} x step {step} needs {h * step}")
     dtype = enc.dtype
     if dtype.itemsize > 1:
         dtype = dtype.newbyteorder(">" if msg.is_bigendian else "<")
-    flat = np.frombuffer(buf, dtype=np.uint8)
     rows = flat.reshape(h, step)[:, :row_bytes]
     arr = rows.view(dtype).reshape((h, w, enc.channels) if enc.channels > 1 else (h, w))
     if dtype.itemsize > 1 and dtype.byteorder not in ("=", "|") and (dtype.byteorder == ">") != _NATIVE_BIG:
@@ -84,10 +86,22 @@ def image_to_array(msg: Any) -> np.ndarray:
     return arr
 
 
-def array_to_image_fields(array: np.ndarray, encoding: str) -> dict[str, Any]:
-    """The Image fields (height, width, encoding, is_bigendian, step, data) for ``array``."""
+def _as_bytes(data: Any) -> np.ndarray:
+    """A flat uint8 view of ``data`` (array.array('B'), bytes, bytearray, memoryview, ndarray, list)."""
+    if isinstance(data, np.ndarray):
+        return data.reshape(-1).view(np.uint8) if data.flags.c_contiguous else np.ascontiguousarray(data).view(
+            np.uint8).reshape(-1)
+    if isinstance(data, (list, tuple)):
+        return np.asarray(data, dtype=np.uint8).reshape(-1)
+    return np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
+
+
+def _image_array(array: np.ndarray, encoding: str) -> np.ndarray:
+    """``array`` checked against ``encoding``: C-contiguous, native byte order, (H, W[, C])."""
     enc = encoding_info(encoding)
     a = np.asarray(array)
+    if a.dtype.kind == enc.dtype.kind and a.dtype.itemsize == enc.dtype.itemsize and a.dtype != enc.dtype:
+        a = a.astype(enc.dtype)  # the same samples in the other byte order: make them native
     if a.dtype != enc.dtype:
         raise ImageCodecError(f"{encoding} needs dtype {enc.dtype}, got {a.dtype}")
     want_ndim = 2 if enc.channels == 1 else 3
@@ -99,13 +113,19 @@ def array_to_image_fields(array: np.ndarray, encoding: str) -> dict[str, Any]:
     h, w = a.shape[:2]
     if h == 0 or w == 0:
         raise ImageCodecError(f"image has no pixels ({w}x{h})")
-    a = np.ascontiguousarray(a)
+    return np.ascontiguousarray(a)
+
+
+def array_to_image_fields(array: np.ndarray, encoding: str) -> dict[str, Any]:
+    """The Image fields (height, width, encoding, is_bigendian, step, data) for ``array``."""
+    a = _image_array(array, encoding)
+    enc = ENCODINGS[encoding]
     return {
-        "height": h,
-        "width": w,
+        "height": int(a.shape[0]),
+        "width": int(a.shape[1]),
         "encoding": encoding,
         "is_bigendian": int(_NATIVE_BIG and enc.dtype.itemsize > 1),
-        "step": w * enc.channels * enc.dtype.itemsize,
+        "step": int(a.shape[1]) * enc.channels * enc.dtype.itemsize,
         "data": a.tobytes(),
     }
 
@@ -114,13 +134,18 @@ def to_msg(array: np.ndarray, encoding: str, stamp: Any = None, frame_id: str = 
     """Build a ``sensor_msgs/Image`` from ``array``."""
     from sensor_msgs.msg import Image
 
-    fields = array_to_image_fields(array, encoding)
+    a = _image_array(array, encoding)
+    enc = ENCODINGS[encoding]
     msg = Image()
-    msg.height, msg.width = fields["height"], fields["width"]
+    msg.height, msg.width = int(a.shape[0]), int(a.shape[1])
     msg.encoding = encoding
-    msg.is_bigendian = fields["is_bigendian"]
-    msg.step = fields["step"]
-    msg.data = fields["data"]
+    msg.is_bigendian = int(_NATIVE_BIG and enc.dtype.itemsize > 1)
+    msg.step = int(a.shape[1]) * enc.channels * enc.dtype.itemsize
+    # One copy, straight into the array.array the message keeps (assigning bytes would
+    # copy twice and, with ROS_PYTHON_CHECK_FIELDS=1, check every byte in Python).
+    data = _array.array("B")
+    data.frombytes(memoryview(a).cast("B"))
+    msg.data = data
     if stamp is not None:
         msg.header.stamp = stamp
     msg.header.frame_id = frame_id
