@@ -1,0 +1,109 @@
+"""The frames vps_node publishes in, and how a pose and its covariance move between them.
+
+Frames (REP-103 / REP-105; see ``src/rpa_vps/docs/vps.md`` for the diagram):
+
+- ``target``: OpenCV's object frame of the chessboard (:mod:`rpa_vps.target`): origin at the
+  first inner corner, x along the columns, y along the rows, z *into* the board.
+- ``board``: ENU-like and centred: origin at the centre of the inner-corner grid,
+  x = target x, y = -target y, z = -target z (out of the printed face). A board lying
+  face up on the ground with its columns pointing east has ``board`` = east-north-up.
+- ``map``: the world frame vps_node publishes the vehicle in. ``T_board_in_map`` is a
+  parameter (default identity: the board lies flat, face up, at the map origin).
+- camera optical frame (z forward, x right, y down) and ``base_link`` (FLU), related by
+  the camera extrinsics ``T_cam_in_base`` (a parameter).
+
+The vehicle pose is ``T_base_in_map = T_board_in_map @ T_target_in_board @ T_cam_in_target
+@ T_base_in_cam`` with ``T_cam_in_target = T_target_in_cam^-1`` from the pose solver.
+
+Covariances are 6x6 in ROS order (x, y, z, roll, pitch, yaw), position in the parent
+frame and a small rotation about the parent's fixed axes (left perturbation, as in
+:mod:`rpa_vps.vps.pose`). They are carried through the chain with its Jacobian, so the
+weakly observed rotation of a small target at range shows up, as it must, as position
+uncertainty of the vehicle (lever arm = the range).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from rpa_vps.geometry import Pose
+from rpa_vps.target import ChessboardTarget
+from rpa_vps.vps.pose import pose_error, so3_exp
+
+CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)
+"""Optical frame in base_link for a camera looking straight down, image top = vehicle front."""
+CAMERA_FORWARD_RPY_DEG = (-90.0, 0.0, -90.0)
+"""Optical frame in base_link for a camera looking forward along base_link x, image up = vehicle up."""
+
+
+def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (radians): roll, pitch, yaw about fixed x, y, z (REP-103)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def rpy_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
+    """Inverse of :func:`rotation_from_rpy` (radians, pitch in [-pi/2, pi/2])."""
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return roll, pitch, yaw
+
+
+def pose_from_xyz_rpy_deg(xyz: Sequence[float], rpy_deg: Sequence[float]) -> Pose:
+    r, p, y = (math.radians(float(a)) for a in rpy_deg)
+    return Pose(rotation_from_rpy(r, p, y), [float(v) for v in xyz])
+
+
+def target_in_board(target: ChessboardTarget) -> Pose:
+    """``T_target_in_board``: the board frame is centred, x kept, y and z flipped."""
+    flip = np.diag([1.0, -1.0, -1.0])
+    # p_board = flip @ (p_target - centre)
+    return Pose(flip, -flip @ target.center)
+
+
+class FrameChain:
+    """Turns a target-in-camera pose (and covariance) into base_link-in-map."""
+
+    def __init__(self, target: ChessboardTarget, T_cam_in_base: Pose, T_board_in_map: Pose | None = None) -> None:
+        self.T_target_in_map = (T_board_in_map or Pose.identity()) @ target_in_board(target)
+        self.T_base_in_cam = T_cam_in_base.inverse()
+
+    def vehicle(self, T_target_in_cam: Pose) -> Pose:
+        return self.T_target_in_map @ T_target_in_cam.inverse() @ self.T_base_in_cam
+
+    def camera_in_map(self, T_target_in_cam: Pose) -> Pose:
+        return self.T_target_in_map @ T_target_in_cam.inverse()
+
+    def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray) -> tuple[Pose, np.ndarray]:
+        out = self.vehicle(T_target_in_cam)
+        J = propagation_jacobian(self.vehicle, T_target_in_cam, out)
+        cov = J @ cov_target_in_cam @ J.T
+        return out, 0.5 * (cov + cov.T)
+
+
+def perturb(T: Pose, d6: np.ndarray) -> Pose:
+    """``T`` moved by the 6-vector ``[dp, dtheta]`` (position in the parent frame, fixed-axes rotation)."""
+    return Pose._raw(so3_exp(d6[3:]) @ T.R, T.t + d6[:3])
+
+
+def propagation_jacobian(f, T_in: Pose, T_out: Pose | None = None, eps: float = 1e-6) -> np.ndarray:
+    """6x6 Jacobian of ``f`` (Pose -> Pose) in the perturbation convention above (central differences)."""
+    T_out = f(T_in) if T_out is None else T_out
+    J = np.zeros((6, 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = eps
+        plus = f(perturb(T_in, d))
+        minus = f(perturb(T_in, -d))
+        J[:, k] = (pose_error(plus.R, plus.t, T_out.R, T_out.t) - pose_error(minus.R, minus.t, T_out.R, T_out.t)) \
+            / (2 * eps)
+    return J

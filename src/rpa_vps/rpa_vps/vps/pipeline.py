@@ -1,0 +1,192 @@
+"""The VPS pipeline: detection, pose, gates and the track, one frame at a time (no ROS).
+
+``VpsPipeline.process(gray, camera, stamp_s)`` returns a :class:`VpsResult` with the
+target in the camera optical frame and base_link in ``map`` (each with its covariance),
+the track state and the reset counter.
+
+Track rules:
+
+- ``lost`` at start. The first accepted pose makes the track ``acquired``.
+- While ``acquired``, frames without an accepted pose *coast*: the track stays acquired
+  (the ROI search keeps looking near the last pose) until ``track_timeout_s`` passes
+  since the last accepted pose, then it becomes ``lost``.
+- ``reset_counter`` increments when a track restarts discontinuously: each
+  re-acquisition after ``lost``, and each forced re-initialisation after
+  ``reinit_after`` consecutive jump-gated poses (the old track was wrong). It starts at
+  0 and the first acquisition does not count; it wraps at 256 like MAVLink's.
+
+Gates (a rejected pose is not published; ``rejected_reason`` says why):
+
+- ``reprojection_error``: RMS reprojection error above ``max_reprojection_px``;
+- ``position_jump`` / ``rotation_jump``: while acquired, the pose moved further than
+  ``max_jump_m + max_speed_mps * dt`` or turned more than
+  ``max_jump_deg + max_rate_dps * dt`` since the last accepted pose.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rpa_vps.camera_model import CameraModel
+from rpa_vps.geometry import Pose
+from rpa_vps.target import ChessboardTarget
+from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, orient_corners
+from rpa_vps.vps.frames import FrameChain
+from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, rotation_angle_deg, solve_pose
+
+LOST = "lost"
+ACQUIRED = "acquired"
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    max_reprojection_px: float = 2.0
+    max_jump_m: float = 0.15
+    max_speed_mps: float = 5.0
+    max_jump_deg: float = 20.0
+    max_rate_dps: float = 360.0
+    reinit_after: int = 5
+    """Consecutive jump-gated poses after which the track restarts on the new pose."""
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    gates: GateConfig = field(default_factory=GateConfig)
+    covariance: CovarianceModel = field(default_factory=CovarianceModel)
+    ambiguity_ratio: float = 1.5
+    track_timeout_s: float = 0.5
+
+
+@dataclass
+class VpsResult:
+    stamp_s: float
+    detected: bool = False
+    """A pose was found and accepted this frame."""
+    track_state: str = LOST
+    reset_counter: int = 0
+    target_in_cam: Pose | None = None
+    target_cov: np.ndarray | None = None
+    vehicle_in_map: Pose | None = None
+    vehicle_cov: np.ndarray | None = None
+    reprojection_error_px: float = math.nan
+    detector_path: str = ""
+    rejected_reason: str = ""
+    estimate: PoseEstimate | None = None
+    """The solver's output, also when a gate rejected it."""
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+
+class VpsPipeline:
+    """One image stream's VPS state: detector, track and frame chain."""
+
+    def __init__(self, target: ChessboardTarget, frames: FrameChain, config: PipelineConfig = PipelineConfig()) -> None:
+        self.target = target
+        self.frames = frames
+        self.config = config
+        self.detector = ChessboardDetector(target, config.detector)
+        self.state = LOST
+        self.reset_counter = 0
+        self._ever_acquired = False
+        self._last: PoseEstimate | None = None
+        self._last_stamp = -math.inf
+        self._last_corners: np.ndarray | None = None
+        self._prev_corners: np.ndarray | None = None
+        self._corner_dt = 0.0
+        self._jump_rejects = 0
+
+    def reset(self) -> None:
+        """Forget the track (the next pose is a new acquisition)."""
+        if self.state == ACQUIRED:
+            self.state = LOST
+        self._last_corners = self._prev_corners = None
+        self._jump_rejects = 0
+
+    # ---- per frame --------------------------------------------------------------------------
+    def process(self, gray: np.ndarray, camera: CameraModel, stamp_s: float) -> VpsResult:
+        t_start = time.perf_counter()
+        cfg = self.config
+        if self.state == ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
+            self.reset()
+        predicted = self._predict(stamp_s) if self.state == ACQUIRED else None
+        det = self.detector.detect(gray, predicted)
+        t_det = time.perf_counter()
+        res = VpsResult(stamp_s=stamp_s)
+        res.timing_ms.update(self.detector.last_timing_ms)
+        res.timing_ms["detect"] = (t_det - t_start) * 1e3
+        if det is not None:
+            corners = orient_corners(det.corners, self.target, gray, predicted)
+            res.detector_path = det.path
+            prior = self._last.R if self.state == ACQUIRED and self._last is not None else None
+            try:
+                est = solve_pose(self.target.object_points, corners, camera, prior_R=prior,
+                                 ambiguity_ratio=cfg.ambiguity_ratio, cov_model=cfg.covariance)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                est = None
+                res.rejected_reason = f"pose: {exc}"
+            res.timing_ms["pose"] = (time.perf_counter() - t_det) * 1e3
+            if est is not None:
+                res.estimate = est
+                res.reprojection_error_px = est.rms_px
+                reason = self._gate(est, stamp_s)
+                if reason and reason != "reinit":
+                    res.rejected_reason = reason
+                else:
+                    self._accept(est, corners, stamp_s, reinit=reason == "reinit")
+                    res.detected = True
+                    res.target_in_cam = Pose(est.R, est.t)
+                    res.target_cov = est.cov
+                    res.vehicle_in_map, res.vehicle_cov = self.frames.vehicle_with_cov(res.target_in_cam, est.cov)
+        if not res.detected and self.state == ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
+            self.reset()
+        res.track_state = self.state
+        res.reset_counter = self.reset_counter
+        res.timing_ms["total"] = (time.perf_counter() - t_start) * 1e3
+        return res
+
+    # ---- internals ------------------------------------------------------------------------------
+    def _predict(self, stamp_s: float) -> np.ndarray | None:
+        c = self._last_corners
+        if c is None:
+            return None
+        if self._prev_corners is not None and self._corner_dt > 0:
+            k = min((stamp_s - self._last_stamp) / self._corner_dt, 3.0)
+            return c + k * (c - self._prev_corners)
+        return c
+
+    def _gate(self, est: PoseEstimate, stamp_s: float) -> str:
+        g = self.config.gates
+        if not est.rms_px <= g.max_reprojection_px:
+            return "reprojection_error"
+        if self.state != ACQUIRED or self._last is None:
+            return ""
+        dt = max(stamp_s - self._last_stamp, 0.0)
+        reason = ""
+        if np.linalg.norm(est.t - self._last.t) > g.max_jump_m + g.max_speed_mps * dt:
+            reason = "position_jump"
+        elif rotation_angle_deg(est.R, self._last.R) > g.max_jump_deg + g.max_rate_dps * dt:
+            reason = "rotation_jump"
+        if not reason:
+            self._jump_rejects = 0
+            return ""
+        self._jump_rejects += 1
+        return "reinit" if self._jump_rejects >= g.reinit_after else reason
+
+    def _accept(self, est: PoseEstimate, corners: np.ndarray, stamp_s: float, reinit: bool) -> None:
+        if reinit or self.state == LOST:
+            if self._ever_acquired:
+                self.reset_counter = (self.reset_counter + 1) % 256
+            self._prev_corners = None
+            self.state = ACQUIRED
+            self._ever_acquired = True
+            self._jump_rejects = 0
+        else:
+            self._prev_corners = self._last_corners
+            self._corner_dt = stamp_s - self._last_stamp
+        self._last = est
+        self._last_stamp = stamp_s
+        self._last_corners = corners

@@ -1,0 +1,258 @@
+"""Planar-target pose: undistortion, IPPE, the two-fold ambiguity, LM refinement, covariance.
+
+Conventions (all of :mod:`rpa_vps.vps`):
+
+- A pose ``(R, t)`` maps target points into the camera optical frame,
+  ``X_cam = R @ X_target + t`` (OpenCV's ``solvePnP`` convention; ``t`` is the target
+  origin, its first inner corner, in the camera frame).
+- A 6-vector pose error or covariance is in ROS order ``[x, y, z, roll, pitch, yaw]``:
+  a position offset in the parent frame, then a small rotation about the parent's
+  *fixed* axes, i.e. ``R_true = expm([dtheta]x) @ R_est`` (left perturbation). That is
+  what ``geometry_msgs/PoseWithCovariance`` means by "rotation about X, Y, Z".
+
+How the pose is found:
+
+1. The corners are undistorted with the camera_info model (converged iteration, see
+   :meth:`rpa_vps.camera_model.CameraModel.undistort_points`).
+2. ``SOLVEPNP_IPPE`` on the undistorted points gives both solutions of the planar
+   problem. When their reprojection errors are far apart, the better one wins. When they
+   are close (a small or nearly fronto-parallel target, where the sign of the tilt is not
+   observable above the noise) the caller's prior, the tracked rotation, decides, so the
+   published orientation does not flip between the two mirror tilts frame to frame.
+3. Levenberg-Marquardt (``solvePnPRefineLM``) refines the chosen solution against the
+   *distorted* corners through the full lens model, which is the maximum-likelihood pose
+   for pixel noise.
+4. The covariance is ``s^2 (J^T J)^-1`` with the analytic reprojection Jacobian ``J``
+   (pixels per unit of the 6-vector above) and ``s^2`` the measured residual variance
+   (``sum r^2 / (2N - 6)``), floored at ``sigma_floor_px`` and scaled by ``inflation``.
+   An optional intrinsics term adds the pose scatter that the stated calibration
+   uncertainty (relative focal length, principal point) would cause, because a
+   calibration error is a bias the residuals cannot see.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from rpa_vps.camera_model import CameraModel
+
+
+@dataclass(frozen=True)
+class CovarianceModel:
+    """How honest the covariance is made (see the module docstring)."""
+
+    sigma_floor_px: float = 0.05
+    """Lower bound on the per-axis corner noise; a perfect fit is never 'exact'."""
+    inflation: float = 1.0
+    """Factor on the variance, for correlated corner errors (blur, JPEG) the fit cannot see."""
+    focal_sigma_rel: float = 0.0
+    """1-sigma relative uncertainty of fx, fy from the calibration (0.002 = 0.2 %)."""
+    principal_sigma_px: float = 0.0
+    """1-sigma uncertainty of cx, cy in pixels."""
+
+
+@dataclass
+class PoseEstimate:
+    """A target pose in the camera optical frame with its 6x6 covariance."""
+
+    R: np.ndarray
+    t: np.ndarray
+    cov: np.ndarray
+    rms_px: float
+    residuals_px: np.ndarray
+    ambiguous: bool = False
+    """True when IPPE's two solutions fitted about equally well (the prior chose)."""
+    alternative_rms_px: float = math.nan
+    """RMS reprojection error of the solution that was not taken."""
+    sigma_px: float = math.nan
+    """The per-axis corner noise used for the covariance."""
+    flipped_by_prior: bool = False
+    """True when the prior picked IPPE's second-best solution."""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def rvec(self) -> np.ndarray:
+        return cv2.Rodrigues(self.R)[0].reshape(3)
+
+    @property
+    def range_m(self) -> float:
+        return float(np.linalg.norm(self.t))
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].reshape(3)
+
+
+def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """The angle of the rotation between ``Ra`` and ``Rb`` in degrees."""
+    c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def pose_error(R_est: np.ndarray, t_est: np.ndarray, R_true: np.ndarray, t_true: np.ndarray) -> np.ndarray:
+    """The 6-vector ``[dx, dy, dz, droll, dpitch, dyaw]`` (estimate minus truth), fixed axes."""
+    return np.concatenate([np.asarray(t_est, float).reshape(3) - np.asarray(t_true, float).reshape(3),
+                           so3_log(R_est @ R_true.T)])
+
+
+def nees(error6: np.ndarray, cov: np.ndarray) -> float:
+    """Normalised estimation error squared ``e^T C^-1 e`` (expected value 6 when honest)."""
+    e = np.asarray(error6, dtype=np.float64).reshape(6)
+    return float(e @ np.linalg.solve(cov, e))
+
+
+def _project(obj: np.ndarray, R: np.ndarray, t: np.ndarray, camera: CameraModel,
+             jacobian: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    rvec = cv2.Rodrigues(R)[0]
+    if camera.is_fisheye:
+        pts, jac = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, t.reshape(3, 1), camera.K,
+                                             camera.D.reshape(4, 1))
+        # fisheye jacobian columns: f(2) c(2) k(4) r(3) t(3) alpha(1)
+        jt = jac[:, 11:14] if jacobian else None
+        jk = np.hstack([jac[:, 0:2], jac[:, 2:4]]) if jacobian else None
+    else:
+        pts, jac = cv2.projectPoints(obj, rvec, t.reshape(3, 1), camera.K, camera.dist_coeffs)
+        # columns: r(3) t(3) f(2) c(2) dist(...)
+        jt = jac[:, 3:6] if jacobian else None
+        jk = jac[:, 6:10] if jacobian else None
+    if not jacobian:
+        return pts.reshape(-1, 2), None
+    return pts.reshape(-1, 2), (jt, jk)
+
+
+def reprojection_jacobian(obj: np.ndarray, R: np.ndarray, t: np.ndarray,
+                          camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Projected pixels (N, 2), ``J`` (2N, 6) w.r.t. ``[dt, dtheta]`` and ``J_K`` (2N, 4) w.r.t. fx fy cx cy.
+
+    With ``X_c = expm([dtheta]x) R X + t + dt``: ``dX_c/d dt = I`` and
+    ``dX_c/d dtheta = -[R X]x``, so the rotation block is ``J_t @ -[R X]x`` per point.
+    """
+    proj, (jt, jk) = _project(obj, R, t, camera, jacobian=True)
+    rx = obj @ R.T  # (N, 3) rotated points
+    jt3 = jt.reshape(-1, 2, 3)
+    jth = np.einsum("nij,njk->nik", jt3, -np.stack([skew(p) for p in rx]))
+    J = np.concatenate([jt3, jth], axis=2).reshape(-1, 6)
+    return proj, J, jk
+
+
+def pose_covariance(obj: np.ndarray, R: np.ndarray, t: np.ndarray, camera: CameraModel,
+                    residuals: np.ndarray, model: CovarianceModel = CovarianceModel()) -> tuple[np.ndarray, float]:
+    """The 6x6 covariance (ROS order, fixed axes) and the per-axis noise sigma used."""
+    _, J, JK = reprojection_jacobian(obj, R, t, camera)
+    n = residuals.size  # 2N scalars
+    dof = max(n - 6, 1)
+    s2 = float(np.sum(residuals.astype(np.float64) ** 2) / dof)
+    s2 = max(s2, model.sigma_floor_px ** 2) * model.inflation
+    JtJ = J.T @ J
+    info_inv = np.linalg.pinv(JtJ)
+    cov = s2 * info_inv
+    if model.focal_sigma_rel > 0 or model.principal_sigma_px > 0:
+        # pose sensitivity to the intrinsics: d pose = -(J^T J)^-1 J^T J_K d k
+        S = -info_inv @ J.T @ JK
+        ck = np.diag([(model.focal_sigma_rel * camera.fx) ** 2, (model.focal_sigma_rel * camera.fy) ** 2,
+                      model.principal_sigma_px ** 2, model.principal_sigma_px ** 2])
+        cov = cov + S @ ck @ S.T
+    cov = 0.5 * (cov + cov.T)
+    return cov, math.sqrt(s2)
+
+
+def _rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+
+
+def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: CameraModel,
+               prior_R: np.ndarray | None = None, ambiguity_ratio: float = 1.5,
+               cov_model: CovarianceModel = CovarianceModel(), refine: bool = True) -> PoseEstimate:
+    """Pose of a planar target from its (distorted) corner pixels; see the module docstring.
+
+    ``object_points`` (N, 3) lie in the target's z = 0 plane; ``image_points`` (N, 2) are
+    the detected corners in the raw (distorted) image. ``prior_R`` is the rotation the
+    track expects; it decides between IPPE's two solutions when the worse one's error is
+    within ``ambiguity_ratio`` times the better one's.
+    """
+    obj = np.ascontiguousarray(object_points, dtype=np.float64).reshape(-1, 3)
+    img = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 2)
+    if obj.shape[0] != img.shape[0] or obj.shape[0] < 4:
+        raise ValueError(f"need >= 4 matching points, got {obj.shape[0]} object and {img.shape[0]} image points")
+    und = camera.undistort_points(img)  # normalised coordinates
+    n_ok, rvecs, tvecs, _ = cv2.solvePnPGeneric(obj, und.reshape(-1, 1, 2), np.eye(3), None,
+                                                flags=cv2.SOLVEPNP_IPPE)
+    cands = []
+    for rv, tv in zip(rvecs[:n_ok], tvecs[:n_ok], strict=True):
+        R, t = cv2.Rodrigues(rv)[0], tv.reshape(3)
+        cands.append(_candidate(obj, img, und, R, t, camera, False))
+    if not cands:
+        raise ValueError("IPPE found no pose")
+    cands.sort(key=lambda c: c.ssr)
+    if refine:
+        # Refine the better solution; refine the other too when it is a contender, so the
+        # choice and the mixture weight below compare like with like.
+        cands[0] = _candidate(obj, img, und, cands[0].R, cands[0].t, camera, True)
+        if len(cands) > 1 and cands[1].rms <= 3.0 * ambiguity_ratio * max(cands[0].rms, 1e-3):
+            cands[1] = _candidate(obj, img, und, cands[1].R, cands[1].t, camera, True)
+        cands.sort(key=lambda c: c.ssr)
+    best, other = cands[0], (cands[1] if len(cands) > 1 else None)
+    ambiguous = flipped = False
+    if other is not None and other.rms <= ambiguity_ratio * max(best.rms, 1e-3):
+        ambiguous = True
+        if prior_R is not None and rotation_angle_deg(other.R, prior_R) < rotation_angle_deg(best.R, prior_R):
+            best, other, flipped = other, best, True
+    R, t, res = best.R, best.t, best.res
+    cov, sigma = pose_covariance(obj, R, t, camera, res, cov_model)
+    alt_rms = math.nan
+    if other is not None:
+        alt_rms = other.rms
+        # The planar likelihood is bimodal: add the other mode's spread, weighted by how
+        # plausible the image finds it (a two-component mixture about the chosen mode).
+        w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * (other.ssr - best.ssr) / sigma ** 2)))
+        if w > 1e-6:
+            d = pose_error(other.R, other.t, R, t)
+            cov = cov + w * np.outer(d, d)
+    return PoseEstimate(R=R, t=t, cov=cov, rms_px=best.rms, residuals_px=res, ambiguous=ambiguous,
+                        alternative_rms_px=alt_rms, sigma_px=sigma, flipped_by_prior=flipped)
+
+
+@dataclass
+class _Candidate:
+    R: np.ndarray
+    t: np.ndarray
+    res: np.ndarray
+    ssr: float
+    rms: float
+
+
+def _candidate(obj: np.ndarray, img: np.ndarray, und: np.ndarray, R: np.ndarray, t: np.ndarray,
+               camera: CameraModel, refine: bool) -> _Candidate:
+    if refine:
+        R, t = _refine(obj, img, und, R, t, camera)
+    proj, _ = _project(obj, R, t, camera)
+    res = (img - proj).reshape(-1)
+    return _Candidate(R, t, res, float(res @ res), _rms(res))
+
+
+_LM_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-10)
+
+
+def _refine(obj: np.ndarray, img: np.ndarray, und: np.ndarray, R: np.ndarray, t: np.ndarray,
+            camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    rvec = cv2.Rodrigues(R)[0]
+    tvec = t.reshape(3, 1).copy()
+    if camera.is_fisheye:  # refine on undistorted points (OpenCV's LM knows no fisheye model)
+        rvec, tvec = cv2.solvePnPRefineLM(obj, und.reshape(-1, 1, 2), np.eye(3), None, rvec, tvec, _LM_CRITERIA)
+    else:
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img.reshape(-1, 1, 2), camera.K, camera.dist_coeffs, rvec, tvec,
+                                          _LM_CRITERIA)
+    return cv2.Rodrigues(rvec)[0], tvec.reshape(3)

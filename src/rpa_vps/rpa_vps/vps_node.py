@@ -1,0 +1,321 @@
+"""``vps_node``: chessboard VPS. A thin ROS shell around :mod:`rpa_vps.vps`.
+
+Subscribes (sensor-data QoS): ``camera/image_raw`` (sensor_msgs/Image), ``camera/camera_info``.
+
+Publishes (reliable QoS, stamp = the image's capture stamp):
+
+- ``vps/target/pose`` (PoseStamped) and ``vps/target/pose_cov`` (PoseWithCovarianceStamped):
+  the TARGET frame (:mod:`rpa_vps.target`: origin at the first inner corner, z into the
+  board) expressed in the camera optical frame; frame_id = the image's frame_id.
+- ``vps/vehicle/pose`` and ``vps/vehicle/pose_cov``: ``base_link`` in ``map`` (the map
+  frame is defined by the board, see :mod:`rpa_vps.vps.frames` and docs/vps.md); frame_id
+  = ``map_frame_id``.
+- ``vps/status`` (rpa_interfaces/VpsStatus): one per processed frame, detected or not.
+- ``/diagnostics``.
+
+Covariances are 6x6 row-major in (x, y, z, rotation about fixed X, Y, Z).
+
+Threading: the image callback only stores the newest message (a newer one replaces an
+unprocessed older one, which is counted as dropped); a worker thread processes it and
+publishes. The executor is never blocked and frames never queue up.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
+from rpa_common.errors import UserError
+from rpa_common.node_main import run_node
+from rpa_common.params import declare
+from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from sensor_msgs.msg import CameraInfo, Image
+
+from rpa_interfaces.msg import VpsStatus
+from rpa_vps.camera_model import CameraModel
+from rpa_vps.errors import VpsError
+from rpa_vps.geometry import Pose
+from rpa_vps.image_codec import image_to_array, to_gray
+from rpa_vps.target import ChessboardTarget
+from rpa_vps.vps import (
+    CovarianceModel,
+    DetectorConfig,
+    FrameChain,
+    GateConfig,
+    PipelineConfig,
+    VpsPipeline,
+    VpsResult,
+    pose_from_xyz_rpy_deg,
+)
+from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG
+
+DESCRIPTION = ("Chessboard VPS: the target's pose in the camera frame and base_link's pose in the "
+               "board-defined map frame, with covariance, from camera/image_raw + camera/camera_info.")
+
+PARAMETERS_HELP = """parameters (see src/rpa_vps/docs/vps.md and config/vps_node.yaml):
+  board_inner_cols, board_inner_rows, board_square_size_m   the chessboard (default 7 x 5, 0.028 m)
+  camera_xyz_m, camera_rpy_deg   camera optical frame in base_link (default 0,0,0 / 180,0,-90: looking down)
+  board_xyz_m, board_rpy_deg     board frame in map (default identity: board flat, face up, at the origin)
+  map_frame_id                   (default map)
+  gate_max_reprojection_px, gate_max_jump_m, gate_max_speed_mps, gate_max_jump_deg,
+  gate_max_rate_dps, gate_reinit_after, track_timeout_s                      outlier gates, track
+  cov_sigma_floor_px, cov_inflation, cov_focal_sigma_rel, cov_principal_sigma_px   covariance model
+  detector_search_width_px, detector_full_every, detector_full_budget_ms            detector cost
+  publish_target, publish_vehicle, publish_covariance                               what to publish"""
+
+LATENCY_WINDOW = 300
+
+
+class VpsNode(Node):
+    def __init__(self) -> None:
+        super().__init__("vps_node")
+        d = self._declare
+        cols = d("board_inner_cols", 7, "inner corners per chessboard row", 2, 100)
+        rows = d("board_inner_rows", 5, "inner corners per chessboard column", 2, 100)
+        square = d("board_square_size_m", 0.028, "chessboard square size (m)", 1e-4, 10.0)
+        self.target = ChessboardTarget(cols, rows, square)
+        cam_xyz = self._vec3("camera_xyz_m", [0.0, 0.0, 0.0], "camera optical frame position in base_link (m)")
+        cam_rpy = self._vec3("camera_rpy_deg", list(CAMERA_DOWN_RPY_DEG),
+                             "camera optical frame orientation in base_link: roll, pitch, yaw about fixed "
+                             "x, y, z (deg); 180,0,-90 looks down, -90,0,-90 looks forward")
+        board_xyz = self._vec3("board_xyz_m", [0.0, 0.0, 0.0], "board frame (centre, z out of the face) in map (m)")
+        board_rpy = self._vec3("board_rpy_deg", [0.0, 0.0, 0.0], "board frame orientation in map (deg); "
+                               "0,0,0 = lying face up, columns along map x")
+        self.map_frame = str(d("map_frame_id", "map", "frame_id of the vehicle pose"))
+        self.fallback_frame = str(d("camera_frame_id", "camera_optical_frame",
+                                    "frame_id of the target pose when the image has none"))
+        gates = GateConfig(
+            max_reprojection_px=d("gate_max_reprojection_px", 2.0, "reject poses whose RMS reprojection "
+                                  "error exceeds this (px)", 0.01, 100.0),
+            max_jump_m=d("gate_max_jump_m", 0.15, "allowed position jump between accepted poses, plus speed * dt "
+                         "(m)", 0.0, 100.0),
+            max_speed_mps=d("gate_max_speed_mps", 5.0, "largest believable speed of the target relative to "
+                            "the camera (m/s)", 0.0, 1000.0),
+            max_jump_deg=d("gate_max_jump_deg", 20.0, "allowed rotation jump, plus rate * dt (deg)", 0.0, 180.0),
+            max_rate_dps=d("gate_max_rate_dps", 360.0, "largest believable rotation rate (deg/s)", 0.0, 1e5),
+            reinit_after=d("gate_reinit_after", 5, "restart the track after this many consecutive jump-gated "
+                           "poses", 1, 1000))
+        cov = CovarianceModel(
+            sigma_floor_px=d("cov_sigma_floor_px", 0.05, "floor of the corner noise used for the covariance (px)",
+                             0.0, 100.0),
+            inflation=d("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
+            focal_sigma_rel=d("cov_focal_sigma_rel", 0.0, "1-sigma relative focal length uncertainty of the "
+                              "calibration", 0.0, 1.0),
+            principal_sigma_px=d("cov_principal_sigma_px", 0.0, "1-sigma principal point uncertainty (px)",
+                                 0.0, 1000.0))
+        det = DetectorConfig(
+            search_width_px=d("detector_search_width_px", 640, "width of the downscaled whole-frame search; "
+                              "0 = off", 0, 100000),
+            full_every=d("detector_full_every", 3, "full-resolution search at most every n-th frame while "
+                         "the board is not found otherwise", 1, 10000),
+            full_budget_ms=d("detector_full_budget_ms", 3.0, "average per-frame cost allowed for the "
+                             "full-resolution search (ms)", 0.0, 1e5))
+        timeout = d("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)",
+                    0.0, 3600.0)
+        self.publish_target = bool(d("publish_target", True, "publish vps/target/pose(_cov)"))
+        self.publish_vehicle = bool(d("publish_vehicle", True, "publish vps/vehicle/pose(_cov)"))
+        self.publish_cov = bool(d("publish_covariance", True, "publish the *_cov topics"))
+        frames = FrameChain(self.target, pose_from_xyz_rpy_deg(cam_xyz, cam_rpy),
+                            pose_from_xyz_rpy_deg(board_xyz, board_rpy))
+        self.pipeline = VpsPipeline(self.target, frames, PipelineConfig(
+            detector=det, gates=gates, covariance=cov, track_timeout_s=timeout))
+
+        self.diag = Diagnostics(self, "vps")
+        self.pub_target = self.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
+        self.pub_target_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/target/pose_cov", RELIABLE_QOS)
+        self.pub_vehicle = self.create_publisher(PoseStamped, "vps/vehicle/pose", RELIABLE_QOS)
+        self.pub_vehicle_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov",
+                                                     RELIABLE_QOS)
+        self.pub_status = self.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
+
+        self.camera: CameraModel | None = None
+        self._info_key: tuple | None = None
+        self._lock = threading.Condition()
+        self._pending: tuple[Image, float] | None = None
+        self._running = True
+        self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
+        self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
+        self.create_timer(1.0, self._update_diagnostics)
+        self._worker = threading.Thread(target=self._work, name="vps_worker", daemon=True)
+        self._worker.start()
+        self.diag.status(WARN, "waiting for camera_info and images")
+        self.get_logger().info(
+            f"vps_node: board {cols}x{rows} inner corners, {square * 1000:.1f} mm squares; "
+            f"camera in base_link xyz={cam_xyz} rpy_deg={cam_rpy}; board in {self.map_frame} "
+            f"xyz={board_xyz} rpy_deg={board_rpy}")
+
+    # ---- parameters ---------------------------------------------------------------------------
+    def _declare(self, name, default, description, lo=None, hi=None):
+        return declare(self, name, default, description, lo, hi)
+
+    def _vec3(self, name: str, default: list[float], description: str) -> list[float]:
+        value = declare(self, name, default, description)
+        vals = [float(v) for v in value]
+        if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+            raise UserError(f"parameter '{name}' must be 3 finite numbers, got {list(value)}")
+        return vals
+
+    # ---- callbacks (executor thread: cheap, never blocking) --------------------------------
+    def _on_info(self, msg: CameraInfo) -> None:
+        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
+        if key == self._info_key:
+            return
+        try:
+            model = CameraModel.from_msg(msg)
+        except (VpsError, ValueError) as exc:
+            self.diag.error("bad_camera_info", f"camera_info refused: {exc}")
+            self.get_logger().warning(f"camera_info refused (keeping the last good one): {exc}",
+                                      throttle_duration_sec=2.0)
+            return
+        self._info_key = key
+        self.camera = model
+        self.get_logger().info(f"camera_info: {model.width}x{model.height} fx={model.fx:.1f} fy={model.fy:.1f} "
+                               f"{model.distortion_model} D={np.round(model.D, 4).tolist()}")
+
+    def _on_image(self, msg: Image) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if self._pending is not None:
+                self.diag.count("frames_dropped_stale")
+            self._pending = (msg, now)
+            self._lock.notify()
+        self.diag.count("frames_received")
+
+    # ---- worker ---------------------------------------------------------------------------------
+    def _work(self) -> None:
+        while True:
+            with self._lock:
+                while self._pending is None and self._running:
+                    self._lock.wait(0.5)
+                if not self._running:
+                    return
+                msg, t_recv = self._pending
+                self._pending = None
+            try:
+                self._process(msg, t_recv)
+            except Exception as exc:  # a bug must not kill the worker; count and say it
+                self.diag.error("internal_error", f"{type(exc).__name__}: {exc}")
+                self.get_logger().error(f"frame processing failed: {type(exc).__name__}: {exc}",
+                                        throttle_duration_sec=2.0)
+
+    def _process(self, msg: Image, t_recv: float) -> None:
+        camera = self.camera
+        if camera is None:
+            self._refuse("no_camera_info", "no valid camera_info received yet; frame skipped")
+            return
+        try:
+            gray = to_gray(image_to_array(msg), msg.encoding)
+        except VpsError as exc:
+            self._refuse("bad_image", f"image refused: {exc}")
+            return
+        if gray.shape != (camera.height, camera.width):
+            self._refuse("size_mismatch", f"image is {gray.shape[1]}x{gray.shape[0]} but camera_info is "
+                                          f"{camera.width}x{camera.height}; frame skipped")
+            return
+        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        res = self.pipeline.process(gray, camera, stamp_s)
+        self._publish(msg, res)
+        latency = (time.monotonic() - t_recv) * 1e3
+        self._latencies.append(latency)
+        self._proc_ms.append(res.timing_ms.get("total", math.nan))
+        self.diag.count("frames_processed")
+        if res.detected:
+            self.diag.count("poses_published")
+        elif res.rejected_reason:
+            self.diag.count(f"rejected_{res.rejected_reason.split(':')[0]}")
+        self._publish_status(msg, res, latency)
+
+    def _refuse(self, key: str, message: str) -> None:
+        self.diag.error(key, message)
+        self.get_logger().warning(message, throttle_duration_sec=2.0)
+
+    # ---- publishing ----------------------------------------------------------------------------
+    def _publish(self, msg: Image, res: VpsResult) -> None:
+        if not res.detected:
+            return
+        frame_id = msg.header.frame_id or self.fallback_frame
+        if self.publish_target:
+            self.pub_target.publish(pose_stamped(res.target_in_cam, msg.header.stamp, frame_id))
+            if self.publish_cov:
+                self.pub_target_cov.publish(pose_cov_stamped(res.target_in_cam, res.target_cov,
+                                                             msg.header.stamp, frame_id))
+        if self.publish_vehicle:
+            self.pub_vehicle.publish(pose_stamped(res.vehicle_in_map, msg.header.stamp, self.map_frame))
+            if self.publish_cov:
+                self.pub_vehicle_cov.publish(pose_cov_stamped(res.vehicle_in_map, res.vehicle_cov,
+                                                              msg.header.stamp, self.map_frame))
+
+    def _publish_status(self, msg: Image, res: VpsResult, latency_ms: float) -> None:
+        st = VpsStatus()
+        st.header.stamp = msg.header.stamp
+        st.header.frame_id = msg.header.frame_id or self.fallback_frame
+        st.detected = bool(res.detected)
+        st.track_state = res.track_state
+        st.reset_counter = int(res.reset_counter) % 256
+        st.reprojection_error_px = float(res.reprojection_error_px)
+        st.latency_ms = float(latency_ms)
+        st.detector_path = res.detector_path
+        st.rejected_reason = res.rejected_reason
+        self.pub_status.publish(st)
+
+    def _update_diagnostics(self) -> None:
+        d = self.diag
+        d.set("track_state", self.pipeline.state)
+        d.set("reset_counter", self.pipeline.reset_counter)
+        if self._latencies:
+            lat = np.asarray(self._latencies)
+            d.set("latency_median_ms", float(np.median(lat)))
+            d.set("latency_p95_ms", float(np.percentile(lat, 95)))
+            d.set("processing_median_ms", float(np.nanmedian(np.asarray(self._proc_ms))))
+        if self.camera is None:
+            d.status(ERROR if d.counters.get("frames_received", 0) else WARN, "no valid camera_info")
+        elif self.pipeline.state == "acquired":
+            d.status(OK, "target tracked")
+        else:
+            d.status(WARN, "target lost")
+
+    def close(self) -> None:
+        with self._lock:
+            self._running = False
+            self._lock.notify()
+        self._worker.join(2.0)
+
+
+# ---- message conversion -------------------------------------------------------------------------
+def pose_stamped(pose: Pose, stamp, frame_id: str) -> PoseStamped:
+    m = PoseStamped()
+    m.header.stamp = stamp
+    m.header.frame_id = frame_id
+    _fill_pose(m.pose, pose)
+    return m
+
+
+def pose_cov_stamped(pose: Pose, cov: np.ndarray, stamp, frame_id: str) -> PoseWithCovarianceStamped:
+    m = PoseWithCovarianceStamped()
+    m.header.stamp = stamp
+    m.header.frame_id = frame_id
+    _fill_pose(m.pose.pose, pose)
+    m.pose.covariance = [float(v) for v in np.asarray(cov, dtype=np.float64).reshape(36)]
+    return m
+
+
+def _fill_pose(p, pose: Pose) -> None:
+    p.position.x, p.position.y, p.position.z = (float(v) for v in pose.t)
+    q = pose.to_quaternion()
+    p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(v) for v in q)
+
+
+def main(argv=None) -> int:
+    return run_node(VpsNode, DESCRIPTION, argv, PARAMETERS_HELP)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
