@@ -21,6 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "camera_node = rpa_vps.camera_node:main",
+            "vps_node = rpa_vps.vps_node:main",
         ],
     },
 )
