@@ -12,7 +12,7 @@ k = sqrt(kH kV) the GSD per metre of range at nadir:
   GR_max = (G / k) / (1.5^0.75 2^0.25); at nadir it reaches h_max = G / k.
 - fixed look angle theta0: GSD_avg = k R / sqrt(cos theta0), a disc R <= G sqrt(cos theta0) / k.
 
-The interval ends are found by bisection (monotonic on each side of GR / sqrt(2)).
+The interval ends are the roots of a cubic, in closed form.
 """
 
 from __future__ import annotations
@@ -175,37 +175,25 @@ def task_limit(camera: Camera, target: Target, criteria: Criteria, task: str, re
     return TaskLimit(task, criteria.threshold(task), g_max, h_max, gr_max, low, high, footprint(camera, h_max))
 
 
-def _pointing_band(gr: np.ndarray, c: float, iterations: int = 80) -> tuple[np.ndarray, np.ndarray]:
-    """Solve (h^2 + GR^2)^1.5 / h = c for its two roots at each GR (NaN where none)."""
-    low = np.full(gr.shape, np.nan)
-    high = np.full(gr.shape, np.nan)
-    zero = gr == 0.0
-    low[zero] = 0.0
-    high[zero] = math.sqrt(c)
-    pos = ~zero
-    g = gr[pos]
-    h_turn = g / math.sqrt(2.0)
-    feasible = 1.5**1.5 * math.sqrt(2.0) * g**2 <= c
-    g, h_turn = g[feasible], h_turn[feasible]
+def _pointing_band(gr: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Solve (h^2 + GR^2)^1.5 / h = c for its two roots at each GR (NaN where none).
 
-    def f(h: np.ndarray) -> np.ndarray:
-        return (h * h + g * g) ** 1.5 / h
-
-    # Lower root on (g^3 / c, h_turn]: f falls as h grows.  Upper root on [h_turn, sqrt(c)]: f rises.
-    lo_a, lo_b = np.minimum(g**3 / c, h_turn), h_turn.copy()
-    hi_a, hi_b = h_turn.copy(), np.full(g.shape, math.sqrt(c))
-    for _ in range(iterations):
-        m = 0.5 * (lo_a + lo_b)
-        above = f(m) > c
-        lo_a = np.where(above, m, lo_a)
-        lo_b = np.where(above, lo_b, m)
-        m = 0.5 * (hi_a + hi_b)
-        above = f(m) > c
-        hi_a = np.where(above, hi_a, m)
-        hi_b = np.where(above, m, hi_b)
-    idx = np.flatnonzero(pos)[feasible]
-    low[idx] = 0.5 * (lo_a + lo_b)
-    high[idx] = 0.5 * (hi_a + hi_b)
+    In u = h^2 this is the cubic (u + GR^2)^3 = c^2 u. With t = u + GR^2 it is the depressed
+    cubic t^3 - c^2 t + c^2 GR^2 = 0, which has three real roots where the region exists
+    (trigonometric form). The largest gives the upper altitude and the negative one is
+    spurious; the lower altitude comes from Vieta (u_low u_high u_neg = -GR^6), which avoids
+    the cancellation in t - GR^2 when u_low is tiny.
+    """
+    g2 = gr * gr
+    arg = -1.5 * math.sqrt(3.0) * g2 / c
+    feasible = arg >= -1.0  # the same as GR <= GR_max
+    phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
+    scale = 2.0 * c / math.sqrt(3.0)
+    u_high = scale * np.cos(phi) - g2
+    u_neg = scale * np.cos(phi - 4.0 * math.pi / 3.0) - g2
+    u_low = np.minimum(-(g2 * g2 * g2) / (u_high * u_neg), u_high)
+    high = np.where(feasible, np.sqrt(np.clip(u_high, 0.0, None)), np.nan)
+    low = np.where(feasible, np.sqrt(np.clip(u_low, 0.0, None)), np.nan)
     return low, high
 
 

@@ -47,7 +47,7 @@ def test_nadir_max_altitude_by_hand():
 @pytest.mark.parametrize("p_req", [0.2, 0.5, 0.9])
 @pytest.mark.parametrize("task", ["detection", "recognition", "identification"])
 def test_inverse_solve_satisfies_forward_model(task, p_req):
-    gr = np.linspace(0.0, 400.0, 401)
+    gr = np.concatenate([[0.0, 0.05, 0.2], np.linspace(0.5, 400.0, 400)])  # small ranges: tiny lower roots
     lim = task_limit(MAVIC, BIRD, THESIS, task, p_req, gr)
     feasible = np.isfinite(lim.limit_high_m)
     assert feasible[0] and np.any(~feasible)  # the region ends inside this range
