@@ -344,9 +344,14 @@ class _Serial(_Stream):
             if exc.errno == errno.EAGAIN:
                 return b""
             raise TransportClosed(f"serial read: {exc.strerror}") from None
-        if not data:
+        if not data and self._hung_up():  # raw mode with VMIN 0 reads 0 bytes when idle, too
             raise TransportClosed("serial port hung up")
         return data
+
+    def _hung_up(self) -> bool:
+        p = select.poll()
+        p.register(self._fd, select.POLLIN)
+        return any(ev & (select.POLLHUP | select.POLLERR | select.POLLNVAL) for _fd, ev in p.poll(0))
 
     def _raw_write(self, data: bytes | bytearray) -> int:
         try:
