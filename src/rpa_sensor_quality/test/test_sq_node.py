@@ -47,36 +47,30 @@ def graph():
         assert proc.poll() is None, "".join(proc.output_lines)
 
 
-def envelope_request(**kw):
-    from rpa_interfaces.srv import SensorQualityEnvelope
+def _request(srv_name: str, defaults: dict, overrides: dict):
+    import rpa_interfaces.srv
 
-    req = SensorQualityEnvelope.Request(
-        camera_id="dji_mavic_2_pro", target_height_m=0.078, target_width_m=0.031, altitude_min_m=1.0,
-        altitude_max_m=60.0, altitude_steps=30, ground_range_min_m=0.0, ground_range_max_m=40.0,
-        ground_range_steps=20, required_probability=0.5)
-    for k, v in kw.items():
+    req = getattr(rpa_interfaces.srv, srv_name).Request(**defaults)
+    for k, v in overrides.items():
         setattr(req, k, v)
     return req
+
+
+def envelope_request(**kw):
+    return _request("SensorQualityEnvelope", {
+        "camera_id": "dji_mavic_2_pro", "target_height_m": 0.078, "target_width_m": 0.031, "altitude_min_m": 1.0,
+        "altitude_max_m": 60.0, "altitude_steps": 30, "ground_range_min_m": 0.0, "ground_range_max_m": 40.0,
+        "ground_range_steps": 20, "required_probability": 0.5}, kw)
 
 
 def point_request(**kw):
-    from rpa_interfaces.srv import SensorQualityPoint
-
-    req = SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078, target_width_m=0.031,
-                                     altitude_m=10.0, ground_range_m=5.0)
-    for k, v in kw.items():
-        setattr(req, k, v)
-    return req
+    return _request("SensorQualityPoint", {"camera_id": "dji_mavic_2_pro", "target_height_m": 0.078,
+                                           "target_width_m": 0.031, "altitude_m": 10.0, "ground_range_m": 5.0}, kw)
 
 
 def size_request(**kw):
-    from rpa_interfaces.srv import SensorQualitySize
-
-    req = SensorQualitySize.Request(camera_id="dji_mavic_2_pro", altitude_m=5.0, bbox_width_px=64.0,
-                                    bbox_height_px=23.0)
-    for k, v in kw.items():
-        setattr(req, k, v)
-    return req
+    return _request("SensorQualitySize", {"camera_id": "dji_mavic_2_pro", "altitude_m": 5.0, "bbox_width_px": 64.0,
+                                          "bbox_height_px": 23.0}, kw)
 
 
 def test_envelope_round_trip_matches_the_library(graph):
