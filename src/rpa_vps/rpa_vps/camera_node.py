@@ -176,6 +176,8 @@ class CameraNode(Node):
                 self._Clock = Clock
                 self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
 
+        for key in ("frames", "captured", "drops", "reconnects", "read failures"):
+            self.diag.count(key, 0)  # listed from the start, not only once they happen
         self.diag.set("source", self.source.description)
         self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
         self.diag.set("encoding", encoding)

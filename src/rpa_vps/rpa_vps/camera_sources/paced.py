@@ -165,7 +165,7 @@ class VideoFileSource(PacedSource):
             with self._lock:
                 self.stats.read_failures += 1
             msg = (f"{self.description}: short read: decoded {n} of the {self.header_frames} frames its header "
-                   f"announces (OpenCV {cv2.__version__} cannot decode frame {n})")
+                   f"announces (OpenCV {cv2.__version__} failed to decode frame {n})")
             if self._passes == 0:
                 with self._lock:
                     self.stats.last_error = msg
