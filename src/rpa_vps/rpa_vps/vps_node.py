@@ -102,7 +102,7 @@ class VpsNode(Node):
             reinit_after=d("gate_reinit_after", 5, "restart the track after this many consecutive jump-gated "
                            "poses", 1, 1000))
         cov = CovarianceModel(
-            sigma_floor_px=d("cov_sigma_floor_px", 0.05, "floor of the corner noise used for the covariance (px)",
+            sigma_floor_px=d("cov_sigma_floor_px", 0.02, "floor of the corner noise used for the covariance (px)",
                              0.0, 100.0),
             inflation=d("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
             focal_sigma_rel=d("cov_focal_sigma_rel", 0.0, "1-sigma relative focal length uncertainty of the "

@@ -4,17 +4,28 @@ Search order for one frame (the first that finds the board wins):
 
 1. ``roi``: a window around where the track predicts the corners, resampled so a square
    spans about ``target_square_px`` pixels (shrunk when the board is near and large,
-   enlarged up to 2x when it is far and small), with the full detector.
-2. ``downscaled``: the whole frame resized to ``search_width_px`` wide, with
-   ``CALIB_CB_FAST_CHECK`` so an empty frame is rejected in about a millisecond.
-3. ``full``: the whole frame at full resolution with ``CALIB_CB_FAST_CHECK``; it finds
-   the small, far boards the downscaled search cannot. Its cost can be large on a
-   cluttered frame (the classic detector has no upper bound), so it runs at most every
-   ``full_every`` frames and is further rationed so that its cost averages below
+   enlarged up to 2x when it is far and small), with the full classic detector.
+2. Fast rejection on the frame downscaled to ``search_width_px``: a chessboard's inner
+   corners are strong *saddle points* of the intensity (``Ixy^2 - Ixx Iyy`` large), and a
+   frame with fewer such points than the board has corners cannot hold it. That costs
+   about a millisecond, also on a cluttered frame where ``CALIB_CB_FAST_CHECK`` alone
+   lets the classic detector run for tens of milliseconds.
+3. ``guided``: when the saddle points are compact (no strong clutter elsewhere), the
+   classic detector runs only on their bounding box, resampled like the ROI.
+4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the downscaled frame.
+5. ``full``: the classic detector at full resolution, for boards too small or blurred for
+   the downscaled searches, when the frame still has at least half as many saddle points
+   as the board has corners (``CALIB_CB_FAST_CHECK`` misses boards of about 10 px squares,
+   so it is not used here). Its cost has no upper bound on a cluttered frame, so it runs
+   at most every ``full_every`` frames and is rationed so that its cost averages below
    ``full_budget_ms`` per frame.
 
+The saddle threshold is lowered for dim, low-contrast frames (it scales with the square
+of the frame's standard deviation below 40 DN), because the saddle strength does.
+
 The corners are then refined with ``cornerSubPix`` at the full resolution (or in the
-enlarged window when the ROI was upsampled), with a window scaled to the square size.
+enlarged window when the ROI was upsampled), with a window scaled to the square size, and
+a grid whose corners are out of line (:func:`grid_is_regular`) is refused.
 
 Corner order: ``findChessboardCorners`` returns the corners row-major, but for a board
 whose colouring is symmetric under a half turn (``inner_cols + inner_rows`` even, e.g.
@@ -48,6 +59,8 @@ class DetectorConfig:
     roi_margin: float = 0.5
     """Margin added on each side of the predicted corner box, as a fraction of its size."""
     roi_min_margin_px: float = 32.0
+    saddle_threshold: float = 400.0
+    """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
     full_every: int = 3
     """While the board is not found otherwise, the full-resolution search runs on every n-th frame."""
     full_budget_ms: float = 3.0
@@ -74,35 +87,54 @@ class ChessboardDetector:
         self._since_full = 10**9
         self._full_wait = 0
         self.last_timing_ms: dict[str, float] = {}
+        self.last_candidates = 0
 
     def detect(self, gray: np.ndarray, predicted: np.ndarray | None = None) -> Detection | None:
         """Find the board in the 8-bit ``gray`` image; ``predicted`` (N, 2): where the track expects it."""
         cfg = self.config
-        self.last_timing_ms = {}
+        self.last_timing_ms = timing = {}
         h, w = gray.shape[:2]
         if predicted is not None:
             t0 = time.perf_counter()
-            det = self._detect_roi(gray, predicted)
-            self.last_timing_ms["roi"] = (time.perf_counter() - t0) * 1e3
+            p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
+            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), square_size_px(p, self.target), "roi")
+            timing["roi"] = (time.perf_counter() - t0) * 1e3
             if det is not None:
                 return det
-        if cfg.search_width_px and cfg.search_width_px < w:
+        t0 = time.perf_counter()
+        scale = cfg.search_width_px / w if cfg.search_width_px and cfg.search_width_px < w else 1.0
+        small = cv2.resize(gray, (round(w * scale), max(1, round(h * scale))), interpolation=cv2.INTER_AREA) \
+            if scale < 1.0 else gray
+        std = float(cv2.meanStdDev(small)[1][0, 0])
+        threshold = cfg.saddle_threshold * float(np.clip((std / 40.0) ** 2, 0.05, 1.0))  # dim frames
+        peaks = saddle_points(small, threshold)
+        timing["saddle"] = (time.perf_counter() - t0) * 1e3
+        self.last_candidates = len(peaks)
+        if len(peaks) >= self.target.n_corners:
             t0 = time.perf_counter()
-            scale = cfg.search_width_px / w
-            small = cv2.resize(gray, (cfg.search_width_px, max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+            full = (peaks + 0.5) / scale - 0.5
+            lo, hi = full.min(axis=0), full.max(axis=0)
+            box_area = float(np.prod(hi - lo + 1.0))
+            det = None
+            if box_area < 0.25 * w * h:
+                cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
+                det = self._detect_window(gray, lo, hi, math.sqrt(box_area / cells), "guided")
+            timing["guided"] = (time.perf_counter() - t0) * 1e3
+            if det is not None:
+                return det
+            t0 = time.perf_counter()
             ok, c = cv2.findChessboardCorners(small, self.target.pattern_size, flags=_FLAGS | cv2.CALIB_CB_FAST_CHECK)
-            self.last_timing_ms["downscaled"] = (time.perf_counter() - t0) * 1e3
+            timing["downscaled"] = (time.perf_counter() - t0) * 1e3
             if ok:
-                c = (c.reshape(-1, 2).astype(np.float64) + 0.5) / scale - 0.5
-                det = self._finish(gray, c, "downscaled")
+                det = self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / scale - 0.5, "downscaled")
                 if det is not None:
                     return det
         self._since_full += 1
-        if self._since_full >= max(cfg.full_every, self._full_wait):
+        if len(peaks) >= self.target.n_corners // 2 and self._since_full >= max(cfg.full_every, self._full_wait):
             t0 = time.perf_counter()
-            ok, c = cv2.findChessboardCorners(gray, self.target.pattern_size, flags=_FLAGS | cv2.CALIB_CB_FAST_CHECK)
+            ok, c = cv2.findChessboardCorners(gray, self.target.pattern_size, flags=_FLAGS)
             dt = (time.perf_counter() - t0) * 1e3
-            self.last_timing_ms["full"] = dt
+            timing["full"] = dt
             self._since_full = 0
             self._full_wait = math.ceil(dt / cfg.full_budget_ms) if cfg.full_budget_ms > 0 else 0
             if ok:
@@ -110,12 +142,11 @@ class ChessboardDetector:
         return None
 
     # ---- internals ------------------------------------------------------------------------------
-    def _detect_roi(self, gray: np.ndarray, predicted: np.ndarray) -> Detection | None:
+    def _detect_window(self, gray: np.ndarray, lo: np.ndarray, hi: np.ndarray, sq: float,
+                       path: str) -> Detection | None:
+        """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled."""
         cfg = self.config
         h, w = gray.shape[:2]
-        p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
-        sq = square_size_px(p, self.target)
-        lo, hi = p.min(axis=0), p.max(axis=0)
         # the outer squares lie one square beyond the inner corners, plus the margin
         m = np.maximum(cfg.roi_min_margin_px, cfg.roi_margin * (hi - lo)) + 1.5 * sq
         x0, y0 = np.floor(np.maximum(lo - m, 0)).astype(int)
@@ -133,17 +164,37 @@ class ChessboardDetector:
             return None
         c = c.reshape(-1, 2).astype(np.float64)
         if a > 1.0 and cfg.subpix:  # refine in the enlarged window, where the corner is better sampled
-            c = _subpix(crop_s, c, sq * a, cfg.subpix_max_half_win)
+            c = _subpix(crop_s, c, square_size_px(c, self.target), cfg.subpix_max_half_win)
             c = (c + 0.5) / a - 0.5 + [x0, y0]
-            return Detection(c, "roi", square_size_px(c, self.target)) if grid_is_regular(c, self.target) else None
+            return Detection(c, path, square_size_px(c, self.target)) if grid_is_regular(c, self.target) else None
         c = (c + 0.5) / a - 0.5 + [x0, y0]
-        return self._finish(gray, c, "roi")
+        return self._finish(gray, c, path)
 
     def _finish(self, gray: np.ndarray, c: np.ndarray, path: str) -> Detection | None:
         sq = square_size_px(c, self.target)
         if self.config.subpix:
             c = _subpix(gray, c, sq, self.config.subpix_max_half_win)
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
+
+
+def saddle_points(gray: np.ndarray, threshold: float) -> np.ndarray:
+    """(K, 2) pixel positions of the local maxima of the saddle strength above ``threshold``.
+
+    ``Ixy^2 - Ixx Iyy`` (second derivatives of the image blurred with sigma 1) is large and
+    positive at the X-shaped junction of four squares and small on smooth clutter, edges
+    and blobs.
+    """
+    f = cv2.GaussianBlur(gray.astype(np.float32), (5, 5), 1.0)
+    ixx = cv2.Sobel(f, cv2.CV_32F, 2, 0, ksize=3)
+    iyy = cv2.Sobel(f, cv2.CV_32F, 0, 2, ksize=3)
+    ixy = cv2.Sobel(f, cv2.CV_32F, 1, 1, ksize=3)
+    s = ixy * ixy - ixx * iyy
+    peaks = (s > threshold) & (s >= cv2.dilate(s, _NMS_KERNEL))
+    ys, xs = np.nonzero(peaks)
+    return np.column_stack([xs, ys]).astype(np.float64)
+
+
+_NMS_KERNEL = np.ones((5, 5), np.uint8)
 
 
 def _subpix(gray: np.ndarray, c: np.ndarray, square_px: float, max_half: int) -> np.ndarray:

@@ -45,7 +45,7 @@ from rpa_vps.camera_model import CameraModel
 class CovarianceModel:
     """How honest the covariance is made (see the module docstring)."""
 
-    sigma_floor_px: float = 0.05
+    sigma_floor_px: float = 0.02
     """Lower bound on the per-axis corner noise; a perfect fit is never 'exact'."""
     inflation: float = 1.0
     """Factor on the variance, for correlated corner errors (blur, JPEG) the fit cannot see."""
@@ -93,7 +93,14 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    return cv2.Rodrigues(np.asarray(R, dtype=np.float64))[0].reshape(3)
+    """Rotation vector of ``R``, accurate for tiny angles too (cv2.Rodrigues returns 0 below 1e-5 rad)."""
+    R = np.asarray(R, dtype=np.float64)
+    c = (np.trace(R) - 1.0) / 2.0
+    if c < -0.9:  # near a half turn the antisymmetric part vanishes; OpenCV handles it
+        return cv2.Rodrigues(R)[0].reshape(3)
+    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = float(np.linalg.norm(v))  # sin(theta)
+    return v if s < 1e-15 else v * (math.atan2(s, c) / s)
 
 
 def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
