@@ -21,6 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "calibrate_camera = rpa_vps.calibration.cli:main",
             "camera_node = rpa_vps.camera_node:main",
             "vps_node = rpa_vps.vps_node:main",
         ],
