@@ -8,8 +8,9 @@ ground truth (:class:`rpa_vps.sim.SimFrame`, with ``T_target_in_cam``) rides alo
 Timing (``timing``):
 
 ``realtime``
-    Render one frame ahead and hand it out at its instant, so stamps and wall time agree.
-    When a frame would be ready too late the source skips ahead to a tick it can make, and
+    A render thread works ahead (up to ``RENDER_AHEAD`` frames ready, so rendering overlaps
+    publishing) and each frame is handed out at its instant: stamps and wall time agree.
+    When a frame would be ready too late the renderer skips ahead to a tick it can make, and
     a frame that still misses its tick by more than half a period is dropped. Skipped and
     dropped ticks count as drops, with a warning: never a late frame under a wall-clock stamp.
 ``sim_time``
@@ -24,6 +25,7 @@ Timing (``timing``):
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
 from collections.abc import Sequence
@@ -35,6 +37,7 @@ from rpa_vps.errors import CameraSourceError, VpsError
 TRAJECTORIES = ("hover", "approach", "circle", "static")
 TIMINGS = ("auto", "realtime", "sim_time")
 DEFAULT_SIZE = (1280, 720)
+RENDER_AHEAD = 2  # frames rendered ahead of their tick (a render thread beside the publishing one)
 
 
 class SimSource(CameraSource):
@@ -84,7 +87,8 @@ class SimSource(CameraSource):
         self.timing_message = ""
         self.render_timing = None
         self._stop = threading.Event()
-        self._k = 0
+        self._queue: queue.Queue = queue.Queue(maxsize=RENDER_AHEAD)
+        self._thread: threading.Thread | None = None
         self._t0_mono: float | None = None
         self._t0_ns = 0
         self._render_s = 0.0
@@ -128,71 +132,94 @@ class SimSource(CameraSource):
 
     def close(self) -> None:
         self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
         with self._lock:
             self.stats.connected = False
 
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
+        """The next frame at its instant (waits up to ``timeout_s`` for the renderer)."""
         if self.render_timing is None:
             self.open()
         if self._stop.is_set():
             return None
-        if self._t0_mono is None:  # scene time 0 is when the first frame can be ready
-            ahead = self._render_s if self.timing == "realtime" else 0.0
-            self._t0_mono, self._t0_ns = time.monotonic() + ahead, time.time_ns() + round(ahead * 1e9)
-        return self._next_realtime() if self.timing == "realtime" else self._next_sim_time()
-
-    # ---- the two clocks ---------------------------------------------------------------------------
-    def _due(self, k: int) -> float:
-        assert self._t0_mono is not None
-        return self._t0_mono + k * self.period
-
-    def _render(self, k: int) -> object:
-        a = time.monotonic()
-        f = self.sim.frame(k * self.period)
-        dt = time.monotonic() - a
-        self._render_s = 0.8 * self._render_s + 0.2 * dt
-        with self._lock:
-            self.stats.captured += 1
-            self.stats.extra["render ms"] = self._render_s * 1e3
-        return f
-
-    def _next_realtime(self) -> Frame | None:
-        now = time.monotonic()
-        # the first tick this frame can still make, rendering from now
-        k = max(self._k, math.ceil((now + self._render_s - self._t0_mono) / self.period - 1e-9))
-        if k > self._k:
-            self._count_drops(k - self._k, "skipped")
-        f = self._render(k)
-        self._k = k + 1
+        if self._thread is None:
+            self._start()
+        try:
+            k, f = self._queue.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
         now = time.monotonic()
         due = self._due(k)
-        if now > due + 0.5 * self.period:
-            self._count_drops(1, "finished too late")
+        realtime = self.timing == "realtime"
+        if realtime and now > due + 0.5 * self.period:
+            self._count_drops(1, "handed out too late")  # the consumer was slow: stale, not published
             return None
         if now < due:
             self._stop.wait(due - now)
+            now = due
         elif now > due + 1e-3:
             with self._lock:
                 self.stats.late += 1
         with self._lock:
-            self.stats.extra["behind"] = 1.0 if now < self._behind_until else 0.0
+            if realtime:
+                self.stats.extra["behind"] = 1.0 if now < self._behind_until else 0.0
+            else:
+                lag = now - due
+                self.stats.extra["sim lag s"] = lag
+                self.stats.extra["real-time factor"] = (k * self.period) / max(now - self._t0_mono, 1e-9) if k else 1.0
+                self.stats.extra["behind"] = 1.0 if lag > self.period else 0.0
         return self._emit(f.image, self._t0_ns + round(k * self.period * 1e9), k, ground_truth=f)
 
-    def _next_sim_time(self) -> Frame | None:
-        k = self._k
-        f = self._render(k)
-        self._k += 1
-        now = time.monotonic()
-        due = self._due(k)
-        if now < due:
-            self._stop.wait(due - now)
-            now = due
-        with self._lock:
-            lag = now - due
-            self.stats.extra["sim lag s"] = lag
-            self.stats.extra["real-time factor"] = (k * self.period) / max(now - self._t0_mono, 1e-9) if k else 1.0
-            self.stats.extra["behind"] = 1.0 if lag > self.period else 0.0
-        return self._emit(f.image, self._t0_ns + round(k * self.period * 1e9), k, ground_truth=f)
+    # ---- the render-ahead thread -----------------------------------------------------------------
+    def _start(self) -> None:
+        # scene time 0 is when the first frame can be ready
+        ahead = self._render_s + 0.25 * self.period if self.timing == "realtime" else 0.0
+        self._t0_mono, self._t0_ns = time.monotonic() + ahead, time.time_ns() + round(ahead * 1e9)
+        self._thread = threading.Thread(target=self._render_loop, name="sim-render", daemon=True)
+        self._thread.start()
+
+    def _due(self, k: int) -> float:
+        assert self._t0_mono is not None
+        return self._t0_mono + k * self.period
+
+    def _render_loop(self) -> None:
+        """Render tick after tick into a queue of RENDER_AHEAD frames. In realtime timing, skip
+        ahead to the first tick that can still be ready in time, and drop a frame that missed
+        its tick; in sim_time timing, render every tick."""
+        realtime = self.timing == "realtime"
+        k = 0
+        while not self._stop.is_set():
+            if realtime:
+                now = time.monotonic()
+                first = math.ceil((now + self._render_s - self._t0_mono) / self.period - 0.1)
+                if first > k:
+                    self._count_drops(first - k, "skipped")
+                    k = first
+            a = time.monotonic()
+            try:
+                f = self.sim.frame(k * self.period)
+            except Exception as exc:  # a renderer bug must not kill the thread silently
+                self._error(f"sim: rendering frame {k} failed: {type(exc).__name__}: {exc}", "error")
+                self._stop.wait(0.5)
+                k += 1
+                continue
+            done = time.monotonic()
+            self._render_s = 0.8 * self._render_s + 0.2 * (done - a)
+            with self._lock:
+                self.stats.captured += 1
+                self.stats.extra["render ms"] = self._render_s * 1e3
+            if realtime and done > self._due(k) + 0.5 * self.period:
+                self._count_drops(1, "finished too late")
+                k += 1
+                continue
+            while not self._stop.is_set():
+                try:
+                    self._queue.put((k, f), timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+            k += 1
 
     def _count_drops(self, n: int, why: str) -> None:
         now = time.monotonic()
