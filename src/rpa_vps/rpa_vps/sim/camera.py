@@ -75,15 +75,16 @@ class SimCamera:
     ``trajectory`` is the camera optical frame's pose in the world (a Trajectory, a fixed Pose or
     a function ``t -> Pose``; default: :func:`~rpa_vps.sim.trajectory.hover` at the distance where
     the board spans half the image width). ``target_pose`` is ``T_target_in_world`` (default
-    identity: the world is the target frame). ``supersampling``, ``background``, ``black_dn`` and
-    ``white_dn`` go to the :class:`Renderer`; ``effects`` to :func:`apply_effects`.
+    identity: the world is the target frame). ``supersampling``, ``background``, ``black_dn``,
+    ``white_dn`` and ``texel_px`` go to the :class:`Renderer`; ``effects`` to :func:`apply_effects`.
     """
 
     def __init__(self, camera: CameraModel, target: ChessboardTarget,
                  trajectory: Trajectory | Pose | Callable[[float], Pose] | None = None,
                  effects: Effects | None = None, supersampling: int = 2, background: Background | None = None,
-                 target_pose: Pose | None = None, black_dn: float = 25.0, white_dn: float = 225.0) -> None:
-        self.renderer = Renderer(camera, target, supersampling, background, black_dn, white_dn)
+                 target_pose: Pose | None = None, black_dn: float = 25.0, white_dn: float = 225.0,
+                 texel_px: float | None = None) -> None:
+        self.renderer = Renderer(camera, target, supersampling, background, black_dn, white_dn, texel_px)
         if trajectory is None:
             trajectory = hover(target, fronto_distance_m(target, camera.hfov_deg, 0.5))
         self.trajectory = as_trajectory(trajectory)
