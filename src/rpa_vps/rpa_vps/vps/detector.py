@@ -21,7 +21,7 @@ Search order for one frame (the first that finds the board wins):
    ``full_budget_ms`` per frame.
 
 The saddle threshold is lowered for dim, low-contrast frames (it scales with the square
-of the frame's standard deviation below 40 DN), because the saddle strength does.
+of the frame's max - min range below 200 DN), because the saddle strength does.
 
 The corners are then refined with ``cornerSubPix`` at the full resolution (or in the
 enlarged window when the ROI was upsampled), with a window scaled to the square size, and
@@ -66,7 +66,7 @@ class DetectorConfig:
     full_budget_ms: float = 3.0
     """... and no more often than keeps its average cost per frame below this."""
     subpix: bool = True
-    subpix_max_half_win: int = 10
+    subpix_max_half_win: int = 6
 
 
 @dataclass
@@ -105,8 +105,8 @@ class ChessboardDetector:
         scale = cfg.search_width_px / w if cfg.search_width_px and cfg.search_width_px < w else 1.0
         small = cv2.resize(gray, (round(w * scale), max(1, round(h * scale))), interpolation=cv2.INTER_AREA) \
             if scale < 1.0 else gray
-        std = float(cv2.meanStdDev(small)[1][0, 0])
-        threshold = cfg.saddle_threshold * float(np.clip((std / 40.0) ** 2, 0.05, 1.0))  # dim frames
+        lo_dn, hi_dn, _, _ = cv2.minMaxLoc(small)
+        threshold = cfg.saddle_threshold * float(np.clip(((hi_dn - lo_dn) / 200.0) ** 2, 0.05, 1.0))  # dim frames
         peaks = saddle_points(small, threshold)
         timing["saddle"] = (time.perf_counter() - t0) * 1e3
         self.last_candidates = len(peaks)
@@ -198,7 +198,7 @@ _NMS_KERNEL = np.ones((5, 5), np.uint8)
 
 
 def _subpix(gray: np.ndarray, c: np.ndarray, square_px: float, max_half: int) -> np.ndarray:
-    half = int(np.clip(round(0.4 * square_px), 2, max_half))
+    half = int(np.clip(round(0.25 * square_px), 2, max_half))
     pts = np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, pts, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return pts.reshape(-1, 2).astype(np.float64)
@@ -242,27 +242,35 @@ def orient_corners(corners: np.ndarray, target: ChessboardTarget, gray: np.ndarr
         p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
         return c if np.sum((c - p) ** 2) <= np.sum((rev - p) ** 2) else rev
     if not is_half_turn_symmetric(target) and gray is not None:
-        v_first, v_last = _corner_square_values(c, target, gray)
-        if math.isfinite(v_first) and math.isfinite(v_last) and v_first != v_last:
-            # the cell (-1, -1) beside the first corner is black, the one past the last corner white
-            return c if v_first < v_last else rev
+        score = _colour_order_score(c, target, gray)
+        if math.isfinite(score) and score != 0.0:
+            return c if score > 0 else rev
     return c if float(np.dot(c[-1] - c[0], (1.0, 1.0))) >= 0.0 else rev
 
 
-def _corner_square_values(c: np.ndarray, target: ChessboardTarget, gray: np.ndarray) -> tuple[float, float]:
+def _colour_order_score(c: np.ndarray, target: ChessboardTarget, gray: np.ndarray) -> float:
+    """Positive when ``c`` is in the target's order, negative when reversed (asymmetric boards).
+
+    In the target's order the cell (-1, -1) beside the first corner is black and its
+    neighbour (0, -1) white; past the last corner the cell (cols-1, rows-1) is white and
+    (cols-2, rows-1) black. Samples are taken 0.3 squares from the corners, so that
+    printed boards whose outer squares are cut narrow (as OpenCV's own) still work.
+    """
     s = target.square_size_m
-    obj = target.object_points[:, :2]
-    H, _ = cv2.findHomography(obj, c)
+    H, _ = cv2.findHomography(target.object_points[:, :2], c)
     if H is None:
-        return math.nan, math.nan
-    pts = np.array([[-s / 2, -s / 2], [(target.inner_cols - 0.5) * s, (target.inner_rows - 0.5) * s]])
+        return math.nan
+    lx, ly = (target.inner_cols - 1) * s, (target.inner_rows - 1) * s
+    o = 0.3 * s
+    pts = np.array([[-o, -o], [o, -o], [lx + o, ly + o], [lx - o, ly + o]])
     img = cv2.perspectiveTransform(pts.reshape(-1, 1, 2), H).reshape(-1, 2)
     h, w = gray.shape[:2]
-    r = max(1, int(0.15 * square_size_px(c, target)))
+    r = max(0, int(0.08 * square_size_px(c, target)))
     vals = []
     for x, y in img:
         xi, yi = round(float(x)), round(float(y))
         if not (r <= xi < w - r and r <= yi < h - r):
-            return math.nan, math.nan
+            return math.nan
         vals.append(float(gray[yi - r:yi + r + 1, xi - r:xi + r + 1].mean()))
-    return vals[0], vals[1]
+    first_black, first_white, last_white, last_black = vals
+    return (first_white - first_black) + (last_white - last_black)
