@@ -6,7 +6,8 @@
 - ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy;
 - a :class:`~rpa_common.errors.UserError` at start-up (a bad parameter, a missing
   file) reported as one line with exit code 2;
-- clean shutdown on SIGINT / SIGTERM: the node is destroyed, rclpy shut down, exit 0.
+- clean shutdown on SIGINT / SIGTERM, or when a callback raises :class:`NodeFinished`:
+  the node's ``close()`` (if any) runs, the node is destroyed, rclpy shut down, exit 0.
 """
 
 from __future__ import annotations
@@ -17,6 +18,10 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rpa_common.errors import UserError
+
+
+class NodeFinished(Exception):
+    """Raise from a callback when the node's job is done: spinning stops and the exit code is 0."""
 
 
 def run_node(factory: Callable[[], object], description: str, argv: Sequence[str] | None = None,
@@ -49,7 +54,7 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
     except UserError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         rc = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, NodeFinished):
         rc = 0
     finally:
         if node is not None:

@@ -1,8 +1,9 @@
 """``flight_monitor``: watches the suite's topics and reports rate, latency and gaps.
 
 It subscribes to the camera image (sensor-data QoS, like any consumer) and prints
-one line per ``report_period_s``; on shutdown it prints a summary and, if
-``summary_path`` is set, writes it as JSON (the simulated flight reads it).
+one line per ``report_period_s``; on shutdown (SIGINT, or ``duration_s`` after the
+first frame) it prints a summary and, if ``summary_path`` is set, writes it as
+JSON (the simulated flight reads it).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 from rpa_common.diagnostics import Diagnostics
-from rpa_common.node_main import run_node
+from rpa_common.node_main import NodeFinished, run_node
 from rpa_common.params import declare
 from rpa_common.qos import SENSOR_QOS
 from sensor_msgs.msg import Image
@@ -32,6 +33,8 @@ class FlightMonitor(Node):
         fps = declare(self, "expected_fps", 30.0, "Camera rate, for counting missing frames", 0.1, 1000.0)
         period = declare(self, "report_period_s", 1.0, "Seconds between report lines", 0.1, 60.0)
         self.summary_path = declare(self, "summary_path", "", "Write the final summary here as JSON ('' = don't)")
+        self.duration_s = declare(self, "duration_s", 0.0,
+                                  "Stop this long after the first frame (0 = run until stopped)", 0.0)
         self.image = StreamStats(expected_period_s=1.0 / fps)
         self._last_report = (0, time.monotonic())
         self.diag = Diagnostics(self, "flight monitor")
@@ -42,6 +45,8 @@ class FlightMonitor(Node):
         self.image.add(stamp_s(msg), time.time())
 
     def _report(self) -> None:
+        if self.duration_s and self.image.count and time.time() - self.image.first_rx >= self.duration_s:
+            raise NodeFinished
         n0, t0 = self._last_report
         now = time.monotonic()
         n = self.image.count

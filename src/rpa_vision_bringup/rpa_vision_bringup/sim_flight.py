@@ -7,8 +7,9 @@ own process as on the aircraft:
 - ``flight_monitor``, a consumer that measures what actually arrives over the
   ROS topic (rate, latency, missing frames).
 
-It runs for ``--duration`` seconds, stops everything with SIGINT and prints the
-received rate and latency. Exit code 0 when the stream arrived at (at least) 95 %
+It runs for ``--duration`` seconds from the first received frame (the sim camera
+needs a few seconds to set up its renderer), stops everything with SIGINT and
+prints the received rate and latency. Exit code 0 when the stream arrived at (at least) 95 %
 of the requested rate, 1 otherwise, 2 for a usage error.
 """
 
@@ -27,6 +28,8 @@ from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
 
 from rpa_vision_bringup.runner import ProcessSpec, Runner
+
+STARTUP_TIMEOUT_S = 30.0  # until the first frame arrives
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,7 +56,7 @@ def _run(argv: Sequence[str] | None) -> int:
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height,
         "encoding": "bgr8", "sim_trajectory": args.trajectory})
     monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
-        "expected_fps": args.fps, "summary_path": str(mon_json)})
+        "expected_fps": args.fps, "summary_path": str(mon_json), "duration_s": args.duration})
     print(f"sim_flight: camera sim {args.width}x{args.height} @ {args.fps:g} fps -> flight_monitor "
           f"(separate processes), {args.duration:g} s", flush=True)
     quiet = () if args.verbose else ("camera",)
@@ -61,8 +64,9 @@ def _run(argv: Sequence[str] | None) -> int:
         run.start(monitor)
         time.sleep(1.0)
         run.start(camera)
-        died = run.wait_any(args.duration + 2.0)
+        died = run.wait_any(args.duration + STARTUP_TIMEOUT_S)
         codes = run.stop()
+    died = [(n, c) for n, c in died if not (n == "flight_monitor" and c == 0)]
     if died:
         for name, code in died:
             tail = "\n".join(run.captured.get(name, [])[-5:])
