@@ -141,6 +141,7 @@ class VpsNode(Node):
         self._running = True
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self._last_warn: dict[str, float] = {}
         self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
         self.create_timer(1.0, self._update_diagnostics)
@@ -171,9 +172,7 @@ class VpsNode(Node):
         try:
             model = CameraModel.from_msg(msg)
         except (VpsError, ValueError) as exc:
-            self.diag.error("bad_camera_info", f"camera_info refused: {exc}")
-            self.get_logger().warning(f"camera_info refused (keeping the last good one): {exc}",
-                                      throttle_duration_sec=2.0)
+            self._refuse("bad_camera_info", f"camera_info refused (keeping the last good one): {exc}")
             return
         self._info_key = key
         self.camera = model
@@ -234,8 +233,12 @@ class VpsNode(Node):
         self._publish_status(msg, res, latency)
 
     def _refuse(self, key: str, message: str) -> None:
+        """Count and log a refused input, throttled per kind (rclpy throttles per call site)."""
         self.diag.error(key, message)
-        self.get_logger().warning(message, throttle_duration_sec=2.0)
+        now = time.monotonic()
+        if now - self._last_warn.get(key, -math.inf) >= 2.0:
+            self._last_warn[key] = now
+            self.get_logger().warning(message)
 
     # ---- publishing ----------------------------------------------------------------------------
     def _publish(self, msg: Image, res: VpsResult) -> None:
