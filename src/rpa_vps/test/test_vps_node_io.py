@@ -73,7 +73,8 @@ class Harness:
 
     def image(self, gray: np.ndarray | None = None, encoding: str = "mono8") -> Image:
         self.sec += 1
-        msg = to_msg(self.gray if gray is None else gray, "mono8", stamp=Time(sec=self.sec, nanosec=500), frame_id=FRAME_ID)
+        msg = to_msg(self.gray if gray is None else gray, "mono8", stamp=Time(sec=self.sec, nanosec=500),
+                     frame_id=FRAME_ID)
         msg.encoding = encoding
         return msg
 
