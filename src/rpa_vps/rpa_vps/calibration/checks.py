@@ -17,6 +17,9 @@ below names one way a set goes wrong, measured on the views actually used:
 - ``small_board``: the board never fills more than 30 % of the image's side
   (ROS Size < 0.3);
 - ``coverage``: ROS camera_calibration's X / Y / Size / Skew bars not all full;
+- ``poorly_constrained``: the calibration's own 1-sigma uncertainty of the focal length
+  above 1 % or of the principal point above 1 % of the image width (the set does not
+  pin the intrinsics down, whatever its RMS says);
 - ``high_rms``: an overall reprojection error above 1 px.
 """
 
@@ -41,6 +44,8 @@ class CheckThresholds:
     corner_min_covered: float = 0.25
     min_board_size: float = 0.3
     max_rms_px: float = 1.0
+    max_focal_std_pct: float = 1.0
+    max_centre_std_frac: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,19 @@ def check_calibration(result: CalibrationResult, thresholds: CheckThresholds | N
             "coverage",
             "ROS coverage not complete: " + ", ".join(f"{p.name} {p.progress * 100:.0f} %" for p in short),
             "; ".join(hints[p.name] for p in short).capitalize() + "."))
+
+    std = result.intrinsics_std
+    if std:
+        cam = result.camera
+        f_pct = 100.0 * max(std["fx"] / cam.fx, std["fy"] / cam.fy)
+        c_px = max(std["cx"], std["cy"])
+        if f_pct > th.max_focal_std_pct or c_px > th.max_centre_std_frac * cam.width:
+            out.append(CalibrationWarning(
+                "poorly_constrained",
+                f"the intrinsics are poorly determined by this set: focal length +-{f_pct:.2f} %, "
+                f"principal point +-{c_px:.1f} px (1 sigma)",
+                "Add views that are tilted, near and far, and reach the image edges; with a set like this "
+                "the focal length can be far off even when the RMS error looks small."))
 
     if result.rms_px > th.max_rms_px:
         worst = result.worst_view

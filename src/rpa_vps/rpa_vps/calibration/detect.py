@@ -27,6 +27,8 @@ import cv2
 import numpy as np
 
 from rpa_vps.errors import CalibrationError
+from rpa_vps.target import ChessboardTarget
+from rpa_vps.vps.detector import grid_is_regular
 
 DETECTORS = ("classic", "sb")
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 0.1)  # OpenCV and ROS
@@ -113,13 +115,14 @@ def _normalise_order(corners: np.ndarray, pattern_size: tuple[int, int]) -> np.n
     return corners
 
 
-def find_corners(image: np.ndarray, pattern_size: tuple[int, int],
+def find_corners(image: np.ndarray, target: ChessboardTarget,
                  config: DetectorConfig | None = None) -> Detection | None:
-    """Find the board in ``image``; ``None`` when it is not (fully) visible."""
+    """Find the board in ``image``; ``None`` when it is not (fully) visible, too close to
+    the image edge, or found as a broken grid (:func:`rpa_vps.vps.detector.grid_is_regular`)."""
     config = config or DetectorConfig()
     gray = to_gray8(image)
     h, w = gray.shape
-    pattern = (int(pattern_size[0]), int(pattern_size[1]))
+    pattern = target.pattern_size
     if config.method == "sb":
         # SB has no fast-check flag; checkChessboard is the test FAST_CHECK runs.
         if config.fast_check and not cv2.checkChessboard(gray, pattern):
@@ -133,6 +136,8 @@ def find_corners(image: np.ndarray, pattern_size: tuple[int, int],
     pts = corners.reshape(-1, 2).astype(np.float64)
     b = config.border_px
     if np.any(pts[:, 0] < b) or np.any(pts[:, 1] < b) or np.any(pts[:, 0] > w - 1 - b) or np.any(pts[:, 1] > h - 1 - b):
+        return None
+    if not grid_is_regular(pts, target):
         return None
     half = None
     if config.method == "classic":

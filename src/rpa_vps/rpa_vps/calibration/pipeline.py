@@ -66,7 +66,7 @@ class ViewCollector:
             raise CalibrationError(f"mixed image sizes: {name} is {size[0]}x{size[1]}, {self._first_name} is "
                                    f"{self.image_size[0]}x{self.image_size[1]} (calibrate one camera mode at a time)")
         self.n_frames += 1
-        det = find_corners(gray, self.target.pattern_size, self.detector)
+        det = find_corners(gray, self.target, self.detector)
         if det is None:
             if len(self._unfound) < _GUESS_FRAMES:
                 self._unfound.append(gray)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -30,6 +30,7 @@ from rpa_vps.target import ChessboardTarget
 
 MODELS = ("pinhole", "fisheye")
 HARD_MIN_VIEWS = 3
+STD_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-9)
 
 
@@ -86,7 +87,8 @@ class CalibrationResult:
     target: ChessboardTarget
     config: CalibrationConfig
     iterations: int = 1
-    extra: dict = field(default_factory=dict)
+    # 1-sigma standard deviations from calibrateCameraExtended (pinhole only): fx fy cx cy k1 k2 p1 p2 k3
+    intrinsics_std: dict[str, float] | None = None
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -113,6 +115,7 @@ class _Fit:
     rvecs: list[np.ndarray]
     tvecs: list[np.ndarray]
     errors: np.ndarray
+    std: np.ndarray | None = None  # fx fy cx cy k1 k2 p1 p2 k3 (pinhole only)
 
 
 def _check_views(views: Sequence[tuple[str, Detection]], target: ChessboardTarget) -> tuple[int, int]:
@@ -156,6 +159,7 @@ def _fit(obj: np.ndarray, img: list[np.ndarray], size: tuple[int, int], config: 
             rms, K, D, rvecs, tvecs = cv2.fisheye.calibrate(objs, imgs, size, np.eye(3), np.zeros((4, 1)),
                                                             flags=flags, criteria=_CRITERIA)
             D = np.asarray(D, float).reshape(4)
+            std = None
         else:
             flags = 0
             K0 = np.eye(3)
@@ -167,9 +171,10 @@ def _fit(obj: np.ndarray, img: list[np.ndarray], size: tuple[int, int], config: 
                 flags |= cv2.CALIB_FIX_K3
             objs = [obj.astype(np.float32)] * n
             imgs = [p.astype(np.float32).reshape(-1, 1, 2) for p in img]
-            rms, K, D, rvecs, tvecs = cv2.calibrateCamera(objs, imgs, size, K0, np.zeros(5), flags=flags,
-                                                          criteria=_CRITERIA)
+            rms, K, D, rvecs, tvecs, std_int, _std_ext, _per_view = cv2.calibrateCameraExtended(
+                objs, imgs, size, K0, np.zeros(5), flags=flags, criteria=_CRITERIA)
             D = np.asarray(D, float).reshape(-1)[:5]
+            std = np.asarray(std_int, float).reshape(-1)[:9]
     except cv2.error as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
         raise CalibrationError(f"the calibration did not converge ({msg}); the views may be degenerate "
@@ -178,7 +183,7 @@ def _fit(obj: np.ndarray, img: list[np.ndarray], size: tuple[int, int], config: 
     tvecs = [np.asarray(t, float).reshape(3) for t in tvecs]
     K = np.asarray(K, float)
     errors = _errors(obj, img, K, D, rvecs, tvecs, config.model == "fisheye")
-    return _Fit(float(rms), K, D, rvecs, tvecs, errors)
+    return _Fit(float(rms), K, D, rvecs, tvecs, errors, std)
 
 
 def _pose_against(obj: np.ndarray, pts: np.ndarray, K: np.ndarray, D: np.ndarray, fisheye: bool):
@@ -244,5 +249,6 @@ def calibrate(views: Sequence[tuple[str, Detection]], target: ChessboardTarget,
         dist = float(np.linalg.norm(R @ centre + t))
         results.append(ViewResult(name, det, view_params(det.corners, det.pattern_size, size), err, r, t,
                                   tilt, dist, used=i in pose_of, note=notes.get(i, "")))
-    return CalibrationResult(camera, fit.rms, results, target, config, iterations)
+    std = None if fit.std is None else dict(zip(STD_NAMES, (float(x) for x in fit.std), strict=False))
+    return CalibrationResult(camera, fit.rms, results, target, config, iterations, std)
 

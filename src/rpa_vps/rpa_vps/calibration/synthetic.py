@@ -107,7 +107,7 @@ def varied_view_set(sim: SimCamera, n: int = 20, seed: int = 0, near_fill: float
         axis = rng.uniform(0.0, 2 * math.pi)
         tx, ty = tilt * math.cos(axis), tilt * math.sin(axis)
         roll = rng.uniform(-max_roll, max_roll)
-        poses.append(_fit_in_view(sim, float(u), float(v), dist, tx, ty, roll))
+        poses.append(fit_in_view(sim, float(u), float(v), dist, tx, ty, roll))
     return poses
 
 
@@ -121,7 +121,7 @@ def _largest(ok, lo: float = 0.0, hi: float = 1.0) -> float:
     return lo
 
 
-def _fit_in_view(sim: SimCamera, u: float, v: float, dist: float, tx: float, ty: float, roll: float) -> Pose:
+def fit_in_view(sim: SimCamera, u: float, v: float, dist: float, tx: float, ty: float, roll: float) -> Pose:
     """The pose nearest (u, v) that shows the whole pattern: pulled towards the image
     centre along the diagonal, then pushed back out along each axis as far as it fits
     (so a board aimed at a corner ends up in it); moved farther away if it never fits."""
@@ -165,11 +165,12 @@ def model_residual_px(estimated: CameraModel, truth: CameraModel, step_px: int =
     pix = np.stack([u.ravel(), v.ravel()], axis=1)
     rays = truth.undistort_points(pix)
     pts = np.hstack([rays * depth_m, np.full((len(rays), 1), depth_m)])
+    r0, t0 = np.zeros((3, 1)), np.zeros((3, 1))  # the truth's pose: refine from it, never a far-off solution
     if estimated.is_fisheye:
         norm = cv2.fisheye.undistortPoints(pix.reshape(-1, 1, 2), estimated.K, estimated.D.reshape(4, 1))
-        ok, r, t = cv2.solvePnP(pts, norm.reshape(-1, 2), np.eye(3), None)
+        ok, r, t = cv2.solvePnP(pts, norm.reshape(-1, 2), np.eye(3), None, r0, t0, useExtrinsicGuess=True)
     else:
-        ok, r, t = cv2.solvePnP(pts, pix, estimated.K, estimated.dist_coeffs)
+        ok, r, t = cv2.solvePnP(pts, pix, estimated.K, estimated.dist_coeffs, r0, t0, useExtrinsicGuess=True)
     if not ok:
         raise CalibrationError("cannot solve the comparison pose")
     R, _ = cv2.Rodrigues(r)
