@@ -12,7 +12,7 @@ from rpa_vps.camera_model import CameraModel
 from rpa_vps.errors import VpsError
 from rpa_vps.geometry import Pose, look_at
 from rpa_vps.sim import Background, Renderer, SimCamera, hover
-from rpa_vps.sim.renderer import sample_offsets
+from rpa_vps.sim.renderer import reproject, sample_offsets
 from rpa_vps.target import ChessboardTarget
 
 BOARD = ChessboardTarget(9, 6, 0.04, 0.03)
@@ -217,3 +217,14 @@ def test_renderer_rejects_non_pose():
     r = Renderer(CameraModel.from_fov(64, 48, 60.0), BOARD, supersampling=1)
     with pytest.raises(VpsError):
         r.render(np.eye(4))
+
+
+@pytest.mark.parametrize("D, model", [((-0.25, 0.05, 0.001, -0.002, 0.01), "plumb_bob"),
+                                      ((-0.25, 0.05, 0.001, -0.002), "plumb_bob"),
+                                      ((-0.25, 0.05, 0.001, -0.002, 0.01, 0.1, 0.01, 0.002), "rational_polynomial"),
+                                      ((0.1, 0.01, 0.0, 0.0), "equidistant")])
+def test_reproject_matches_camera_project(D, model):
+    cam = CameraModel(640, 480, [[500, 0.5, 320], [0, 510, 240], [0, 0, 1]], D, model)
+    xy = np.random.default_rng(1).uniform(-0.8, 0.8, (500, 2))
+    ref = cam.project(np.column_stack([xy, np.ones(len(xy))]))
+    np.testing.assert_allclose(reproject(cam, xy), ref, atol=1e-9)

@@ -28,6 +28,7 @@ Outputs are grey ``uint8`` images in digital numbers (DN).
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from dataclasses import dataclass
 
@@ -102,6 +103,39 @@ class Background:
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
+def reproject(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of normalised image points (N, 2): ``camera.project`` of ``(x, y, 1)``.
+
+    For ``plumb_bob`` and 8-coefficient ``rational_polynomial`` this evaluates OpenCV's
+    distortion formula directly in numpy (``cv2.projectPoints`` always computes its Jacobian,
+    about 10x the cost for millions of points); other models go through ``camera.project``.
+    """
+    d = camera.dist_coeffs
+    if camera.distortion_model not in ("plumb_bob", "rational_polynomial") or d.size not in (4, 5, 8):
+        return camera.project(np.column_stack([xy, np.ones(len(xy))]))
+    k = np.zeros(8)
+    k[: d.size] = d
+    k1, k2, p1, p2, k3, k4, k5, k6 = k
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    K = camera.K  # cv2.projectPoints ignores a skew K[0, 1]; so does this
+    return np.column_stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]])
+
+
+def _in_chunks(fn, a: np.ndarray) -> np.ndarray:
+    """``fn`` over row chunks of ``a`` on one thread per available core (OpenCV frees the GIL)."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if n <= 1 or len(a) < 100_000:
+        return fn(a)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(n) as pool:
+        return np.concatenate(list(pool.map(fn, np.array_split(a, n))))
+
+
 class Renderer:
     """Renders ``target`` as seen by ``camera`` at any pose (grey uint8, DN).
 
@@ -159,9 +193,8 @@ class Renderer:
         u = np.broadcast_to(u, (cam.height, s, cam.width, s)).reshape(-1)
         v = np.broadcast_to(v, (cam.height, s, cam.width, s)).reshape(-1)
         px = np.stack([u, v], axis=1)
-        rays = cam.undistort_points(px)
-        back = cam.project(np.column_stack([rays, np.ones(len(rays))]))
-        err = np.linalg.norm(back - px, axis=1)
+        rays = _in_chunks(cam.undistort_points, px)
+        err = np.linalg.norm(_in_chunks(lambda r: reproject(cam, r), rays) - px, axis=1)
         bad = ~(np.isfinite(err) & (err < _RAY_TOLERANCE_PX))
         rays[bad] = 0.0  # rendered black via _invalid_idx; 0 keeps perspectiveTransform finite
         self._invalid_idx = np.flatnonzero(bad)
