@@ -123,7 +123,7 @@ def codes_of(sim, poses, config: CalibrationConfig | None = None) -> tuple[set[s
 
 
 def test_few_views(sim):
-    codes, r = codes_of(sim, varied_view_set(sim, 6, seed=1))
+    codes, _r = codes_of(sim, varied_view_set(sim, 6, seed=1))
     assert "few_views" in codes
     # and those six views do not pin the focal length down: the uncertainty check says so too
     assert "poorly_constrained" in codes
@@ -143,7 +143,7 @@ def test_nearly_all_steep(sim):
 
 def test_all_at_about_the_same_distance(sim):
     mid = math.sqrt(D_NEAR * D_FAR)
-    codes, r = codes_of(sim, build(sim, CORNERS + GRID, lambda rng: mid * rng.uniform(0.95, 1.05), (10.0, 40.0)))
+    codes, _r = codes_of(sim, build(sim, CORNERS + GRID, lambda rng: mid * rng.uniform(0.95, 1.05), (10.0, 40.0)))
     assert "same_distance" in codes and "fronto_parallel" not in codes and "steep" not in codes
 
 

@@ -58,7 +58,8 @@ def test_view_pose_puts_the_board_where_asked(sim):
     np.testing.assert_allclose(px.reshape(2), [0.25 * 639, 0.7 * 479], atol=1e-6)
     assert np.linalg.norm(centre_cam) == pytest.approx(0.6)
     # tilt of a rotation about x by 30 then y by -20: cos(tilt) = cos 30 cos 20
-    assert tilt_deg(pose) == pytest.approx(math.degrees(math.acos(math.cos(math.radians(30)) * math.cos(math.radians(20)))))
+    expected = math.degrees(math.acos(math.cos(math.radians(30)) * math.cos(math.radians(20))))
+    assert tilt_deg(pose) == pytest.approx(expected)
 
 
 def test_detected_corners_match_the_ground_truth(frames, classic):
@@ -130,13 +131,13 @@ def test_an_outlier_view_is_rejected_and_the_rest_unchanged(classic):
     name, det = views[5]
     rng = np.random.default_rng(7)
     bad = type(det)(det.corners + rng.normal(0.0, 2.0, det.corners.shape), det.pattern_size, det.image_size)
-    r = calibrate(views[:5] + [(name, bad)] + views[6:], BOARD)
+    r = calibrate([*views[:5], (name, bad), *views[6:]], BOARD)
     assert [v.name for v in r.rejected_views] == [name]
     assert r.rejected_views[0].error_px > 1.5
     without = calibrate(views[:5] + views[6:], BOARD).camera
     np.testing.assert_allclose(r.camera.K, without.K, rtol=1e-9)
     assert clean.rms_px == pytest.approx(r.rms_px, rel=0.2)
-    kept = calibrate(views[:5] + [(name, bad)] + views[6:], BOARD, CalibrationConfig(reject_outliers=False))
+    kept = calibrate([*views[:5], (name, bad), *views[6:]], BOARD, CalibrationConfig(reject_outliers=False))
     assert kept.rms_px > 2 * r.rms_px and not kept.rejected_views
 
 

@@ -53,7 +53,8 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(
-        prog=PROG, description=__doc__.split("\n\n")[0].strip().strip("`") if __doc__ else None,
+        prog=PROG, description="Calibrate a camera from chessboard views (a folder of images, a video file "
+        "or a live image topic), check the set, and write a camera_info YAML with a report.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Folder: all images are used. Video/topic: frames are kept when they add coverage.\n"
                "Docs: src/rpa_vps/docs/calibration.md")
@@ -215,7 +216,10 @@ def main_impl(argv: Sequence[str] | None) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return cli_main(main_impl, sys.argv[1:] if argv is None else argv, PROG)
+    try:
+        return cli_main(main_impl, sys.argv[1:] if argv is None else argv, PROG)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, already printed)
+        return exc.code if isinstance(exc.code, int) else 2
 
 
 if __name__ == "__main__":
