@@ -226,6 +226,17 @@ class BridgeNode(Node):
             self._on_autopilot_message(t, m)
         for st in self.statustext.expire(now):
             self._publish_text(st)
+        self._mirror_counters()
+
+    def _mirror_counters(self) -> None:
+        """Copy the core's and the link's counters into the diagnostics (rates follow from them)."""
+        d = self.diag
+        for k, v in self.bridge.counters.items():
+            d.counters[k] = v
+        st = self.link.stats()
+        for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "rx_messages", "rx_bad",
+                  "rx_bad_signature", "opens", "open_failures", "autopilot_losses"):
+            d.counters[f"link_{k}"] = getattr(st, k)
 
     def _on_link_state(self, old: LinkState, new: LinkState) -> None:
         log = self.get_logger()
@@ -279,12 +290,7 @@ class BridgeNode(Node):
     # ------------------------------------------------------------ diagnostics
     def _update_diagnostics(self) -> None:
         d = self.diag
-        for k, v in self.bridge.counters.items():
-            d.counters[k] = v
         st = self.link.stats()
-        for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "rx_messages", "rx_bad",
-                  "rx_bad_signature", "opens", "open_failures", "autopilot_losses"):
-            d.counters[f"link_{k}"] = getattr(st, k)
         state = self.link.state
         d.set("link_state", str(state))
         d.set("autopilot_heartbeat_age_s", self.link.heartbeat_age_s())

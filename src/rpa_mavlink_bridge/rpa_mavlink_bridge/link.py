@@ -1,16 +1,18 @@
 """The MAVLink 2 link to the autopilot (pymavlink for the protocol, no ROS).
 
-One background thread owns the transport: it opens it (and re-opens it after a
-failure or a link loss), sends HEARTBEAT at a fixed rate, packs and writes the
-messages other threads queue with :meth:`MavlinkLink.send`, reads and decodes what
-comes back, and detects the autopilot by its heartbeat. Callers never block: ``send``
-appends to a bounded queue and wakes the thread through a pipe.
+One background thread looks after the transport: it opens it (and re-opens it
+after a failure or a link loss), sends HEARTBEAT at a fixed rate, reads and decodes
+what comes back, detects the autopilot by its heartbeat, and flushes what a stream
+could not take at once. :meth:`MavlinkLink.send` packs and writes from the caller's
+thread on the non-blocking transport, so a pose costs no thread hand-off and a
+caller never waits on the link (the lock it shares with the thread is only ever held
+for such non-blocking writes).
 
 Protocol state lives in two pymavlink ``MAVLink`` objects of the MAVLink 2
 ``ardupilotmega`` dialect, one that only encodes (sequence numbers, outgoing
-signatures) and one that only decodes (parser buffer, incoming signature checks), so
-neither is shared between threads and nothing depends on pymavlink's process-global
-``MAVLINK20`` switch.
+signatures; under the write lock) and one that only decodes (parser buffer,
+incoming signature checks; link thread only), and nothing depends on pymavlink's
+process-global ``MAVLINK20`` switch.
 
 Transports are small stdlib classes rather than ``pymavlink.mavutil``'s: those print
 to stdout, block in a TCP connect with retries, and need pyserial for serial ports,
@@ -362,6 +364,10 @@ class _Serial(_Stream):
             raise TransportClosed(f"serial write: {exc.strerror}") from None
 
     def close(self) -> None:
+        import termios
+
+        with contextlib.suppress(OSError, termios.error):
+            termios.tcflush(self._fd, termios.TCOFLUSH)  # else close() may wait for the output to drain
         os.close(self._fd)
 
 
@@ -397,7 +403,6 @@ class LinkConfig:
     signing_key: bytes | None = None
     signing_link_id: int = 0
     autopilot_system_id: int = 0  # 0: lock onto the first autopilot heard
-    tx_queue_size: int = 256
     rx_queue_size: int = 1024
 
 
@@ -407,7 +412,7 @@ class LinkStats:
     tx_messages: int = 0
     tx_bytes: int = 0
     tx_no_peer: int = 0        # written while there was no one to send to (udpin before any packet)
-    tx_dropped: int = 0        # not sent: transport closed, queue full, stream buffer full
+    tx_dropped: int = 0        # not sent: transport closed, or a stream's buffer full
     rx_messages: int = 0       # decoded messages, all sources
     rx_bad: int = 0            # bad CRC / prefix / unknown framing
     rx_bad_signature: int = 0  # rejected by signature checks (wrong key, unsigned, replay)
@@ -431,7 +436,6 @@ class _Shared:
     generation: int = 0  # +1 each time an autopilot is (re)detected
     last_error: str = ""
     local_address: tuple[str, int] | None = None
-    transport_open: bool = False
     stats: LinkStats = field(default_factory=LinkStats)
 
 
@@ -448,9 +452,10 @@ class MavlinkLink:
         self.config = config
         self.endpoint = parse_url(config.url, config.baud)
         self._clock = clock
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()     # guards _shared (state, counters)
+        self._io_lock = threading.Lock()  # guards _transport and the encoder; held only for non-blocking writes
         self._shared = _Shared()
-        self._tx: collections.deque = collections.deque()
+        self._transport: _Transport | None = None
         self._rx: collections.deque = collections.deque(maxlen=config.rx_queue_size)
         self._stop = threading.Event()
         self._wake_r, self._wake_w = os.pipe()
@@ -480,19 +485,23 @@ class MavlinkLink:
         self._set(state=LinkState.CLOSED)
 
     def send(self, msg: object) -> bool:
-        """Queue a pymavlink message for the I/O thread; never blocks.
+        """Pack and write a pymavlink message now, from the caller's thread; never blocks.
 
-        Returns False (and counts ``tx_dropped``) when the link is not open or the
-        queue is full.
+        The transport is non-blocking: a UDP datagram goes out at once; on a stream
+        (TCP, serial) the bytes are appended to its buffer and what the kernel does
+        not take at once is flushed by the link thread. Returns False (and counts
+        ``tx_dropped``) when the transport is not open or a stream's buffer is full.
         """
-        with self._lock:
-            sh = self._shared
-            if not sh.transport_open or len(self._tx) >= self.config.tx_queue_size:
-                sh.stats.tx_dropped += 1
+        with self._io_lock:
+            t = self._transport
+            if t is None:
+                self._count("tx_dropped")
                 return False
-            self._tx.append(msg)
-        self._wake()
-        return True
+            ok = self._write(t, msg)
+            pending = t.wants_write()
+        if pending:
+            self._wake()  # let the link thread wait for the stream to drain
+        return ok
 
     def drain_received(self) -> list[tuple[float, object]]:
         """Messages from the autopilot's system since the last call, as ``(monotonic_s, msg)``."""
@@ -578,6 +587,17 @@ class MavlinkLink:
         enc.seq = (enc.seq + 1) % 256
         return buf
 
+    def _write(self, transport: _Transport, msg: object) -> bool:
+        """Pack and write under ``_io_lock`` (held by the caller)."""
+        buf = self._pack(msg)
+        if transport.write(buf):
+            with self._lock:
+                self._shared.stats.tx_messages += 1
+                self._shared.stats.tx_bytes += len(buf)
+            return True
+        self._count("tx_dropped" if transport.stream else "tx_no_peer")
+        return False
+
     def _heartbeat(self) -> object:
         return mavlink2.MAVLink_heartbeat_message(
             type=mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, autopilot=mavlink2.MAV_AUTOPILOT_INVALID,
@@ -585,7 +605,7 @@ class MavlinkLink:
 
     def _open(self) -> _Transport | None:
         try:
-            t = open_transport(self.endpoint)
+            t = open_transport(self.endpoint)  # may block (TCP connect): no lock is held here
         except (OSError, UserError) as exc:
             with self._lock:
                 sh = self._shared
@@ -594,19 +614,22 @@ class MavlinkLink:
                 if sh.state != LinkState.LOST:
                     sh.state = LinkState.OPENING
             return None
+        with self._io_lock:
+            self._transport = t
         with self._lock:
             sh = self._shared
             sh.stats.opens += 1
-            sh.transport_open = True
             sh.local_address = t.local_address()
             if sh.state != LinkState.LOST:
                 sh.state = LinkState.WAITING
         return t
 
-    def _drop_queue(self) -> None:
-        with self._lock:
-            self._shared.stats.tx_dropped += len(self._tx)
-            self._tx.clear()
+    def _close_transport(self) -> None:
+        with self._io_lock:
+            t, self._transport = self._transport, None
+        if t is not None:  # closed outside the lock: nobody else can reach it any more
+            with contextlib.suppress(OSError):
+                t.close()
 
     def _run(self) -> None:
         period = 1.0 / self.config.heartbeat_rate_hz
@@ -618,7 +641,6 @@ class MavlinkLink:
             now = self._clock()
             if transport is None:
                 if now < next_open:
-                    self._drop_queue()
                     self._wait([self._wake_r], next_open - now)
                     self._drain_wake()
                     continue
@@ -630,12 +652,12 @@ class MavlinkLink:
                 next_hb = now
             try:
                 if now >= next_hb:
-                    self._write(transport, self._heartbeat())
+                    with self._io_lock:
+                        self._write(transport, self._heartbeat())
                     self._count("heartbeats_sent")
                     next_hb += period
                     if next_hb < now:  # fell behind (suspended process): do not burst
                         next_hb = now + period
-                self._flush_queue(transport)
                 timeout = max(0.0, min(next_hb, self._autopilot_deadline()) - self._clock())
                 readable = self._wait([transport.fileno(), self._wake_r], min(timeout, 0.25),
                                       transport.fileno() if transport.wants_write() else None)
@@ -644,11 +666,14 @@ class MavlinkLink:
                 if transport.fileno() in readable:
                     self._read(transport, dec)
                 if transport.wants_write():
-                    transport.flush()
+                    with self._io_lock:
+                        transport.flush()
                 if self._autopilot_timed_out():
                     raise _AutopilotTimeout(f"no autopilot heartbeat for {self.config.autopilot_timeout_s:g} s")
             except OSError as exc:  # TransportClosed included
                 timed_out = isinstance(exc, _AutopilotTimeout)
+                self._close_transport()
+                transport = None
                 with self._lock:
                     sh = self._shared
                     if sh.autopilot is not None:
@@ -657,18 +682,11 @@ class MavlinkLink:
                     elif sh.state != LinkState.LOST:
                         sh.state = LinkState.OPENING
                     sh.autopilot = None
-                    sh.transport_open = False
                     sh.last_error = f"{self.endpoint}: {exc}"
-                with contextlib.suppress(OSError):
-                    transport.close()
-                transport = None
-                self._drop_queue()
                 # After a silent autopilot re-open at once; after a transport error wait a little.
                 next_open = self._clock() + (0.0 if timed_out else self.config.reconnect_period_s)
-        if transport is not None:
-            with contextlib.suppress(OSError):
-                transport.close()
-        self._set(transport_open=False, autopilot=None)
+        self._close_transport()
+        self._set(autopilot=None)
 
     def _wait(self, fds: list[int], timeout: float, write_fd: int | None = None) -> list[int]:
         try:
@@ -681,25 +699,6 @@ class MavlinkLink:
         with contextlib.suppress(OSError):
             while os.read(self._wake_r, 4096):
                 pass
-
-    def _flush_queue(self, transport: _Transport) -> None:
-        while True:
-            try:
-                msg = self._tx.popleft()
-            except IndexError:
-                return
-            self._write(transport, msg)
-
-    def _write(self, transport: _Transport, msg: object) -> None:
-        buf = self._pack(msg)
-        if transport.write(buf):
-            with self._lock:
-                self._shared.stats.tx_messages += 1
-                self._shared.stats.tx_bytes += len(buf)
-        elif transport.stream:
-            self._count("tx_dropped")
-        else:
-            self._count("tx_no_peer")
 
     def _autopilot_deadline(self) -> float:
         ap = self._shared.autopilot

@@ -110,7 +110,8 @@ def test_peer_with_a_key_refuses_unsigned_or_wrongly_signed_packets(link_key):
             assert peer.messages("VISION_POSITION_ESTIMATE") == []
             assert peer.messages("HEARTBEAT") == []
             if link_key is not None:  # and our side refuses the peer's heartbeats, signed with a foreign key
-                assert link.autopilot is None and link.stats().rx_bad_signature > 0
+                assert wait_for(lambda: link.stats().rx_bad_signature > 0, 5)
+                assert link.autopilot is None
         finally:
             link.close()
 
