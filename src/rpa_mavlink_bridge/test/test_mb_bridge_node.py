@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,3 +234,22 @@ def test_bad_parameters_end_in_one_line_and_exit_2(params, message):
     errors = [line for line in proc.output_lines if "error" in line]
     assert len(errors) == 1 and message in errors[0], proc.output_lines
     assert not any("Traceback" in line for line in proc.output_lines)
+
+
+def test_shipped_params_file_loads_and_matches_the_declared_parameters():
+    import yaml
+
+    from rpa_mavlink_bridge.bridge_node import PARAMETERS
+
+    path = Path(__file__).resolve().parents[1] / "config" / "bridge_node.yaml"
+    values = yaml.safe_load(path.read_text())["mavlink_bridge"]["ros__parameters"]
+    defaults = {name: default for name, default, _desc, _kw in PARAMETERS}
+    assert set(values) <= set(defaults)
+    for k, v in values.items():
+        assert type(v) is type(defaults[k]), k  # rclpy refuses a value of another type
+    # and the node starts from it (the serial port swapped for a peer)
+    with AutopilotPeer() as peer, node_process("rpa_mavlink_bridge", "bridge_node",
+                                               args=["--ros-args", "--params-file", str(path)],
+                                               params={"url": f"udpout:127.0.0.1:{peer.port}"}) as proc:
+        assert peer.wait_for("HEARTBEAT", timeout_s=15), proc.output_lines
+        assert proc.poll() is None

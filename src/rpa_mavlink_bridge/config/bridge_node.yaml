@@ -1,0 +1,28 @@
+# bridge_node on a Raspberry Pi wired to a Pixhawk's TELEM2 (see the package README).
+# Start: ./rpa run rpa_mavlink_bridge bridge_node --ros-args --params-file <this file>
+# Values not listed keep their defaults (bridge_node --help lists them all).
+mavlink_bridge:
+  ros__parameters:
+    input_type: pose_cov              # vps/vehicle/pose_cov, PoseWithCovarianceStamped
+    status_topic: vps/status          # reset_counter source
+    url: /dev/ttyAMA0                 # Pi GPIO14/15 (PL011, with dtoverlay=disable-bt)
+    baud: 921600                      # = ArduPilot SERIAL2_BAUD 921
+    system_id: 1                      # the vehicle's own system id
+    component_id: 197                 # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
+    heartbeat_rate_hz: 1.0
+    autopilot_timeout_s: 3.0
+    signing_key_file: ""              # e.g. /etc/rpa/mavlink.key (chmod 600); "" = unsigned
+    rate_cap_hz: 30.0                 # ArduPilot needs >= 4 Hz and fuses at most one every 20 ms
+    pose_timeout_s: 0.3               # ArduPilot calls the sensor unhealthy after 300 ms
+    expected_frame_id: map
+    covariance_source: message        # falls back to the noise below when a message has none
+    position_noise_m: 0.05
+    roll_pitch_noise_deg: 2.0
+    yaw_noise_deg: 3.0
+    send_speed: false
+    set_origin: false                 # true (with the origin below) when flying without GNSS
+    origin_latitude_deg: 0.0
+    origin_longitude_deg: 0.0
+    origin_altitude_m: 0.0            # AMSL
+    local_position_rate_hz: 5.0
+    ekf_status_rate_hz: 2.0
