@@ -133,9 +133,9 @@ class RateCap:
     """Token bucket: ``rate_hz`` tokens per second, room for ``burst`` tokens.
 
     A burst of 1.5 carries the fractional remainder between inputs, so 100 Hz input
-    capped at 30 Hz goes out at 30 Hz (a plain minimum interval would give 25 Hz),
-    while two sends are never closer than ``(burst - 1) / rate_hz`` s... and never
-    more than ``rate_hz`` on average.
+    capped at 30 Hz goes out at 30 Hz (a plain minimum interval would give 25 Hz).
+    The average never exceeds ``rate_hz``, and two sends are never closer than
+    ``(burst - 1) / rate_hz`` seconds (half a period).
     """
 
     def __init__(self, rate_hz: float, burst: float = 1.5) -> None:

@@ -164,29 +164,23 @@ class _Transport:
         return None
 
 
-class _UdpOut(_Transport):
-    def __init__(self, host: str, port: int) -> None:
-        self._dest = (socket.gethostbyname(host), port)
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setblocking(False)
+class _Socket(_Transport):
+    """What the socket transports share."""
+
+    _sock: socket.socket
 
     def fileno(self) -> int:
         return self._sock.fileno()
 
-    def read(self) -> bytes:
-        try:
-            data, _addr = self._sock.recvfrom(_UDP_MAX)
-        except (BlockingIOError, ConnectionRefusedError):
-            return b""
-        except OSError as exc:
-            if exc.errno in (errno.EINVAL, errno.ENOTCONN):  # not bound until the first send
-                return b""
-            raise
-        return data
+    def close(self) -> None:
+        self._sock.close()
 
-    def write(self, data: bytes) -> bool:
+    def local_address(self) -> tuple[str, int] | None:
+        return self._sock.getsockname()
+
+    def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
         try:
-            self._sock.sendto(data, self._dest)
+            self._sock.sendto(data, addr)
         except (BlockingIOError, ConnectionRefusedError):
             return False
         except OSError as exc:
@@ -195,14 +189,31 @@ class _UdpOut(_Transport):
             raise
         return True
 
-    def close(self) -> None:
-        self._sock.close()
+    def _recvfrom(self) -> tuple[bytes, tuple[str, int] | None]:
+        try:
+            return self._sock.recvfrom(_UDP_MAX)
+        except (BlockingIOError, ConnectionRefusedError):
+            return b"", None
+        except OSError as exc:
+            if exc.errno in (errno.EINVAL, errno.ENOTCONN):  # udpout: not bound until the first send
+                return b"", None
+            raise
 
-    def local_address(self) -> tuple[str, int] | None:
-        return self._sock.getsockname()
+
+class _UdpOut(_Socket):
+    def __init__(self, host: str, port: int) -> None:
+        self._dest = (socket.gethostbyname(host), port)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+
+    def read(self) -> bytes:
+        return self._recvfrom()[0]
+
+    def write(self, data: bytes) -> bool:
+        return self._sendto(data, self._dest)
 
 
-class _UdpIn(_Transport):
+class _UdpIn(_Socket):
     def __init__(self, host: str, port: int) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -210,31 +221,14 @@ class _UdpIn(_Transport):
         self._sock.setblocking(False)
         self._peer: tuple[str, int] | None = None
 
-    def fileno(self) -> int:
-        return self._sock.fileno()
-
     def read(self) -> bytes:
-        try:
-            data, addr = self._sock.recvfrom(_UDP_MAX)
-        except (BlockingIOError, ConnectionRefusedError):
-            return b""
-        self._peer = addr
+        data, addr = self._recvfrom()
+        if addr is not None:
+            self._peer = addr
         return data
 
     def write(self, data: bytes) -> bool:
-        if self._peer is None:
-            return False
-        try:
-            self._sock.sendto(data, self._peer)
-        except (BlockingIOError, ConnectionRefusedError):
-            return False
-        return True
-
-    def close(self) -> None:
-        self._sock.close()
-
-    def local_address(self) -> tuple[str, int] | None:
-        return self._sock.getsockname()
+        return self._peer is not None and self._sendto(data, self._peer)
 
 
 class _Stream(_Transport):
@@ -271,15 +265,12 @@ class _Stream(_Transport):
             del self._pending[:n]
 
 
-class _Tcp(_Stream):
+class _Tcp(_Socket, _Stream):
     def __init__(self, host: str, port: int, timeout_s: float = 2.0) -> None:
         super().__init__()
         self._sock = socket.create_connection((host, port), timeout=timeout_s)
         self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._sock.setblocking(False)
-
-    def fileno(self) -> int:
-        return self._sock.fileno()
 
     def read(self) -> bytes:
         try:
@@ -297,12 +288,6 @@ class _Tcp(_Stream):
             return self._sock.send(data)
         except (ConnectionResetError, BrokenPipeError) as exc:
             raise TransportClosed(str(exc)) from None
-
-    def close(self) -> None:
-        self._sock.close()
-
-    def local_address(self) -> tuple[str, int] | None:
-        return self._sock.getsockname()
 
 
 class _Serial(_Stream):
