@@ -12,7 +12,9 @@ evaluate the squares procedurally, background, 2x2 mean).
 
 A frame is one SimCamera.frame(t) (render + effects + ground truth). Medians of N frames
 along the trajectory at 30 fps spacing. "one core": os.sched_setaffinity({0}) and
-cv2.setNumThreads(1), the camera node's budget; "all cores": every core and OpenCV's threads.
+cv2.setNumThreads(1), the camera node's budget (``--core N``, default the last core, as other
+jobs tend to sit on cpu 0); "all cores": every core and OpenCV's threads. The baseline is
+measured before and after the one-core cases; ratios use the faster of the two (conservative).
 The machine is shared with other engineers' jobs on 2 cores: numbers are noisy; medians.
 Prints a table and writes bench_results/renderer.json. ``--quick``: fewer frames.
 """
@@ -98,8 +100,7 @@ def stats(ts: list[float]) -> dict[str, float]:
     return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)), "n": len(ts)}
 
 
-def bench_baseline(n: int) -> dict[str, float]:
-    rays = numpy_raycast_setup(2)
+def bench_baseline(rays: np.ndarray, n: int) -> list[float]:
     traj = scene("hover")
     numpy_raycast(rays, traj.pose(0.0).inverse(), 2)
     ts = []
@@ -107,7 +108,7 @@ def bench_baseline(n: int) -> dict[str, float]:
         t0 = time.perf_counter()
         numpy_raycast(rays, traj.pose((i + 1) / FPS).inverse(), 2)
         ts.append(time.perf_counter() - t0)
-    return stats(ts)
+    return ts
 
 
 def bench_case(label: str, scn: str, ss: int, eff: dict, rkw: dict, n: int, sims: dict) -> dict:
@@ -134,33 +135,45 @@ def main(argv: list[str]) -> int:
     quick = "--quick" in argv
     n = 8 if quick else 24
     all_cpus = set(os.sched_getaffinity(0))
+    core = int(argv[argv.index("--core") + 1]) if "--core" in argv else max(all_cpus)
     print(f"renderer benchmark: {W}x{H}, k1=-0.25, board {BOARD.pattern_size} (hover at {D_HOVER:.2f} m), "
           f"{n} frames per case; shared noisy 2-core machine, medians", flush=True)
     results: dict = {"config": {"width": W, "height": H, "fps": FPS, "hfov_deg": CAM.hfov_deg,
                                 "distortion": CAM.D.tolist(), "board": list(BOARD.pattern_size),
                                 "hover_distance_m": D_HOVER, "frames_per_case": n,
-                                "realtime_rule": f"p90 <= {REALTIME_HEADROOM} / fps",
+                                "realtime_rule": f"p90 <= {REALTIME_HEADROOM} / fps", "one_core_cpu": core,
                                 "machine": f"{os.cpu_count()} cores, shared with other jobs"}}
-    one = {min(all_cpus)}
+    one = {core}
     use_cores(one)
-    print("baseline: straight numpy ray cast, 2x2 supersampling, one core ...", flush=True)
-    base = bench_baseline(max(4, n // 3))
-    results["baseline_numpy_raycast_ss2"] = base
-    print(f"  {base['median_ms']:.1f} ms median", flush=True)
+    print(f"baseline: straight numpy ray cast, 2x2 supersampling, one core (cpu {core}) ...", flush=True)
+    rays = numpy_raycast_setup(2)
+    before = bench_baseline(rays, max(4, n // 3))
+    print(f"  {np.median(before) * 1e3:.1f} ms median (measured again after the one-core cases)", flush=True)
     sims: dict = {}
     for mode, cpus in (("one_core", one), ("all_cores", all_cpus)):
         use_cores(cpus)
         rows = []
         for label, scn, ss, eff, rkw in CASES:
             r = bench_case(label, scn, ss, eff, rkw, n, sims)
-            r["speedup_vs_baseline"] = base["median_ms"] / r["median_ms"]
             rows.append(r)
             print(f"  [{mode}] {label:32s} {scn:6s} {r['median_ms']:7.1f} ms", flush=True)
         results[mode] = rows
+        if cpus == one:
+            after = bench_baseline(rays, max(4, n // 3))
+            base = stats(before + after)
+            base["median_before_ms"] = float(np.median(before) * 1e3)
+            base["median_after_ms"] = float(np.median(after) * 1e3)
+            # ratios against the faster of the two (the machine is shared): conservative
+            base["reference_ms"] = min(base["median_before_ms"], base["median_after_ms"])
+            results["baseline_numpy_raycast_ss2"] = base
+    for rows in (results["one_core"], results["all_cores"]):
+        for r in rows:
+            r["speedup_vs_baseline"] = base["reference_ms"] / r["median_ms"]
 
     print()
-    print(f"baseline (numpy ray cast, ss=2, one core): {base['median_ms']:.1f} ms median, "
-          f"{base['p90_ms']:.1f} ms p90")
+    print(f"baseline (numpy ray cast, ss=2, one core): median {base['median_before_ms']:.0f} ms before and "
+          f"{base['median_after_ms']:.0f} ms after the one-core cases; 'x base' = the faster of the two "
+          f"({base['reference_ms']:.0f} ms) / case median")
     hdr = (f"{'case':32s} {'scene':6s} | {'1 core med':>10s} {'p90':>6s} {'x base':>6s} {'30fps':>5s} | "
            f"{'all med':>7s} {'p90':>6s}")
     print(hdr)

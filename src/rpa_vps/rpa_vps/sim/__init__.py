@@ -30,18 +30,27 @@ Conventions
       adds motion blur. ``frame(t)`` is a pure function of ``t`` (noise is keyed on ``t``): the
       same ``t`` gives the same image.
 
-Rendering (:class:`Renderer`): inverse mapping of precomputed undistorted rays (one
-``perspectiveTransform`` + one ``remap`` per frame), supersampling ``s`` x ``s`` per pixel then a
-box filter; exact lens distortion. Effects (:class:`Effects`, all off by default): Gaussian blur,
-motion blur (fixed, or from the motion over the exposure), gain / brightness, Gaussian sensor
-noise (seeded), JPEG quality.
+Rendering (:class:`Renderer`, see :mod:`rpa_vps.sim.renderer`): inverse mapping of
+precomputed undistorted rays (exact lens distortion: one ``perspectiveTransform`` + one
+``remap`` per frame, only over the rows/columns that can see the board); ``supersampling`` s:
+s x s samples per pixel on a rotated grid, then a box filter; the board texture is a pyramid
+sampled bilinearly at the level whose texel spans at most ``texel_px`` output pixels (default
+``2 / s``). Together they keep rendered edges and corners free of pixel locking: corners
+detected with findChessboardCorners + cornerSubPix land within ~0.07 px (median) of the ground
+truth at ss=2, with or without distortion. Construction precomputes the rays (about 0.5 s per
+million samples; 1280x720 at ss=2 is 3.7 M samples): build a SimCamera once. Effects
+(:class:`Effects`, all off by default): Gaussian blur, motion blur (fixed, or from the motion
+over the exposure: a kernel, or the exact mean of several renders), gain / brightness,
+Gaussian sensor noise (seeded), JPEG quality.
 
-Real time (for ``camera_node`` in ``sim`` mode). The defaults (supersampling 2, no effect) make a
-1280x720 frame in about 10-20 ms on one core of this machine (test/bench/bench_renderer.py), so
-30 fps is sustainable; supersampling 3, exact motion blur or large blurs may not be. The node
-should, at start-up::
+Real time (``camera_node`` in ``sim`` mode; numbers: test/bench/bench_renderer.py, one core of
+this shared machine). At 1280x720, ss=2 (the default), no effect: ~8-9 ms per frame hovering
+with the board over half the image width, so 30 fps is sustainable on one core with room for
+blur, noise and JPEG (~18 ms together). The cost grows with the image area the board covers:
+a board filling the whole frame costs ~30 ms at ss=2 (~5 ms at ss=1, ~80 ms at ss=3); exact
+motion blur costs ``motion_samples`` renders. So the node should, at start-up::
 
-    ok, timing = sim.realtime_capable(fps)     # measures ~10 frames now
+    ok, timing = sim.realtime_capable(fps)     # renders ~10 frames of ITS trajectory now
     if ok:   # real time: at each tick, t = now - t0; frame = sim.frame(t);
              # stamp = t0 + t (the instant the scene shows); a tick whose frame is not done before
              # the next tick is dropped and counted, never published late under a wall-clock stamp.
@@ -50,8 +59,8 @@ should, at start-up::
              # fast as it renders (the consumer sees sim time, not wall time), or render ahead
              # into a queue if the average fits but spikes do not.
 
-Rendering is single-threaded OpenCV/numpy; call ``cv2.setNumThreads(1)`` in the node to keep
-it on one core.
+Rendering is single-threaded OpenCV/numpy (call ``cv2.setNumThreads(1)`` in the node to keep it
+on one core); only the one-off ray precompute uses a thread per available core.
 """
 
 from rpa_vps.sim.camera import REALTIME_HEADROOM, RenderTiming, SimCamera, SimFrame

@@ -95,7 +95,6 @@ class SimCamera:
         if not isinstance(self.target_pose, Pose):
             raise VpsError(f"target_pose must be a Pose, got {type(self.target_pose).__name__}")
         self._object_points = target.object_points
-        self._outline = target.outline_points
 
     @property
     def camera(self) -> CameraModel:

@@ -68,10 +68,6 @@ class Effects:
         if int(self.seed) != self.seed or self.seed < 0:
             raise VpsError(f"effect seed must be an integer >= 0, got {self.seed}")
 
-    @property
-    def is_clean(self) -> bool:
-        return self == Effects(seed=self.seed, motion_blur=self.motion_blur, motion_samples=self.motion_samples)
-
 
 def motion_kernel(dx_px: float, dy_px: float) -> np.ndarray | None:
     """Normalised float32 kernel of a uniform linear motion over ``(dx, dy)`` pixels, centred."""
@@ -122,8 +118,8 @@ def apply_effects(grey: np.ndarray, effects: Effects, key: int = 0,
             noise = np.empty(img.shape, np.float32)
             cv2.setRNGSeed(frame_seed(e.seed, key))  # OpenCV's RNG is thread-local
             cv2.randn(noise, 0.0, float(e.noise_sigma_dn))
-            img += noise
-        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            cv2.add(img, noise, dst=img)
+        out = cv2.convertScaleAbs(np.maximum(img, 0.0, out=img))  # rounds, saturates at 255
     else:
         out = grey
     bgr = cv2.cvtColor(out, cv2.COLOR_GRAY2BGR)
