@@ -128,11 +128,14 @@ def test_sb_detector_agrees_with_the_classic_one(images, default_views):
     assert abs(r_sb.camera.fx / r_cl.camera.fx - 1) < 0.01
 
 
-def test_fast_check_keeps_every_real_board_and_rejects_an_empty_frame(images):
-    fast = DetectorConfig(fast_check=True)
-    assert all(find_corners(img, BOARD, fast) is not None for img in images.values())
+def test_fast_check_keeps_every_real_board_and_rejects_an_empty_frame(images, default_views):
+    fast = detect_all(images, DetectorConfig(fast_check=True))
+    for (n1, a), (n2, b) in zip(default_views, fast, strict=True):
+        assert n1 == n2
+        np.testing.assert_allclose(a.corners, b.corners)  # the check only gates; corners are the same
     blank = cv2.GaussianBlur(images["left01.jpg"], (0, 0), 25)  # the scene without any corner
-    assert find_corners(blank, BOARD, fast) is None
+    assert not cv2.checkChessboard(blank, BOARD.pattern_size)
+    assert find_corners(blank, BOARD, DetectorConfig(fast_check=True)) is None
     assert find_corners(blank, BOARD, DetectorConfig("sb", fast_check=True)) is None
 
 

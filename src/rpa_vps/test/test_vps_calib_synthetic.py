@@ -170,3 +170,16 @@ def test_find_corners_refuses_a_board_near_the_image_edge(sim):
                  479 - det.corners[:, 1].max())
     assert find_corners(img, BOARD, DetectorConfig(border_px=margin - 2.0)) is not None
     assert find_corners(img, BOARD, DetectorConfig(border_px=margin + 2.0)) is None
+
+
+def test_fast_check_misses_small_boards_the_detector_finds(sim):
+    """Why the fast check is off by default for folders: it rejects boards whose squares
+    are under about 12-14 px, which the full detector still finds (documented limit)."""
+    from rpa_vps.sim.trajectory import fronto_distance_m
+
+    small = sim.frame_at_pose(view_pose(sim, 0.5, 0.5, fronto_distance_m(BOARD, 70.0, 0.15), 20.0, 10.0)).image
+    det = find_corners(small, BOARD)
+    assert det is not None and det.subpix_half_window <= 4  # squares of about 9 px
+    assert find_corners(small, BOARD, DetectorConfig(fast_check=True)) is None
+    large = sim.frame_at_pose(view_pose(sim, 0.5, 0.5, fronto_distance_m(BOARD, 70.0, 0.4), 20.0, 10.0)).image
+    assert find_corners(large, BOARD, DetectorConfig(fast_check=True)) is not None

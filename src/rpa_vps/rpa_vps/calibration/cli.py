@@ -69,9 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="classic = findChessboardCorners + cornerSubPix; sb = findChessboardCornersSB")
     fc = p.add_mutually_exclusive_group()
     fc.add_argument("--fast-check", dest="fast_check", action="store_true", default=None,
-                    help="reject frames without a board quickly (default for video and topic)")
+                    help="reject frames without a board quickly (CALIB_CB_FAST_CHECK; default for video and "
+                         "topic). It also misses boards with squares under about 14 px")
     fc.add_argument("--no-fast-check", dest="fast_check", action="store_false",
-                    help="no quick rejection (default for a folder)")
+                    help="no quick rejection (default for a folder); a frame without a board can then take seconds")
     p.add_argument("--subpix-window", type=int, default=0,
                    help="cornerSubPix half window in px; 0 = adaptive (default)")
     p.add_argument("--model", choices=MODELS, default="pinhole",

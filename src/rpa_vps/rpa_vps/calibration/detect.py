@@ -3,9 +3,13 @@
 Two detectors, as in OpenCV:
 
 - ``classic``: ``findChessboardCorners`` (adaptive threshold + image normalisation),
-  then ``cornerSubPix``. Optionally ``CALIB_CB_FAST_CHECK`` first, which rejects a
-  frame without a board in a few milliseconds instead of tens (video and live input).
-- ``sb``: ``findChessboardCornersSB`` (sector-based, already sub-pixel accurate).
+  then ``cornerSubPix``. ``CALIB_CB_FAST_CHECK`` first rejects a frame without a board: on
+  a plain, slightly noisy 720p frame the classic detector alone took 6.6 s here, with the
+  fast check 5 ms (test/bench/bench_calibration.py). But the check also rejects boards
+  whose squares are smaller than about 12-14 px, which the detector itself still finds
+  down to about 7 px; so it is off by default, and on for video and live input (ROS).
+- ``sb``: ``findChessboardCornersSB`` (sector-based; more robust to blur and noise),
+  followed by the same ``cornerSubPix``.
 
 The ``cornerSubPix`` window is adaptive by default: its half-size is 0.4 of the
 smallest spacing between neighbouring corners, capped at 11 px (OpenCV's sample
@@ -34,14 +38,18 @@ DETECTORS = ("classic", "sb")
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 30, 0.1)  # OpenCV and ROS
 MAX_SUBPIX_HALF_WINDOW = 11
 CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+# SB for finding the board only: its own sub-pixel modes (ACCURACY, EXHAUSTIVE) cost 4-6x the
+# time at 720p and, measured on renders, localise worse (median 0.08 px) than the adaptive
+# cornerSubPix that follows (0.03 px)
+SB_FLAGS = cv2.CALIB_CB_NORMALIZE_IMAGE
 
 
 @dataclass(frozen=True)
 class DetectorConfig:
     """How to find the board.
 
-    ``subpix_window``: half-size of the ``cornerSubPix`` window in pixels, or ``None``
+    ``fast_check``: quick rejection of frames without a board (``CALIB_CB_FAST_CHECK``;
+    for SB, ``checkChessboard``). ``subpix_window``: half-size of the ``cornerSubPix`` window in pixels, or ``None``
     for the adaptive window. ``border_px``: a detection with any corner closer than this
     to the image edge is refused (sub-pixel refinement is unreliable there; ROS uses 8).
     """
@@ -67,7 +75,7 @@ class Detection:
     corners: np.ndarray  # (N, 2) float64 pixels, row-major board order
     pattern_size: tuple[int, int]  # (inner columns, inner rows)
     image_size: tuple[int, int]  # (width, height)
-    subpix_half_window: int | None = None  # None for the SB detector
+    subpix_half_window: int | None = None
 
 
 def to_gray8(image: np.ndarray) -> np.ndarray:
@@ -139,12 +147,10 @@ def find_corners(image: np.ndarray, target: ChessboardTarget,
         return None
     if not grid_is_regular(pts, target):
         return None
-    half = None
-    if config.method == "classic":
-        half = config.subpix_window or adaptive_half_window(pts, pattern)
-        refined = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1),
-                                   SUBPIX_CRITERIA)
-        pts = refined.reshape(-1, 2).astype(np.float64)
+    half = config.subpix_window or adaptive_half_window(pts, pattern)
+    refined = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2), (half, half), (-1, -1),
+                               SUBPIX_CRITERIA)
+    pts = refined.reshape(-1, 2).astype(np.float64)
     return Detection(_normalise_order(pts, pattern), pattern, (w, h), half)
 
 
