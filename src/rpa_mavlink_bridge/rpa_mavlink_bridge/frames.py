@@ -137,7 +137,24 @@ def rotation_flu_enu_to_frd_ned(q_xyzw: Sequence[float]) -> np.ndarray:
 
 
 def attitude_enu_to_ned(q_xyzw: Sequence[float]) -> tuple[float, float, float]:
-    """MAVLink ``(roll, pitch, yaw)`` (rad, FRD in NED) of a ROS orientation (FLU in ENU)."""
+    """MAVLink ``(roll, pitch, yaw)`` (rad, FRD in NED) of a ROS orientation (FLU in ENU).
+
+    The same as ``euler_zyx_from_matrix(rotation_flu_enu_to_frd_ned(q))``, written out in
+    scalars because it runs for every pose (numpy's per-call overhead is 10x the work):
+    ``R_ned_frd = R_NED_ENU @ R @ R_FLU_FRD`` takes R's rows in the order (1, 0, 2) with
+    signs (+, +, -) and negates its columns 1 and 2.
+    """
+    x, y, z, w = (float(c) for c in q_xyzw)
+    n2 = x * x + y * y + z * z + w * w
+    if not math.isfinite(n2) or n2 < 1e-18:
+        raise ValueError(f"not a rotation quaternion: {tuple(q_xyzw)}")
+    s = 2.0 / n2
+    r00, r10, r20 = 1 - s * (y * y + z * z), s * (x * y + z * w), s * (x * z - y * w)
+    r21, r22 = s * (y * z + x * w), 1 - s * (x * x + y * y)
+    m00, m10, m20, m21, m22 = r10, r00, -r20, r21, r22  # the elements of R_ned_frd that Z-Y-X Euler needs
+    pitch = math.asin(max(-1.0, min(1.0, -m20)))
+    if math.cos(pitch) > _GIMBAL_LOCK_COS:
+        return math.atan2(m21, m22), pitch, math.atan2(m10, m00)
     return euler_zyx_from_matrix(rotation_flu_enu_to_frd_ned(q_xyzw))
 
 
@@ -160,6 +177,16 @@ def euler_rate_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     return np.array([[cy * cp, -sy, 0.0], [sy * cp, cy, 0.0], [-sp, 0.0, 1.0]])
 
 
+def euler_rate_matrix_inverse(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """``E^-1`` in closed form (``d(roll, pitch, yaw) = E^-1 @ omega_world``); pseudo-inverse near gimbal lock."""
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    if abs(cp) <= 1e-3:
+        return np.linalg.pinv(euler_rate_matrix(roll, pitch, yaw))
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    tp = sp / cp
+    return np.array([[cy / cp, sy / cp, 0.0], [-sy, cy, 0.0], [cy * tp, sy * tp, 1.0]])
+
+
 def pose_covariance_enu_to_ned(cov_enu: np.ndarray | Sequence[float],
                                rpy_ned: tuple[float, float, float]) -> np.ndarray:
     """Rotate a ROS 6x6 pose covariance (ENU, fixed-axis rotations) into MAVLink terms.
@@ -170,11 +197,7 @@ def pose_covariance_enu_to_ned(cov_enu: np.ndarray | Sequence[float],
     """
     c = np.asarray(cov_enu, dtype=float).reshape(6, 6)
     c = 0.5 * (c + c.T)
-    e = euler_rate_matrix(*rpy_ned)
-    if abs(math.cos(rpy_ned[1])) > 1e-3:
-        e_inv = np.linalg.inv(e)
-    else:
-        e_inv = np.linalg.pinv(e)
+    e_inv = euler_rate_matrix_inverse(*rpy_ned)
     t = np.zeros((6, 6))
     t[:3, :3] = R_NED_ENU
     t[3:, 3:] = e_inv @ R_NED_ENU

@@ -165,3 +165,16 @@ def test_position_covariance_rotation():
     c = np.array([[1.0, 0.2, 0.3], [0.2, 2.0, 0.4], [0.3, 0.4, 3.0]])
     out = frames.position_covariance_enu_to_ned(c)
     np.testing.assert_allclose(out, [[2.0, 0.2, -0.4], [0.2, 1.0, -0.3], [-0.4, -0.3, 3.0]])
+
+
+@pytest.mark.parametrize("rpy", [(0.0, 0.0, 0.0), (0.3, -0.4, 2.0), (-1.0, 1.2, -2.5), (0.1, 1.5703, 0.3)])
+def test_closed_form_euler_rate_inverse(rpy):
+    np.testing.assert_allclose(frames.euler_rate_matrix_inverse(*rpy) @ frames.euler_rate_matrix(*rpy),
+                               np.eye(3), atol=1e-9)
+
+
+def test_scalar_attitude_matches_the_matrix_path():
+    for q in random_quats(300, seed=5):
+        expect = frames.euler_zyx_from_matrix(frames.rotation_flu_enu_to_frd_ned(q))
+        got = frames.attitude_enu_to_ned(q * 3.0)  # an unnormalised quaternion is the same rotation
+        assert [frames.wrap_pi(a - b) for a, b in zip(got, expect, strict=True)] == pytest.approx([0, 0, 0], abs=1e-9)
