@@ -105,10 +105,10 @@ class VpsNode(Node):
             sigma_floor_px=d("cov_sigma_floor_px", 0.02, "floor of the corner noise used for the covariance (px)",
                              0.0, 100.0),
             inflation=d("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
-            focal_sigma_rel=d("cov_focal_sigma_rel", 0.0, "1-sigma relative focal length uncertainty of the "
+            focal_sigma_rel=d("cov_focal_sigma_rel", 0.001, "1-sigma relative focal length uncertainty of the "
                               "calibration", 0.0, 1.0),
-            principal_sigma_px=d("cov_principal_sigma_px", 0.0, "1-sigma principal point uncertainty (px)",
-                                 0.0, 1000.0))
+            principal_sigma_px=d("cov_principal_sigma_px", 0.1, "1-sigma principal point uncertainty (px); also "
+                                 "covers errors common to all corners", 0.0, 1000.0))
         det = DetectorConfig(
             search_width_px=d("detector_search_width_px", 640, "width of the downscaled whole-frame search; "
                               "0 = off", 0, 100000),

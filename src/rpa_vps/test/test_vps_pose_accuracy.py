@@ -33,12 +33,12 @@ def board_pose(distance_m: float, offset_xy=(0.0, 0.0), rvec=(0.0, 0.0, 0.0)) ->
     return Pose(R, centre - R @ BOARD.center)
 
 
-def estimate(frame):
+def estimate(frame, camera: CameraModel = CAMERA):
     gray = cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
     det = ChessboardDetector(BOARD).detect(gray)
     assert det is not None, "board not detected"
     corners = orient_corners(det.corners, BOARD, gray)
-    return solve_pose(BOARD.object_points, corners, CAMERA), gray
+    return solve_pose(BOARD.object_points, corners, camera), gray
 
 
 @pytest.mark.parametrize("distance_m", [0.5, 1.0, 1.5, 2.0])
@@ -84,7 +84,7 @@ def test_jacobian_matches_finite_differences():
         np.testing.assert_allclose(J[:, k], ((p1 - p0) / (2 * eps)).reshape(-1), rtol=1e-4, atol=1e-3)
 
 
-@pytest.mark.parametrize("distance_m, rvec", [(0.8, (0.4, -0.3, 0.1)), (2.0, (0.5, 0.3, 0.0))])
+@pytest.mark.parametrize("distance_m, rvec", [(0.8, (0.4, -0.3, 0.1)), (1.5, (0.6, 0.4, 0.0))])
 def test_covariance_matches_monte_carlo(distance_m, rvec):
     """Independent reference: the scatter of estimates from corners with known Gaussian noise."""
     truth = board_pose(distance_m, (0.05, -0.03), rvec)
@@ -94,7 +94,7 @@ def test_covariance_matches_monte_carlo(distance_m, rvec):
     errs, covs = [], []
     for _ in range(300):
         est = solve_pose(BOARD.object_points, clean + rng.normal(0, sigma, clean.shape), CAMERA,
-                         cov_model=CovarianceModel(sigma_floor_px=0.0))
+                         cov_model=CovarianceModel(sigma_floor_px=0.0, focal_sigma_rel=0.0, principal_sigma_px=0.0))
         errs.append(pose_error(est.R, est.t, truth.R, truth.t))
         covs.append(est.cov)
     errs = np.array(errs)
@@ -107,7 +107,15 @@ def test_covariance_matches_monte_carlo(distance_m, rvec):
 
 
 def test_nees_on_rendered_hover_is_consistent(sim):
-    """Renders with blur, noise and JPEG: the published covariance must neither over- nor under-state."""
+    """Renders with blur, noise and JPEG, seen through a camera model with calibration errors of
+    the size the default covariance model assumes (0.1 % focal, 0.1 px principal point): the
+    published covariance must neither over- nor under-state the error."""
+    K = CAMERA.K.copy()
+    K[0, 0] *= 1.001
+    K[1, 1] *= 1.0007
+    K[0, 2] += 0.08
+    K[1, 2] -= 0.1
+    calibrated = CameraModel(CAMERA.width, CAMERA.height, K, CAMERA.D)
     values = []
     rng = np.random.default_rng(11)
     for k in range(40):
@@ -115,7 +123,7 @@ def test_nees_on_rendered_hover_is_consistent(sim):
         rv = rng.normal(0, 0.25, 3)
         off = rng.uniform(-0.25, 0.25, 2) * d
         truth = board_pose(d, off, rv)
-        est, _ = estimate(sim.frame_at_pose(truth, t=k * 0.05))
+        est, _ = estimate(sim.frame_at_pose(truth, t=k * 0.05), calibrated)
         values.append(nees(pose_error(est.R, est.t, truth.R, truth.t), est.cov))
     mean = float(np.mean(values))
     assert 3.0 <= mean <= 12.0, (mean, np.round(values, 1))

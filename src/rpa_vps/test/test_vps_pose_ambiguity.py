@@ -70,7 +70,7 @@ def test_rendered_sequence_keeps_one_mode(seed):
     sim = SimCamera(CAMERA, BOARD, effects=Effects(noise_sigma_dn=4.0, blur_sigma_px=0.8, jpeg_quality=70, seed=seed),
                     supersampling=2)
     pipe = VpsPipeline(BOARD, FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), (180, 0, -90))))
-    detected = ambiguous = 0
+    detected = ambiguous = contender = 0
     for k in range(20):
         truth = tilted(k)
         gray = cv2.cvtColor(sim.frame_at_pose(truth, t=k / 30).image, cv2.COLOR_BGR2GRAY)
@@ -79,6 +79,9 @@ def test_rendered_sequence_keeps_one_mode(seed):
             continue
         detected += 1
         ambiguous += r.estimate.ambiguous
+        contender += r.estimate.alternative_rms_px < 1.5 * r.estimate.rms_px
         assert rotation_angle_deg(r.target_in_cam.R, truth.R) < TILT_DEG, k
     assert detected >= 16
-    assert ambiguous >= detected // 2  # the case is really ambiguous
+    # the case is really ambiguous: the mirror mode fits within 1.5x the RMS error in most
+    # frames, and within the noise (so the track decided) in some
+    assert contender >= detected // 2 and ambiguous >= 3

@@ -24,8 +24,11 @@ The saddle threshold is lowered for dim, low-contrast frames (it scales with the
 of the frame's max - min range below 200 DN), because the saddle strength does.
 
 The corners are then refined with ``cornerSubPix`` at the full resolution (or in the
-enlarged window when the ROI was upsampled), with a window scaled to the square size, and
-a grid whose corners are out of line (:func:`grid_is_regular`) is refused.
+enlarged window when the ROI was upsampled), with a half-window of 0.45 squares (at most
+``subpix_max_half_win``): a window shorter than a motion blur walks the corner along the
+blur, one that reaches the next corner is pulled by it. A grid whose corners are out of
+line (:func:`grid_is_regular`) is refused; when only the refinement broke it, the
+unrefined corners are kept.
 
 Corner order: ``findChessboardCorners`` returns the corners row-major, but for a board
 whose colouring is symmetric under a half turn (``inner_cols + inner_rows`` even, e.g.
@@ -66,7 +69,7 @@ class DetectorConfig:
     full_budget_ms: float = 3.0
     """... and no more often than keeps its average cost per frame below this."""
     subpix: bool = True
-    subpix_max_half_win: int = 6
+    subpix_max_half_win: int = 8
 
 
 @dataclass
@@ -164,7 +167,9 @@ class ChessboardDetector:
             return None
         c = c.reshape(-1, 2).astype(np.float64)
         if a > 1.0 and cfg.subpix:  # refine in the enlarged window, where the corner is better sampled
-            c = _subpix(crop_s, c, square_size_px(c, self.target), cfg.subpix_max_half_win)
+            refined = _subpix(crop_s, c, square_size_px(c, self.target), cfg.subpix_max_half_win)
+            if grid_is_regular(refined, self.target) or not grid_is_regular(c, self.target):
+                c = refined
             c = (c + 0.5) / a - 0.5 + [x0, y0]
             return Detection(c, path, square_size_px(c, self.target)) if grid_is_regular(c, self.target) else None
         c = (c + 0.5) / a - 0.5 + [x0, y0]
@@ -173,7 +178,9 @@ class ChessboardDetector:
     def _finish(self, gray: np.ndarray, c: np.ndarray, path: str) -> Detection | None:
         sq = square_size_px(c, self.target)
         if self.config.subpix:
-            c = _subpix(gray, c, sq, self.config.subpix_max_half_win)
+            refined = _subpix(gray, c, sq, self.config.subpix_max_half_win)
+            if grid_is_regular(refined, self.target) or not grid_is_regular(c, self.target):
+                c = refined  # else cornerSubPix broke a good grid (it can, on strong motion blur): keep it
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
 
 
@@ -198,7 +205,7 @@ _NMS_KERNEL = np.ones((5, 5), np.uint8)
 
 
 def _subpix(gray: np.ndarray, c: np.ndarray, square_px: float, max_half: int) -> np.ndarray:
-    half = int(np.clip(round(0.25 * square_px), 2, max_half))
+    half = int(np.clip(round(0.45 * square_px), 2, max_half))
     pts = np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, pts, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return pts.reshape(-1, 2).astype(np.float64)

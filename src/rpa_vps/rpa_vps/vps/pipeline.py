@@ -59,6 +59,7 @@ class PipelineConfig:
     gates: GateConfig = field(default_factory=GateConfig)
     covariance: CovarianceModel = field(default_factory=CovarianceModel)
     ambiguity_ratio: float = 1.5
+    ambiguity_gap: float = 20.0
     track_timeout_s: float = 0.5
 
 
@@ -124,7 +125,8 @@ class VpsPipeline:
             prior = self._last.R if self.state == ACQUIRED and self._last is not None else None
             try:
                 est = solve_pose(self.target.object_points, corners, camera, prior_R=prior,
-                                 ambiguity_ratio=cfg.ambiguity_ratio, cov_model=cfg.covariance)
+                                 ambiguity_ratio=cfg.ambiguity_ratio, ambiguity_gap=cfg.ambiguity_gap,
+                                 cov_model=cfg.covariance)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 est = None
                 res.rejected_reason = f"pose: {exc}"

@@ -17,17 +17,26 @@ How the pose is found:
 2. ``SOLVEPNP_IPPE`` on the undistorted points gives both solutions of the planar
    problem. When their reprojection errors are far apart, the better one wins. When they
    are close (a small or nearly fronto-parallel target, where the sign of the tilt is not
-   observable above the noise) the caller's prior, the tracked rotation, decides, so the
-   published orientation does not flip between the two mirror tilts frame to frame.
+   observable above the noise: "ambiguous", see :func:`solve_pose`) the caller's prior, the
+   tracked rotation, decides, so the published orientation does not flip between the two
+   mirror tilts frame to frame.
 3. Levenberg-Marquardt (``solvePnPRefineLM``) refines the chosen solution against the
    *distorted* corners through the full lens model, which is the maximum-likelihood pose
    for pixel noise.
 4. The covariance is ``s^2 (J^T J)^-1`` with the analytic reprojection Jacobian ``J``
    (pixels per unit of the 6-vector above) and ``s^2`` the measured residual variance
    (``sum r^2 / (2N - 6)``), floored at ``sigma_floor_px`` and scaled by ``inflation``.
-   An optional intrinsics term adds the pose scatter that the stated calibration
-   uncertainty (relative focal length, principal point) would cause, because a
-   calibration error is a bias the residuals cannot see.
+   An intrinsics term adds the pose scatter that the stated calibration uncertainty
+   (relative focal length, principal point) would cause, because a calibration error, or
+   any error common to all corners, is a bias the residuals cannot see.
+5. The planar likelihood has two modes, so the covariance is that of a two-component
+   mixture about the chosen one: ``+ w d d^T`` with ``d`` the pose difference to the other
+   mode and ``w`` its tempered likelihood weight, at least 1/4 when ambiguous (near
+   fronto-parallel the two modes merge into one flat minimum whose curvature understates
+   the tilt uncertainty; the unrefined IPPE pair then gives ``d``).
+
+The defaults were checked for consistency (NEES) on renders with blur, noise, JPEG and
+motion blur, through a camera model from our own calibration: test/bench/bench_vps.py.
 """
 
 from __future__ import annotations
@@ -49,10 +58,14 @@ class CovarianceModel:
     """Lower bound on the per-axis corner noise; a perfect fit is never 'exact'."""
     inflation: float = 1.0
     """Factor on the variance, for correlated corner errors (blur, JPEG) the fit cannot see."""
-    focal_sigma_rel: float = 0.0
-    """1-sigma relative uncertainty of fx, fy from the calibration (0.002 = 0.2 %)."""
-    principal_sigma_px: float = 0.0
-    """1-sigma uncertainty of cx, cy in pixels."""
+    focal_sigma_rel: float = 0.001
+    """1-sigma relative uncertainty of fx, fy from the calibration (0.001 = 0.1 %)."""
+    principal_sigma_px: float = 0.1
+    """1-sigma uncertainty of cx, cy in pixels. It also stands for any error common to all
+    corners (a shift of the whole pattern in the image), which the residuals cannot see."""
+    mode_temper: float = 4.0
+    """The likelihood ratio of the two planar modes is computed as if only 1 in this many
+    residuals were independent (blur and JPEG correlate neighbouring corner errors)."""
 
 
 @dataclass
@@ -181,14 +194,16 @@ def _rms(r: np.ndarray) -> float:
 
 
 def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: CameraModel,
-               prior_R: np.ndarray | None = None, ambiguity_ratio: float = 1.5,
+               prior_R: np.ndarray | None = None, ambiguity_ratio: float = 1.5, ambiguity_gap: float = 20.0,
                cov_model: CovarianceModel = CovarianceModel(), refine: bool = True) -> PoseEstimate:
     """Pose of a planar target from its (distorted) corner pixels; see the module docstring.
 
     ``object_points`` (N, 3) lie in the target's z = 0 plane; ``image_points`` (N, 2) are
-    the detected corners in the raw (distorted) image. ``prior_R`` is the rotation the
-    track expects; it decides between IPPE's two solutions when the worse one's error is
-    within ``ambiguity_ratio`` times the better one's.
+    the detected corners in the raw (distorted) image. IPPE's two solutions are
+    *ambiguous* when the worse one's RMS error is within ``ambiguity_ratio`` times the
+    better one's and its sum of squared residuals exceeds the better one's by less than
+    ``ambiguity_gap`` times the corner noise variance. Then ``prior_R``, the rotation the
+    track expects, chooses between them.
     """
     obj = np.ascontiguousarray(object_points, dtype=np.float64).reshape(-1, 3)
     img = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 2)
@@ -204,6 +219,7 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
     if not cands:
         raise ValueError("IPPE found no pose")
     cands.sort(key=lambda c: c.ssr)
+    ippe = list(cands)  # the unrefined pair
     if refine:
         # Refine the better solution; refine the other too when it is a contender, so the
         # choice and the mixture weight below compare like with like.
@@ -212,24 +228,38 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
             cands[1] = _candidate(obj, img, und, cands[1].R, cands[1].t, camera, True)
         cands.sort(key=lambda c: c.ssr)
     best, other = cands[0], (cands[1] if len(cands) > 1 else None)
+    s2 = max(best.ssr / max(best.res.size - 6, 1), cov_model.sigma_floor_px ** 2) * cov_model.inflation
+    gap = (other.ssr - best.ssr) / s2 if other is not None else math.inf
     ambiguous = flipped = False
-    if other is not None and other.rms <= ambiguity_ratio * max(best.rms, 1e-3):
+    if other is not None and other.rms <= ambiguity_ratio * max(best.rms, 1e-3) and gap < ambiguity_gap:
         ambiguous = True
         if prior_R is not None and rotation_angle_deg(other.R, prior_R) < rotation_angle_deg(best.R, prior_R):
             best, other, flipped = other, best, True
     R, t, res = best.R, best.t, best.res
     cov, sigma = pose_covariance(obj, R, t, camera, res, cov_model)
     alt_rms = math.nan
+    extra: dict = {"ssr_gap_sigma2": gap}
     if other is not None:
         alt_rms = other.rms
-        # The planar likelihood is bimodal: add the other mode's spread, weighted by how
-        # plausible the image finds it (a two-component mixture about the chosen mode).
-        w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * (other.ssr - best.ssr) / sigma ** 2)))
+        # The planar likelihood is bimodal: add the other mode's spread (a two-component
+        # mixture about the chosen mode), weighted by how plausible the image finds it
+        # (the likelihood ratio, tempered for correlated corner errors) ...
+        w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * abs(gap) / max(cov_model.mode_temper, 1.0))))
+        d = pose_error(other.R, other.t, R, t)
+        if ambiguous:
+            # ... and no less than a quarter (a 1-sigma of half the separation) when the two fit
+            # about equally well. Close to fronto-parallel LM merges the two into one flat
+            # minimum whose curvature understates the spread, so the unrefined IPPE pair
+            # measures the separation when it is the wider one.
+            d_ippe = pose_error(ippe[1].R, ippe[1].t, ippe[0].R, ippe[0].t) if len(ippe) > 1 else d
+            if np.linalg.norm(d_ippe[3:]) > np.linalg.norm(d[3:]):
+                d = d_ippe
+            w = max(w, 0.25)
+        extra.update(mixture_weight=w, mode_separation_deg=math.degrees(float(np.linalg.norm(d[3:]))))
         if w > 1e-6:
-            d = pose_error(other.R, other.t, R, t)
             cov = cov + w * np.outer(d, d)
     return PoseEstimate(R=R, t=t, cov=cov, rms_px=best.rms, residuals_px=res, ambiguous=ambiguous,
-                        alternative_rms_px=alt_rms, sigma_px=sigma, flipped_by_prior=flipped)
+                        alternative_rms_px=alt_rms, sigma_px=sigma, flipped_by_prior=flipped, extra=extra)
 
 
 @dataclass

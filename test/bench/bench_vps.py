@@ -1,0 +1,488 @@
+#!/usr/bin/env python3
+"""bench_vps: the thesis rig (chapter 6) as a reproducible benchmark, our VPS beside the thesis pipeline.
+
+Rig: the sim camera at 1280 x 720, 70 deg HFOV, a cheap plumb_bob lens (k1 = -0.25); a 7 x 5
+inner-corner board of 28 mm squares in a cluttered scene; blur, sensor noise, JPEG at Wi-Fi
+stream quality (50), motion blur over a 1/60 s exposure at the motion's speed, and a target
+that wobbles as one carried by an aircraft does (+-2 deg, +-5 mm at 1.3 and 2.9 Hz).
+
+The camera_info both pipelines use comes from OUR calibration tool (the ``calibrate_camera``
+executable), run on a rendered calibration set (25 views of a 9 x 6, 40 mm board, same lens and
+stream effects), not from the renderer's true intrinsics.
+
+Runs (as in the thesis): an X approach 0.5 -> 4 m along the optical axis, Y and Z sweeps at
+1.5 m, free 3-D motion, a downward-looking precision landing (board on the ground, 3 m -> 0.3 m),
+and a stretch with the board out of view (for the cost of an empty frame).
+
+Per frame, in the same process and on the same image: ours (:class:`rpa_vps.vps.VpsPipeline`:
+tracked detector, undistortion, IPPE + LM, covariance) and the thesis's pipeline
+(:func:`rpa_vps.vps.baseline.thesis_pose`: full-frame findChessboardCorners, no undistortion,
+no subpixel refinement, iterative solvePnP).
+
+Update rate and "frames processed" come from replaying each pipeline's measured per-frame
+processing time against a 30 fps arrival schedule with the node's policy (a worker takes the
+newest frame when it is free; older ones are dropped). Latency = processing time per frame.
+
+Writes bench_results/vps.json and bench_results/vps.png. ``--quick``: runs 3x faster, fewer
+calibration views (about a quarter of the time). The machine is shared: timings are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rpa_vps.camera_model import CameraModel
+from rpa_vps.geometry import Pose, look_at
+from rpa_vps.sim import Background, Effects, FunctionTrajectory, SimCamera
+from rpa_vps.target import ChessboardTarget
+from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
+from rpa_vps.vps.baseline import thesis_pose
+from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG
+from rpa_vps.vps.pose import so3_exp
+
+ROOT = Path(__file__).resolve().parents[2]
+FPS = 30.0
+TRUE_CAMERA = CameraModel.from_fov(1280, 720, 70.0, D=(-0.25, 0.07, 0.0008, -0.0006, -0.012), camera_name="sky_viper")
+BOARD = ChessboardTarget(7, 5, 0.028)
+CALIB_BOARD = ChessboardTarget(9, 6, 0.04)
+STREAM = dict(blur_sigma_px=0.8, noise_sigma_dn=2.5, jpeg_quality=50)
+BINS_M = np.arange(0.5, 4.01, 0.5)  # bin centres; a bin spans +-0.25 m
+THESIS_TABLE_6_8 = {0.5: 2.0, 1.0: 3.0, 1.5: 9.0, 2.0: 17.0}  # % difference vs Otus, thesis Table 6.8
+
+
+# ---- trajectories (camera optical frame in the TARGET frame; the board faces -z) -------------------
+def wobble(t: float) -> Pose:
+    """The target's own motion on its aircraft: +-2 deg, +-5 mm."""
+    a = np.radians(2.0) * np.array([math.sin(2 * math.pi * 1.3 * t), math.sin(2 * math.pi * 2.9 * t + 1.0),
+                                    0.5 * math.sin(2 * math.pi * 1.7 * t + 2.0)])
+    d = 0.005 * np.array([math.sin(2 * math.pi * 2.9 * t + 0.3), math.sin(2 * math.pi * 1.3 * t + 2.1), 0.0])
+    return Pose(so3_exp(a), d)
+
+
+def in_front(x: float, y: float, d: float, yaw_deg: float = 0.0) -> Pose:
+    """Camera looking along +z (straight at the board face), at (x, y) off the board's centre, d in front."""
+    c = BOARD.center
+    return Pose(so3_exp([0.0, 0.0, math.radians(yaw_deg)]), c + np.array([x, y, -d]))
+
+
+@dataclass
+class Run:
+    name: str
+    duration_s: float
+    path: object  # t -> nominal camera pose in the target frame
+    landing: bool = False
+    wobble: bool = True
+
+    def trajectory(self) -> FunctionTrajectory:
+        def fn(t: float) -> Pose:
+            p = self.path(t)
+            return wobble(t).inverse() @ p if self.wobble else p
+        return FunctionTrajectory(fn, duration_s=self.duration_s)
+
+
+def make_runs(speed: float) -> list[Run]:
+    def s(t_s: float) -> float:
+        return t_s / speed
+
+    def approach(t):
+        return in_front(0.0, 0.0, 0.5 + 3.5 * min(t / s(14.0), 1.0))
+
+    def y_sweep(t):
+        return in_front(0.6 * math.sin(2 * math.pi * t / s(8.0)), 0.0, 1.5)
+
+    def z_sweep(t):
+        return in_front(0.0, 0.35 * math.sin(2 * math.pi * t / s(8.0)), 1.5)
+
+    def free(t):
+        u = t / s(15.0) * 2 * math.pi
+        d = 1.5 + 0.9 * math.sin(u * 1.0 + 0.5)
+        eye = BOARD.center + np.array([0.3 * d * math.sin(1.7 * u), 0.15 * d * math.sin(2.3 * u + 1.0), -d])
+        aim = BOARD.center + np.array([0.1 * d * math.sin(3.1 * u), 0.08 * d * math.cos(2.7 * u), 0.0])
+        return look_at(eye, aim, up=(0.0, -1.0, 0.0))
+
+    def landing(t):
+        f = min(t / s(12.0), 1.0)
+        h = 3.0 - 2.7 * f
+        drift = 0.25 * (1.0 - f)
+        return in_front(drift * math.sin(3.0 * f * 2 * math.pi), drift * math.cos(2.0 * f * 2 * math.pi), h,
+                        yaw_deg=10.0 * math.sin(2 * math.pi * t / s(6.0)))
+
+    def away(t):
+        return Pose(np.eye(3), BOARD.center + np.array([3.0 + 0.1 * t, 0.0, -1.0]))
+
+    return [Run("x_approach", s(14.0), approach), Run("y_sweep", s(8.0), y_sweep), Run("z_sweep", s(8.0), z_sweep),
+            Run("free_3d", s(15.0), free), Run("landing", s(12.0), landing, landing=True),
+            Run("absent", s(3.0), away, wobble=False)]
+
+
+# ---- calibration through our own tool ----------------------------------------------------------------
+def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
+    from rpa_common.ros2run import resolve_executable
+
+    from rpa_vps.calibration.synthetic import render_set, varied_view_set
+
+    sim = SimCamera(TRUE_CAMERA, CALIB_BOARD, effects=Effects(**STREAM, seed=11), supersampling=2,
+                    background=Background("noise", seed=5))
+    folder = workdir / "calib_views"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, img, _ in render_set(sim, varied_view_set(sim, n=n_views, seed=3)):
+        cv2.imwrite(str(folder / f"{name}.png"), img)
+    out = workdir / "camera_info.yaml"
+    cmd = [str(resolve_executable("rpa_vps", "calibrate_camera")), str(folder), "--pattern", "9x6",
+           "--square-size-m", "0.04", "-o", str(out), "--no-plots", "-q", "--camera-name", "sky_viper"]
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0 or not out.exists():
+        sys.exit(f"bench_vps: calibrate_camera failed ({r.returncode}):\n{r.stdout}\n{r.stderr}")
+    cam = CameraModel.load(out)
+    info = {"views": n_views, "seconds": round(time.monotonic() - t0, 1), "yaml": out.read_text(),
+            "fx_err_pct": 100 * (cam.fx / TRUE_CAMERA.fx - 1), "fy_err_pct": 100 * (cam.fy / TRUE_CAMERA.fy - 1),
+            "cx_err_px": cam.cx - TRUE_CAMERA.cx, "cy_err_px": cam.cy - TRUE_CAMERA.cy,
+            "k1": float(cam.D[0]), "k1_true": float(TRUE_CAMERA.D[0])}
+    return cam, info
+
+
+# ---- per-frame evaluation ---------------------------------------------------------------------------
+@dataclass
+class Rec:
+    run: str
+    t: float
+    range_m: float
+    visible: bool
+    ours_ok: bool = False
+    ours_ms: float = 0.0
+    ours_path: str = ""
+    ours_err_t: float = math.nan
+    ours_err_v: float = math.nan
+    nees_t: float = math.nan
+    nees_v: float = math.nan
+    reset_counter: int = 0
+    base_ok: bool = False
+    base_ms: float = 0.0
+    base_err_t: float = math.nan
+    base_err_v: float = math.nan
+    est_range_m: float = math.nan
+    extra: dict = field(default_factory=dict)
+
+
+def chain_for(run: Run) -> FrameChain:
+    if run.landing:  # board on the ground, face up, map = board frame; camera looking down
+        return FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), CAMERA_DOWN_RPY_DEG))
+    # thesis rig: a forward camera looking at the board standing upright (board frame rolled 90 deg)
+    return FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), CAMERA_FORWARD_RPY_DEG),
+                      pose_from_xyz_rpy_deg((0.0, 0.0, 1.5), (90.0, 0.0, 0.0)))
+
+
+def evaluate(run: Run, sim: SimCamera, camera: CameraModel, progress: bool) -> list[Rec]:
+    sim.trajectory = run.trajectory()
+    chain = chain_for(run)
+    pipe = VpsPipeline(BOARD, chain)
+    n = round(run.duration_s * FPS)
+    recs = []
+    t_wall = time.monotonic()
+    for k in range(n):
+        t = k / FPS
+        f = sim.frame(t)
+        truth = f.T_target_in_cam
+        r = Rec(run.name, t, float(np.linalg.norm(truth.apply(BOARD.center))), f.all_corners_visible)
+        vtruth = chain.vehicle(truth)
+        a = time.perf_counter()
+        gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+        res = pipe.process(gray, camera, t)
+        r.ours_ms = (time.perf_counter() - a) * 1e3
+        r.ours_path, r.reset_counter = res.detector_path, res.reset_counter
+        if res.detected:
+            r.ours_ok = True
+            e = pose_error(res.target_in_cam.R, res.target_in_cam.t, truth.R, truth.t)
+            ev = pose_error(res.vehicle_in_map.R, res.vehicle_in_map.t, vtruth.R, vtruth.t)
+            r.ours_err_t, r.ours_err_v = float(np.linalg.norm(e[:3])), float(np.linalg.norm(ev[:3]))
+            r.nees_t, r.nees_v = nees(e, res.target_cov), nees(ev, res.vehicle_cov)
+            r.est_range_m = float(np.linalg.norm(res.target_in_cam.apply(BOARD.center)))
+        a = time.perf_counter()
+        gray_b = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+        b = thesis_pose(gray_b, BOARD, camera)
+        r.base_ms = (time.perf_counter() - a) * 1e3
+        if b is not None:
+            r.base_ok = True
+            r.base_err_t = float(np.linalg.norm(b.t - truth.t))
+            r.base_err_v = float(np.linalg.norm(chain.vehicle(b).t - vtruth.t))
+        recs.append(r)
+        if progress and (k % 60 == 0 or k == n - 1):
+            print(f"  {run.name:11s} frame {k + 1:4d}/{n}  range {r.range_m:4.2f} m  "
+                  f"ours {'ok' if r.ours_ok else '--'} {r.ours_ms:5.1f} ms  "
+                  f"baseline {'ok' if r.base_ok else '--'} {r.base_ms:6.1f} ms  "
+                  f"({time.monotonic() - t_wall:.0f} s)", flush=True)
+    return recs
+
+
+# ---- real-time replay, statistics ----------------------------------------------------------------------
+def replay(proc_ms: list[float], ok: list[bool], fps: float = FPS) -> tuple[np.ndarray, list[float]]:
+    """Newest-frame policy at ``fps``: which frames get processed, and when each accepted pose is out.
+
+    Frame k arrives at k / fps. A free worker takes the newest frame that has arrived; frames
+    that arrived while it was busy, except the newest, are dropped.
+    """
+    n = len(proc_ms)
+    processed = np.zeros(n, bool)
+    out_times: list[float] = []
+    free_at = 0.0
+    k = 0
+    while k < n:
+        if free_at > k / fps:  # busy when frame k arrived: take the newest one at free_at
+            k = min(n - 1, math.floor(free_at * fps + 1e-9))
+        start = max(k / fps, free_at)
+        free_at = start + proc_ms[k] / 1e3
+        processed[k] = True
+        if ok[k]:
+            out_times.append(free_at)
+        k += 1
+    return processed, out_times
+
+
+def rate_stats(out_times: list[float]) -> dict:
+    if len(out_times) < 2:
+        return {"min_hz": 0.0, "mean_hz": 0.0, "max_hz": 0.0}
+    d = np.diff(out_times)
+    d = d[d > 0]
+    return {"min_hz": float(1 / d.max()), "mean_hz": float(1 / d.mean()), "max_hz": float(1 / d.min())}
+
+
+def bin_table(recs: list[Rec]) -> list[dict]:
+    rows = []
+    for c in BINS_M:
+        sel = [r for r in recs if r.visible and abs(r.range_m - c) < 0.25 and r.run != "absent"]
+        if not sel:
+            continue
+        row = {"bin_m": float(c), "frames": len(sel)}
+        for who in ("ours", "base"):
+            ok = [r for r in sel if getattr(r, f"{who}_ok")]
+            row[f"{who}_det_pct"] = 100.0 * len(ok) / len(sel)
+            for out in ("t", "v"):
+                e = np.array([getattr(r, f"{who}_err_{out}") for r in ok])
+                rng = np.array([r.range_m for r in ok])
+                row[f"{who}_{out}_mean_cm"] = float(100 * e.mean()) if e.size else math.nan
+                row[f"{who}_{out}_max_cm"] = float(100 * e.max()) if e.size else math.nan
+                row[f"{who}_{out}_pct"] = float(100 * np.mean(e / rng)) if e.size else math.nan
+        rows.append(row)
+    return rows
+
+
+def summary(recs: list[Rec]) -> dict:
+    out: dict = {}
+    present = [r for r in recs if r.visible]
+    absent = [r for r in recs if r.run == "absent"]
+    for who in ("ours", "base"):
+        ms_p = np.array([getattr(r, f"{who}_ms") for r in present])
+        ms_a = np.array([getattr(r, f"{who}_ms") for r in absent])
+        processed_all, rates = [], []
+        for run in dict.fromkeys(r.run for r in recs):
+            rr = [r for r in recs if r.run == run]
+            processed, times = replay([getattr(r, f"{who}_ms") for r in rr], [getattr(r, f"{who}_ok") for r in rr])
+            processed_all.append(processed)
+            if run != "absent":
+                rates.append(rate_stats(times))
+        processed = np.concatenate(processed_all)
+        out[who] = {
+            "latency_present_median_ms": float(np.median(ms_p)),
+            "latency_present_p95_ms": float(np.percentile(ms_p, 95)),
+            "latency_absent_median_ms": float(np.median(ms_a)) if ms_a.size else math.nan,
+            "latency_absent_p95_ms": float(np.percentile(ms_a, 95)) if ms_a.size else math.nan,
+            "frames_processed_pct": float(100 * processed.mean()),
+            "update_min_hz": float(min(r["min_hz"] for r in rates)),
+            "update_mean_hz": float(np.mean([r["mean_hz"] for r in rates])),
+            "update_max_hz": float(max(r["max_hz"] for r in rates)),
+        }
+        sel = [r for r in present if 0.25 <= r.range_m < 2.75 and r.run != "absent"]
+        ok = [r for r in sel if getattr(r, f"{who}_ok")]
+        out[who]["det_pct_0.5_2.5m"] = 100.0 * len(ok) / max(len(sel), 1)
+        e = np.array([getattr(r, f"{who}_err_t") / r.range_m for r in ok])
+        out[who]["target_err_pct_0.5_2.5m"] = float(100 * e.mean()) if e.size else math.nan
+        ev = np.array([getattr(r, f"{who}_err_t") for r in ok])
+        out[who]["target_err_mean_cm_0.5_2.5m"] = float(100 * ev.mean()) if ev.size else math.nan
+    nt = np.array([r.nees_t for r in recs if r.ours_ok])
+    nv = np.array([r.nees_v for r in recs if r.ours_ok])
+    out["ours"].update({"nees_target_mean": float(nt.mean()), "nees_target_median": float(np.median(nt)),
+                        "nees_vehicle_mean": float(nv.mean()), "nees_vehicle_median": float(np.median(nv)),
+                        "nees_target_ratio": float(nt.mean() / 6), "nees_vehicle_ratio": float(nv.mean() / 6)})
+    per_run = {}
+    for run in dict.fromkeys(r.run for r in recs):
+        rr = [r for r in recs if r.run == run]
+        vis = [r for r in rr if r.visible]
+        per_run[run] = {
+            "frames": len(rr), "visible": len(vis),
+            "ours_det_pct": 100 * sum(r.ours_ok for r in vis) / max(len(vis), 1),
+            "base_det_pct": 100 * sum(r.base_ok for r in vis) / max(len(vis), 1),
+            "ours_t_mean_cm": _mean_cm([r.ours_err_t for r in rr if r.ours_ok]),
+            "ours_v_mean_cm": _mean_cm([r.ours_err_v for r in rr if r.ours_ok]),
+            "base_t_mean_cm": _mean_cm([r.base_err_t for r in rr if r.base_ok]),
+            "base_v_mean_cm": _mean_cm([r.base_err_v for r in rr if r.base_ok]),
+            "ours_resets": int(rr[-1].reset_counter) if rr else 0,
+            "ours_nees_t": _mean([r.nees_t for r in rr if r.ours_ok]),
+            "paths": {p: sum(r.ours_path == p for r in rr) for p in ("roi", "guided", "downscaled", "full", "")},
+        }
+    out["runs"] = per_run
+    return out
+
+
+def _mean(v: list[float]) -> float:
+    return float(np.mean(v)) if v else math.nan
+
+
+def _mean_cm(v: list[float]) -> float:
+    return float(100 * np.mean(v)) if v else math.nan
+
+
+def _f(x: float, fmt: str = "5.1f") -> str:
+    return format(x, fmt) if isinstance(x, (int, float)) and math.isfinite(x) else "  -  "
+
+
+def print_tables(rows: list[dict], s: dict, calib: dict) -> None:
+    print(f"\ncamera_info from calibrate_camera ({calib['views']} rendered views): fx {calib['fx_err_pct']:+.2f} %, "
+          f"fy {calib['fy_err_pct']:+.2f} %, cx {calib['cx_err_px']:+.2f} px, cy {calib['cy_err_px']:+.2f} px, "
+          f"k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f})")
+    print("\nPer 50 cm range bin (Table 6.8 analogue); target = board in camera frame, vehicle = base_link in map")
+    print("        |        | detected % |  target error: mean / max cm  (% of range)  | vehicle error: mean / max cm"
+          " | thesis")
+    print("  bin m | frames | ours  base |          ours          |        baseline      |    ours     |  baseline  "
+          "|  T6.8 %")
+    for r in rows:
+        print(f"  {r['bin_m']:4.1f}  | {r['frames']:6d} | {_f(r['ours_det_pct'])} {_f(r['base_det_pct'])} | "
+              f"{_f(r['ours_t_mean_cm'], '5.2f')} / {_f(r['ours_t_max_cm'], '5.2f')} "
+              f"({_f(r['ours_t_pct'], '5.2f')}%) | "
+              f"{_f(r['base_t_mean_cm'], '5.1f')} / {_f(r['base_t_max_cm'], '5.1f')} "
+              f"({_f(r['base_t_pct'], '4.1f')}%) | "
+              f"{_f(r['ours_v_mean_cm'], '4.1f')} / {_f(r['ours_v_max_cm'], '5.1f')} | "
+              f"{_f(r['base_v_mean_cm'], '4.1f')} / {_f(r['base_v_max_cm'], '5.1f')} | "
+              f"{_f(THESIS_TABLE_6_8.get(float(r['bin_m']), math.nan), '4.0f')}")
+    o, b = s["ours"], s["base"]
+    print("\nOver the run (30 fps stream, newest-frame policy)          ours        baseline   target")
+    lines = [
+        ("update rate min / mean / max (Hz)",
+         f"{o['update_min_hz']:.0f}/{o['update_mean_hz']:.1f}/{o['update_max_hz']:.0f}",
+         f"{b['update_min_hz']:.0f}/{b['update_mean_hz']:.1f}/{b['update_max_hz']:.0f}", "thesis 1/12/42"),
+        ("frames processed (%)", f"{o['frames_processed_pct']:.1f}", f"{b['frames_processed_pct']:.1f}", "100"),
+        ("latency, board present: median / p95 (ms)",
+         f"{o['latency_present_median_ms']:.1f} / {o['latency_present_p95_ms']:.1f}",
+         f"{b['latency_present_median_ms']:.1f} / {b['latency_present_p95_ms']:.1f}", "median <= 5"),
+        ("latency, board absent: median / p95 (ms)",
+         f"{o['latency_absent_median_ms']:.1f} / {o['latency_absent_p95_ms']:.1f}",
+         f"{b['latency_absent_median_ms']:.1f} / {b['latency_absent_p95_ms']:.1f}", "median <= 5"),
+        ("detected 0.5-2.5 m (%)", f"{o['det_pct_0.5_2.5m']:.1f}", f"{b['det_pct_0.5_2.5m']:.1f}", ">= 99"),
+        ("target error 0.5-2.5 m (% of range)", f"{o['target_err_pct_0.5_2.5m']:.2f}",
+         f"{b['target_err_pct_0.5_2.5m']:.2f}", "<= 1"),
+        ("target error 0.5-2.5 m (mean cm)", f"{o['target_err_mean_cm_0.5_2.5m']:.2f}",
+         f"{b['target_err_mean_cm_0.5_2.5m']:.2f}", "thesis 18"),
+        ("NEES mean / 6: target, vehicle", f"{o['nees_target_ratio']:.2f}, {o['nees_vehicle_ratio']:.2f}", "n/a",
+         "0.5 - 2"),
+    ]
+    for name, a, c, tgt in lines:
+        print(f"  {name:46s} {a:>15s} {c:>15s}   {tgt}")
+    print("\nPer run           frames  det% ours/base  target cm ours/base  vehicle cm ours/base  resets  NEES/6")
+    for name, r in s["runs"].items():
+        print(f"  {name:12s} {r['frames']:6d}   {_f(r['ours_det_pct'])} / {_f(r['base_det_pct'])}   "
+              f"{_f(r['ours_t_mean_cm'], '6.2f')} / {_f(r['base_t_mean_cm'], '6.2f')}     "
+              f"{_f(r['ours_v_mean_cm'], '6.2f')} / {_f(r['base_v_mean_cm'], '6.2f')}   {r['ours_resets']:5d}   "
+              f"{_f(r['ours_nees_t'] / 6, '5.2f')}")
+    print("\n(shared, noisy 2-core machine: timings vary run to run; errors are deterministic for a seed)")
+
+
+def plot(recs: list[Rec], rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(13, 8.5))
+    a = ax[0, 0]
+    xr = [r for r in recs if r.run == "x_approach"]
+    t = [r.t for r in xr]
+    a.plot(t, [r.range_m for r in xr], "k-", lw=1, label="true range")
+    a.plot([r.t for r in xr if r.ours_ok], [r.est_range_m for r in xr if r.ours_ok], "b.", ms=2, label="ours")
+    a.set(title="X approach 0.5 -> 4 m: range to the board", xlabel="t (s)", ylabel="m")
+    a2 = a.twinx()
+    a2.semilogy([r.t for r in xr if r.ours_ok], [100 * r.ours_err_t for r in xr if r.ours_ok], "b-", lw=0.6, alpha=0.5)
+    a2.semilogy([r.t for r in xr if r.base_ok], [100 * r.base_err_t for r in xr if r.base_ok], "r-", lw=0.6, alpha=0.5)
+    a2.set_ylabel("3-D error (cm): ours blue, baseline red")
+    a.legend(loc="upper left")
+    a = ax[0, 1]
+    c = [r["bin_m"] for r in rows]
+    w = 0.12
+    a.bar(np.array(c) - 1.5 * w, [r["ours_t_pct"] for r in rows], w, label="ours, target in camera")
+    a.bar(np.array(c) - 0.5 * w, [r["ours_v_pct"] for r in rows], w, label="ours, vehicle in map")
+    a.bar(np.array(c) + 0.5 * w, [r["base_t_pct"] for r in rows], w, label="thesis pipeline (baseline)")
+    a.plot(list(THESIS_TABLE_6_8), list(THESIS_TABLE_6_8.values()), "ks--", label="thesis Table 6.8 (real rig)")
+    a.set_yscale("log")
+    a.set(title="mean 3-D error, % of range, per 50 cm bin", xlabel="range (m)", ylabel="%")
+    a.legend(fontsize=8)
+    a = ax[1, 0]
+    for run, col in zip(("y_sweep", "z_sweep", "free_3d", "landing"), "gmcy", strict=True):
+        rr = [r for r in recs if r.run == run and r.ours_ok]
+        a.semilogy([r.range_m for r in rr], [100 * r.ours_err_v for r in rr], ".", color=col, ms=2,
+                   label=f"{run} vehicle (ours)")
+    rr = [r for r in recs if r.ours_ok]
+    a.semilogy([r.range_m for r in rr], [100 * r.ours_err_t for r in rr], "b.", ms=1, alpha=0.4, label="target (ours)")
+    rb = [r for r in recs if r.base_ok]
+    a.semilogy([r.range_m for r in rb], [100 * r.base_err_t for r in rb], "r.", ms=1, alpha=0.4,
+               label="target (baseline)")
+    a.set(title="3-D error vs range, all runs", xlabel="range (m)", ylabel="cm")
+    a.legend(fontsize=7, markerscale=4)
+    a = ax[1, 1]
+    for who, col in (("ours", "b"), ("base", "r")):
+        ms = np.array([getattr(r, f"{who}_ms") for r in recs])
+        a.hist(np.clip(ms, 0.1, 1000), bins=np.logspace(-1, 3, 60), histtype="step", color=col,
+               label={"ours": "ours", "base": "baseline"}[who])
+    a.axvline(1000 / FPS, color="k", ls=":", label="30 fps frame period")
+    a.set_xscale("log")
+    a.set(title="per-frame processing time", xlabel="ms", ylabel="frames")
+    a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench_vps", description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="runs 3x faster, 15 calibration views")
+    p.add_argument("--out", type=Path, default=ROOT / "bench_results")
+    args = p.parse_args(argv)
+    cv2.setNumThreads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="bench_vps_") as tmp:
+        print("calibrating with calibrate_camera on a rendered set ...", flush=True)
+        camera, calib = calibrate(15 if args.quick else 25, Path(tmp))
+    print(f"  done in {calib['seconds']} s: fx {camera.fx:.2f} (true {TRUE_CAMERA.fx:.2f}), "
+          f"D {np.round(camera.D, 4).tolist()}", flush=True)
+    sim = SimCamera(TRUE_CAMERA, BOARD, effects=Effects(**STREAM, exposure_s=1 / 60, seed=1), supersampling=2,
+                    background=Background("noise", seed=3))
+    recs: list[Rec] = []
+    for run in make_runs(3.0 if args.quick else 1.0):
+        print(f"run {run.name} ({run.duration_s:.1f} s at {FPS:.0f} fps)", flush=True)
+        recs += evaluate(run, sim, camera, progress=True)
+    rows = bin_table(recs)
+    s = summary(recs)
+    print_tables(rows, s, calib)
+    result = {"bench": "vps", "quick": args.quick, "fps": FPS, "frames": len(recs),
+              "camera_true": TRUE_CAMERA.to_dict(), "calibration": calib, "bins": rows, "summary": s,
+              "thesis": {"table_6_8_pct": THESIS_TABLE_6_8, "mean_cm_table_6_9": 18, "update_hz": [1, 12, 42]},
+              "wall_s": round(time.monotonic() - t0, 1),
+              "note": "shared 2-core machine, timings noisy; errors deterministic for the seeds"}
+    (args.out / "vps.json").write_text(json.dumps(result, indent=1, default=float))
+    plot(recs, rows, args.out / "vps.png")
+    print(f"\nwrote {args.out / 'vps.json'} and {args.out / 'vps.png'} in {time.monotonic() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
