@@ -6,9 +6,9 @@ board 9x6 inner corners, 40 mm squares, 30 mm border. Scenes:
   circle - circling the board's axis at 0.3 x that distance (the camera moves: motion blur);
   full   - the board fills the whole frame (worst case: every pixel computed).
 
-Baseline, measured in the same run: a straight numpy ray cast with 2x2 supersampling (rays
-precomputed once, per frame: rotate every ray into the target frame, intersect z = 0,
-evaluate the squares procedurally, background, 2x2 mean).
+Baseline, measured in the same run: a straight numpy ray cast with 2x2 supersampling in
+float32 (rays precomputed once; per frame: rotate every ray into the target frame, intersect
+z = 0, evaluate the squares procedurally, background, 2x2 mean).
 
 A frame is one SimCamera.frame(t) (render + effects + ground truth). Medians of N frames
 along the trajectory at 30 fps spacing. "one core": os.sched_setaffinity({0}) and
@@ -81,17 +81,22 @@ def numpy_raycast_setup(ss: int) -> np.ndarray:
     v = (np.arange(H)[:, None] + off).reshape(-1)
     uu, vv = np.meshgrid(u, v)
     rays = CAM.undistort_points(np.column_stack([uu.ravel(), vv.ravel()]))
-    return np.column_stack([rays, np.ones(len(rays))])
+    return np.column_stack([rays, np.ones(len(rays))]).astype(np.float32)
 
 
 def numpy_raycast(rays: np.ndarray, pose: Pose, ss: int) -> np.ndarray:
-    d = rays @ pose.R  # ray directions in the target frame
-    o = pose.inverse().t
+    """Per frame, in float32: rays into the target frame, intersect z = 0, squares, 2x2 mean."""
+    d = rays @ pose.R.astype(np.float32)  # ray directions in the target frame
+    o = pose.inverse().t.astype(np.float32)
     lam = -o[2] / d[:, 2]
     x = o[0] + lam * d[:, 0]
     y = o[1] + lam * d[:, 1]
-    refl = BOARD.reflectance(x, y)
-    val = np.where(np.isnan(refl) | (lam <= 0), 110.0, 25.0 + 200.0 * np.nan_to_num(refl))
+    sq = np.float32(BOARD.square_size_m)
+    sx0, sx1, sy0, sy1 = BOARD.squares_extent_m
+    ex0, ex1, ey0, ey1 = BOARD.extent_m
+    black = ((np.floor(x / sq) + np.floor(y / sq)) % 2 == 0) & (x >= sx0) & (x < sx1) & (y >= sy0) & (y < sy1)
+    board = (lam > 0) & (x >= ex0) & (x < ex1) & (y >= ey0) & (y < ey1)
+    val = np.where(board, np.where(black, np.float32(25), np.float32(225)), np.float32(110))
     return val.reshape(H, ss, W, ss).mean(axis=(1, 3)).astype(np.uint8)
 
 

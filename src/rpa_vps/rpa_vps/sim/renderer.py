@@ -260,7 +260,10 @@ class Renderer:
         return (self.camera.width, self.camera.height)
 
     def render(self, T_target_in_cam: Pose) -> np.ndarray:
-        """(height, width) uint8 grey image of the board at this pose (target in camera frame)."""
+        """(height, width) uint8 grey image of the board at this pose (target in camera frame).
+
+        The board is seen from either side (from behind, ``T_target_in_cam.R[:, 2] @ t < 0``,
+        its pattern shows mirrored); parts behind the camera are not drawn."""
         return self._downsample(self.render_supersampled(T_target_in_cam))
 
     def render_mean(self, poses: list[Pose]) -> np.ndarray:
