@@ -26,6 +26,7 @@ setup(
             "recorder = rpa_vision_bringup.recorder_node:main",
             "analyze_flight = rpa_vision_bringup.analyze_cli:main",
             "sim_autopilot = rpa_vision_bringup.sim_autopilot:main",
+            "bringup = rpa_vision_bringup.bringup_cli:main",
         ],
     },
 )

@@ -31,3 +31,20 @@ def cli_main(fn: Callable[[Sequence[str] | None], int | None], argv: Sequence[st
     except BrokenPipeError:
         return 0
     return int(rc or 0)
+
+
+def strip_ros_args(argv: Sequence[str]) -> list[str]:
+    """``argv`` without ROS arguments (``--ros-args ... [--]``), for plain CLIs a bring-up starts.
+
+    The same rule as ``rclpy.utilities.remove_ros_args``, without importing rclpy.
+    """
+    out: list[str] = []
+    in_ros = False
+    for a in argv:
+        if a == "--ros-args":
+            in_ros = True
+        elif in_ros and a == "--":
+            in_ros = False
+        elif not in_ros:
+            out.append(a)
+    return out

@@ -1,5 +1,5 @@
 import pytest
-from rpa_common.cli import cli_main
+from rpa_common.cli import cli_main, strip_ros_args
 from rpa_common.errors import UserError
 from rpa_common.params import check
 
@@ -53,3 +53,11 @@ def test_param_check_accepts_valid_values():
     check("x", 0.0, min_value=0.0, max_value=1.0)
     check("x", True, min_value=5)  # bools are not range-checked
     check("x", "ippe", choices=("ippe",))
+
+
+def test_strip_ros_args_matches_the_rclpy_rule():
+    from rclpy.utilities import remove_ros_args
+
+    for argv in (["x", "--duration", "1", "--ros-args", "-r", "__node:=a", "-p", "x:=1"],
+                 ["x", "--ros-args", "-p", "a:=1", "--", "--url", "u"], ["x", "--json"]):
+        assert strip_ros_args(argv) == remove_ros_args(argv)

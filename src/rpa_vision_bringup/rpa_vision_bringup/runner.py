@@ -32,12 +32,13 @@ class ProcessSpec:
     args: Sequence[str] = ()
     remaps: Mapping[str, str] = field(default_factory=dict)
     env: Mapping[str, str] = field(default_factory=dict)
+    ros_args: Sequence[str] = ()  # extra ROS arguments, e.g. ("--params-file", "x.yaml")
 
     def command(self) -> list[str]:
         from rpa_common.ros2run import resolve_executable
 
         cmd = [str(resolve_executable(self.package, self.executable)), *self.args]
-        ros: list[str] = ["-r", f"__node:={self.name}"]
+        ros: list[str] = ["-r", f"__node:={self.name}", *self.ros_args]
         for k, v in self.params.items():
             ros += ["-p", f"{k}:={ros_value(v)}"]
         for a, b in self.remaps.items():

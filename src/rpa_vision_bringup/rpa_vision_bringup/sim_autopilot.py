@@ -16,11 +16,12 @@ import itertools
 import json
 import math
 import signal
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main
+from rpa_common.cli import cli_main, strip_ros_args
 from rpa_common.errors import UserError
 
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
@@ -61,7 +62,7 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--armed", action="store_true", help="report the vehicle as armed")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = until SIGINT)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
-    args = p.parse_args(argv)
+    args = p.parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
     if args.duration < 0:
         raise UserError("--duration must be >= 0")
     stop = {"now": False}

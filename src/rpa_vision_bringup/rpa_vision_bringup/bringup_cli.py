@@ -1,0 +1,81 @@
+"""``bringup FILE``: start the processes of a bring-up file and keep them running.
+
+The deployment entry point (a systemd unit runs it on the companion computer).
+Processes marked ``respawn`` are restarted when they die, with a backoff of 1, 2,
+4 ... 30 s; any other process dying stops the whole bring-up with exit code 1.
+SIGINT/SIGTERM stop every process cleanly (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from rpa_common.cli import cli_main
+
+from rpa_vision_bringup.bringup_config import load, resolve_path
+from rpa_vision_bringup.runner import Runner
+
+MAX_BACKOFF_S = 30.0
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    p = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
+    p.add_argument("file", help="bring-up YAML (a path or package://PKG/path)")
+    p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = run until stopped)")
+    p.add_argument("--check", action="store_true", help="validate the file and print the commands, start nothing")
+    args = p.parse_args(argv)
+    b = load(resolve_path(args.file, Path.cwd()))
+    if args.check:
+        for spec in b.processes:
+            print(f"{spec.name}: {' '.join(spec.command())}" + ("  [respawn]" if b.respawn[spec.name] else ""))
+        return 0
+    os.environ.update(b.env)
+    stop = {"now": False}
+
+    def _stop(*_: object) -> None:
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    t0 = time.monotonic()
+    rc = 0
+    with Runner() as run:
+        live = {spec.name: (spec, run.start(spec)) for spec in b.processes}
+        backoff = dict.fromkeys(live, 1.0)
+        pending: dict[str, float] = {}
+        print(f"bringup: started {', '.join(live)}", flush=True)
+        while not stop["now"] and not (args.duration and time.monotonic() - t0 >= args.duration):
+            time.sleep(0.2)
+            now = time.monotonic()
+            for name, (_spec, proc) in list(live.items()):
+                code = proc.poll()
+                if code is None or name in pending:
+                    continue
+                if not b.respawn[name]:
+                    print(f"bringup: {name} exited with code {code}; stopping", flush=True)
+                    stop["now"] = True
+                    rc = 1
+                    break
+                pending[name] = now + backoff[name]
+                print(f"bringup: {name} exited with code {code}; restarting in {backoff[name]:g} s", flush=True)
+                backoff[name] = min(MAX_BACKOFF_S, backoff[name] * 2)
+            for name, when in list(pending.items()):
+                if now >= when and not stop["now"]:
+                    spec = live[name][0]
+                    live[name] = (spec, run.start(spec))
+                    del pending[name]
+    print("bringup: stopped", flush=True)
+    return rc
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return cli_main(_run, argv, prog="bringup")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,111 @@
+"""Bring-up files: which processes to start, with which parameters (no rclpy).
+
+A bring-up file is the suite's replacement for a launch file (``launch`` is not on
+PyPI). It is YAML::
+
+    namespace: ""            # optional, e.g. uav1 -> /uav1/vps/...
+    env: {ROS_DOMAIN_ID: "7"}
+    processes:
+      - name: camera          # becomes the node name (__node:=camera)
+        package: rpa_vps
+        executable: camera_node
+        params: {source: "0", width: 1280, height: 720, fps: 30.0}
+        params_file: package://rpa_vision_bringup/config/vps_node.yaml   # optional
+        args: []              # extra command-line arguments before --ros-args
+        remaps: {}            # from: to
+        respawn: true         # restart when it dies (backoff 1, 2, 4 ... 30 s)
+
+``package://PKG/path`` resolves through the ament index to ``share/PKG/path``;
+a relative path resolves against the bring-up file's folder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rpa_common.errors import UserError
+
+from rpa_vision_bringup.runner import ProcessSpec
+
+
+class BringupError(UserError):
+    """A bring-up file that cannot be used."""
+
+
+@dataclass
+class Bringup:
+    processes: list[ProcessSpec]
+    respawn: dict[str, bool] = field(default_factory=dict)
+    namespace: str = ""
+    env: dict[str, str] = field(default_factory=dict)
+
+
+def resolve_path(path: str, base: Path) -> Path:
+    if path.startswith("package://"):
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        pkg, _, rest = path[len("package://"):].partition("/")
+        try:
+            return Path(get_package_share_directory(pkg)) / rest
+        except PackageNotFoundError:
+            raise BringupError(f"{path}: package '{pkg}' not found") from None
+    p = Path(path).expanduser()
+    return p if p.is_absolute() else base / p
+
+
+def load(path: str | Path) -> Bringup:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise BringupError(f"bring-up file not found: {path}") from None
+    except yaml.YAMLError as exc:
+        raise BringupError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    return parse(data, path.parent, str(path))
+
+
+def parse(data: Any, base: Path, source: str = "bring-up") -> Bringup:
+    if not isinstance(data, Mapping) or not isinstance(data.get("processes"), list) or not data["processes"]:
+        raise BringupError(f"{source}: needs a non-empty 'processes' list")
+    unknown = set(data) - {"processes", "namespace", "env"}
+    if unknown:
+        raise BringupError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}")
+    ns = str(data.get("namespace") or "").strip("/")
+    env = {str(k): str(v) for k, v in (data.get("env") or {}).items()}
+    procs: list[ProcessSpec] = []
+    respawn: dict[str, bool] = {}
+    allowed = {"name", "package", "executable", "params", "params_file", "args", "remaps", "respawn", "env"}
+    for i, p in enumerate(data["processes"]):
+        where = f"{source}: processes[{i}]"
+        if not isinstance(p, Mapping):
+            raise BringupError(f"{where} is not a mapping")
+        bad = set(p) - allowed
+        if bad:
+            raise BringupError(f"{where}: unknown key(s) {', '.join(sorted(bad))}")
+        for key in ("name", "package", "executable"):
+            if not isinstance(p.get(key), str) or not p[key]:
+                raise BringupError(f"{where}: '{key}' is required")
+        if p["name"] in respawn:
+            raise BringupError(f"{where}: duplicate process name '{p['name']}'")
+        args = [str(a) for a in p.get("args") or []]
+        params = dict(p.get("params") or {})
+        if not all(isinstance(k, str) for k in params):
+            raise BringupError(f"{where}: parameter names must be strings")
+        extra: list[str] = []
+        if p.get("params_file"):
+            pf = resolve_path(str(p["params_file"]), base)
+            if not pf.is_file():
+                raise BringupError(f"{where}: params_file not found: {pf}")
+            extra = ["--params-file", str(pf)]
+        remaps = {str(k): str(v) for k, v in (p.get("remaps") or {}).items()}
+        if ns:
+            remaps["__ns"] = "/" + ns
+        spec = ProcessSpec(p["name"], p["package"], p["executable"], params=params, args=args, remaps=remaps,
+                           env={str(k): str(v) for k, v in (p.get("env") or {}).items()}, ros_args=extra)
+        procs.append(spec)
+        respawn[p["name"]] = bool(p.get("respawn", False))
+    return Bringup(procs, respawn, ns, env)

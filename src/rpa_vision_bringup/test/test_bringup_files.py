@@ -1,0 +1,82 @@
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from rpa_vision_bringup.bringup_config import BringupError, load, parse
+
+
+def write(tmp_path, text):
+    p = tmp_path / "b.yaml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_parse_builds_ros2_run_commands_with_params_file_and_namespace(tmp_path):
+    (tmp_path / "vps.yaml").write_text("vps:\n  ros__parameters: {}\n")
+    b = load(write(tmp_path, """
+        namespace: uav1
+        env: {RPA_X: 1}
+        processes:
+          - name: mon
+            package: rpa_vision_bringup
+            executable: flight_monitor
+            params: {expected_fps: 15.0, image_topic: camera/image_raw}
+            params_file: vps.yaml
+            respawn: true
+    """))
+    assert b.namespace == "uav1" and b.env == {"RPA_X": "1"} and b.respawn == {"mon": True}
+    cmd = b.processes[0].command()
+    assert cmd[0].endswith("/lib/rpa_vision_bringup/flight_monitor")
+    i = cmd.index("--ros-args")
+    assert cmd[i + 1:i + 3] == ["-r", "__node:=mon"]
+    assert ["--params-file", str(tmp_path / "vps.yaml")] == cmd[i + 3:i + 5]
+    assert "expected_fps:=15.0" in cmd and "__ns:=/uav1" in cmd
+
+
+@pytest.mark.parametrize(("text", "msg"), [
+    ("processes: []", "non-empty 'processes'"),
+    ("processes: [{name: a, package: p}]", "'executable' is required"),
+    ("processes: [{name: a, package: p, executable: e, colour: red}]", "unknown key(s) colour"),
+    ("processes: [{name: a, package: p, executable: e}, {name: a, package: p, executable: e}]", "duplicate"),
+    ("processes: [{name: a, package: p, executable: e, params_file: nope.yaml}]", "params_file not found"),
+    ("launch: x\nprocesses: [{name: a, package: p, executable: e}]", "unknown key(s) launch"),
+])
+def test_bad_files_are_refused_with_a_reason(tmp_path, text, msg):
+    import yaml
+
+    with pytest.raises(BringupError) as e:
+        parse(yaml.safe_load(text), tmp_path)
+    assert msg in str(e.value)
+
+
+def test_bringup_cli_respawns_and_stops_cleanly(tmp_path):
+    f = write(tmp_path, """
+        processes:
+          - name: ap
+            package: rpa_vision_bringup
+            executable: sim_autopilot
+            args: [--duration, "0.3", --url, "udpout:127.0.0.1:9"]
+            respawn: true
+    """)
+    proc = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--duration", "5"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.count("ap exited with code 0; restarting") >= 2
+    assert "restarting in 2 s" in proc.stdout  # the backoff doubles
+    assert proc.stdout.rstrip().endswith("bringup: stopped")
+
+
+def test_bringup_cli_check_and_missing_file(tmp_path):
+    f = write(tmp_path, """
+        processes:
+          - {name: mon, package: rpa_vision_bringup, executable: flight_monitor}
+    """)
+    out = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--check"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("mon: /") and "__node:=mon" in out.stdout
+    bad = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(tmp_path / "none.yaml")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == f"bringup: error: bring-up file not found: {tmp_path / 'none.yaml'}"
