@@ -85,7 +85,8 @@ def accuracy(cam: CameraModel) -> dict[str, float]:
 
 def main(argv: list[str]) -> int:
     quick = "--quick" in argv
-    reps_detect = 1 if quick else 3
+    reps_detect = 1 if quick else 5
+    reps_empty = 1 if quick else 3
     reps_cal = 3 if quick else 7
     print(f"calibration benchmark: {W}x{H}, HFOV {CAM.hfov_deg:.0f} deg, k1 {CAM.D[0]}, board "
           f"{BOARD.inner_cols}x{BOARD.inner_rows} x {BOARD.square_size_m * 1000:.0f} mm, {N_VIEWS} views; "
@@ -103,54 +104,68 @@ def main(argv: list[str]) -> int:
         empties[{"grey": "plain", "noise": "clutter"}[kind]] = to_gray8(esim.frame_at_pose(away).image)
     print(f"  rendered {N_VIEWS} views in {render_s:.1f} s", flush=True)
 
-    det_cases = {
-        "classic": DetectorConfig("classic"),
-        "classic + FAST_CHECK": DetectorConfig("classic", fast_check=True),
-        "SB": DetectorConfig("sb"),
+    base_label = "baseline: cv2 classic + subpix 11"
+    cases = {
+        "classic": lambda g: find_corners(g, BOARD, DetectorConfig("classic")),
+        "classic + FAST_CHECK": lambda g: find_corners(g, BOARD, DetectorConfig("classic", fast_check=True)),
+        "SB": lambda g: find_corners(g, BOARD, DetectorConfig("sb")),
+        base_label: baseline_detect,
     }
-    detection: dict[str, dict] = {}
-    views_by: dict[str, list] = {}
-    for label, cfg in det_cases.items():
-        per_view, found = [], []
-        for i, g in enumerate(grays):
-            ts, det = timed(lambda g=g, cfg=cfg: find_corners(g, BOARD, cfg), reps_detect)
-            per_view.append(statistics.median(ts))
-            if det is not None:
-                found.append((frames[i][0], det))
-        detection[label] = {"board": stats(per_view), "found": len(found)}
-        for ename, empty in empties.items():
-            ts_empty, det_e = timed(lambda cfg=cfg, empty=empty: find_corners(empty, BOARD, cfg), reps_detect + 2)
-            assert det_e is None, "a board found in an empty frame"
-            detection[label][f"empty_{ename}"] = stats(ts_empty)
-        views_by[label] = found
-        print(f"  detector {label}: {len(found)}/{N_VIEWS} found", flush=True)
-    per_view, base_views = [], []
-    for g in grays:
-        ts, c = timed(lambda g=g: baseline_detect(g), reps_detect)
-        per_view.append(statistics.median(ts))
-        if c is not None:
-            base_views.append(c)
-    detection["baseline: cv2 classic + subpix 11"] = {"board": stats(per_view), "found": len(base_views)}
+    # interleaved (view by view, case by case) so that every case sees the same machine noise
+    per_view = {k: [] for k in cases}
+    found = {k: [] for k in cases}
+    for i, g in enumerate(grays):
+        ts = {k: [] for k in cases}
+        last = {}
+        for _ in range(reps_detect):
+            for k, fn in cases.items():
+                t0 = time.perf_counter()
+                last[k] = fn(g)
+                ts[k].append(time.perf_counter() - t0)
+        for k, t in ts.items():
+            per_view[k].append(statistics.median(t))
+            if last[k] is not None:
+                found[k].append((frames[i][0], last[k]))
+    detection: dict[str, dict] = {k: {"board": stats(per_view[k]), "found": len(found[k])} for k in cases}
     for ename, empty in empties.items():
-        ts_empty, _ = timed(lambda empty=empty: baseline_detect(empty), reps_detect + 2)
-        detection["baseline: cv2 classic + subpix 11"][f"empty_{ename}"] = stats(ts_empty)
+        ts = {k: [] for k in cases}
+        for _ in range(reps_empty):
+            for k, fn in cases.items():
+                t0 = time.perf_counter()
+                det = fn(empty)
+                ts[k].append(time.perf_counter() - t0)
+                assert det is None, f"{k} found a board in the {ename} empty frame"
+        for k in cases:
+            detection[k][f"empty_{ename}"] = stats(ts[k])
+    for k in cases:
+        print(f"  detector {k}: {len(found[k])}/{N_VIEWS} found", flush=True)
+    views_by = found
+    base_views = [d for _, d in found[base_label]]  # (N, 1, 2) float32 arrays
 
     views = views_by["classic"]
-    calibration: dict[str, dict] = {}
-    for label, cfg in (("pinhole (plumb_bob, 5 coeffs)", CalibrationConfig()),
-                       ("fisheye (equidistant)", CalibrationConfig(model="fisheye"))):
-        ts, res = timed(lambda cfg=cfg: calibrate(views, BOARD, cfg), reps_cal)
-        calibration[label] = {**stats(ts), "rms_px": res.rms_px, "views": len(res.used_views),
-                              **(accuracy(res.camera) if cfg.model == "pinhole" else {})}
     objp = BOARD.object_points.astype(np.float32)
-
-    def base_cal():
-        return cv2.calibrateCamera([objp] * len(base_views), base_views, (W, H), None, None)
-
-    ts, (rms, K, D, _r, _t) = timed(base_cal, reps_cal)
-    calibration["baseline: cv2.calibrateCamera"] = {
-        **stats(ts), "rms_px": rms, "views": len(base_views),
-        **accuracy(CameraModel(W, H, K, np.asarray(D).ravel()[:5]))}
+    cal_cases = {
+        "pinhole (plumb_bob, 5 coeffs)": lambda: calibrate(views, BOARD, CalibrationConfig()),
+        "fisheye (equidistant)": lambda: calibrate(views, BOARD, CalibrationConfig(model="fisheye")),
+        "baseline: cv2.calibrateCamera": lambda: cv2.calibrateCamera([objp] * len(base_views), base_views,
+                                                                     (W, H), None, None),
+    }
+    cal_ts = {k: [] for k in cal_cases}
+    cal_out = {}
+    for _ in range(reps_cal):  # interleaved as well
+        for k, fn in cal_cases.items():
+            t0 = time.perf_counter()
+            cal_out[k] = fn()
+            cal_ts[k].append(time.perf_counter() - t0)
+    calibration: dict[str, dict] = {}
+    for k, out in cal_out.items():
+        if k.startswith("baseline"):
+            rms, K, D = out[0], out[1], np.asarray(out[2]).ravel()[:5]
+            calibration[k] = {**stats(cal_ts[k]), "rms_px": rms, "views": len(base_views),
+                              **accuracy(CameraModel(W, H, K, D))}
+        else:
+            calibration[k] = {**stats(cal_ts[k]), "rms_px": out.rms_px, "views": len(out.used_views),
+                              **(accuracy(out.camera) if out.config.model == "pinhole" else {})}
 
     ts, last = timed(lambda: run(((frames[i][0], g) for i, g in enumerate(grays)), BOARD), 1 if quick else 3)
     calibration["pipeline: detect 20 + calibrate + checks"] = {**stats(ts), "rms_px": last.result.rms_px,
@@ -161,10 +176,10 @@ def main(argv: list[str]) -> int:
         ts, _ = timed(lambda: write_outputs(last, Path(tmp) / "cam.yaml"), 1 if quick else 3)
     calibration["report: YAML + JSON + 3 PNGs"] = stats(ts)
 
-    base_det = detection["baseline: cv2 classic + subpix 11"]["board"]["median_ms"]
+    base_det = detection[base_label]["board"]["median_ms"]
     base_cal_ms = calibration["baseline: cv2.calibrateCamera"]["median_ms"]
     print(f"\nDetection per view ({W}x{H}, median of {N_VIEWS} views x {reps_detect}; "
-          f"empty frames x {reps_detect + 2})")
+          f"empty frames x {reps_empty}; cases interleaved)")
     print(f"{'detector':38s} {'found':>6s} {'board ms':>9s} {'p90':>7s} {'/base':>6s} {'empty plain':>12s} "
           f"{'empty clutter':>14s}")
     for label, d in detection.items():

@@ -183,6 +183,11 @@ def test_bad_options(folder, args, expect, capsys):
     assert expect in one_error_line(capsys)
 
 
+def test_ros_args_only_in_live_mode(folder, capsys):
+    assert main([str(folder), *ARGS, "--ros-args", "-r", "__ns:=/uav1"]) == 2
+    assert "--ros-args is only for live mode" in one_error_line(capsys)
+
+
 def test_bad_sources(tmp_path, folder, capsys):
     text = tmp_path / "list.txt"
     text.write_text("left01.jpg\n")
@@ -227,11 +232,11 @@ def test_live_topic_calibration(renders, tmp_path):
     out = tmp_path / "live.yaml"
     exe = resolve("rpa_vps", "calibrate_camera")
     proc = subprocess.Popen([exe, "--topic", "calib/image", *ARGS, "-o", str(out), "--max-views", "10",
-                             "--timeout-s", "90", "--no-plots"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                             "--timeout-s", "90", "--no-plots", "--ros-args", "-r", "__ns:=/uav1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         with ros_context("calib_publisher") as node:
-            pub = node.create_publisher(Image, "calib/image", SENSOR_QOS)
+            pub = node.create_publisher(Image, "/uav1/calib/image", SENSOR_QOS)
             i = 0
             deadline = time.monotonic() + 100
             while proc.poll() is None and time.monotonic() < deadline:
@@ -245,7 +250,7 @@ def test_live_topic_calibration(renders, tmp_path):
             proc.kill()
             proc.wait(5)
     assert proc.returncode == 0, output
-    assert "listening on /calib/image" in output and "kept view 10:" in output
+    assert "listening on /uav1/calib/image" in output and "kept view 10:" in output  # the namespace applies
     rep = json.loads((tmp_path / "live_report.json").read_text())
     assert rep["views_used"] + len(rep["views_rejected"]) == 10
     cam = CameraModel.load(out)

@@ -200,8 +200,22 @@ def calibrate_offline(args: argparse.Namespace) -> CalibrationRun:
     return finish(collector, config)
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """``[... --ros-args -r __ns:=/uav1 ... [--]]`` -> (our arguments, the ROS arguments)."""
+    argv = list(argv)
+    if "--ros-args" not in argv:
+        return argv, []
+    i = argv.index("--ros-args")
+    j = argv.index("--", i) if "--" in argv[i:] else len(argv)
+    return argv[:i] + argv[j + 1:], argv[i:j]
+
+
 def main_impl(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+    ours, ros_args = split_ros_args(argv or [])
+    args = build_parser().parse_args(ours)
+    args.ros_args = ros_args
+    if ros_args and args.topic is None:
+        raise CalibrationError("--ros-args is only for live mode (--topic)")
     if (args.source is None) == (args.topic is None):
         raise CalibrationError("give exactly one input: a folder or video file, or --topic NAME")
     if args.topic is not None:

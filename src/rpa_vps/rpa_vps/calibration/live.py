@@ -39,7 +39,7 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
     collector = ViewCollector(target, detector, select=True, selector=SampleSelector(max_speed_px=args.max_speed_px),
                               max_views=args.max_views)
     state = {"done": False, "bad": 0, "error": None}
-    rclpy.init(args=None)
+    rclpy.init(args=[NODE_NAME, *getattr(args, "ros_args", [])])
     node = rclpy.create_node(NODE_NAME)
     topic = args.topic
 
