@@ -317,7 +317,10 @@ def main(argv: list[str]) -> int:
             print(f"{name:38s} {st['n']:5d} {st['median_ms']:10.3f} {st['p90_ms']:8.3f} {st['p99_ms']:8.3f} "
                   f"{st['max_ms']:8.3f} {st['median_ms'] / base:7.1f}")
     goal = res["B bridge core + link"].get("p99_ms", math.inf) <= 2.0
-    print(f"goal p99 <= 2 ms on the bridge's own path (B): {'met' if goal else 'NOT met'}")
+    base_p99 = res["A pymavlink pack+sendto (baseline)"].get("p99_ms", math.nan)
+    load = os.getloadavg()
+    print(f"goal p99 <= 2 ms on the bridge's own path (B): {'met' if goal else 'NOT met'}; the baseline's own p99 "
+          f"in this run: {base_p99:.2f} ms; load average {load[0]:.2f} on {os.cpu_count()} cores")
     print(f"\n{INPUT_HZ:g} Hz into bridge_node for {node_run['publish_span_s']:.1f} s (cap {CAP_HZ:g} Hz):")
     print(f"  published {cap['published']}, node received {cap['node_received']}, sent {cap['node_sent']}, "
           f"peer got {cap['peer_received']}; dropped by the cap {cap['dropped_rate_cap']}, "
@@ -328,7 +331,8 @@ def main(argv: list[str]) -> int:
 
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({
-        "quick": quick, "machine": "shared noisy 2-core", "latency": res, "baseline_median_ms": base,
+        "quick": quick, "machine": f"shared, {os.cpu_count()} cores, load average {load[0]:.2f}",
+        "latency": res, "baseline_median_ms": base,
         "goal_p99_ms": 2.0, "goal_met_core": goal, "cap_run": cap, "cap_ok": cap_ok,
         "core_counters": core_counters, "node_diagnostics": node_diag,
     }, indent=2, default=str))

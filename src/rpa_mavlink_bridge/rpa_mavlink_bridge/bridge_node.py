@@ -180,7 +180,7 @@ class BridgeNode(Node):
         if d.speed is not None:
             sent = self.link.send(messages.vision_speed_estimate(d.speed)) and sent
         if not sent:
-            self.diag.count("link queue refused")
+            self.diag.count("link_send_failed")  # transport closed or stream buffer full (see link_tx_dropped)
         self._callback_s.append(time.monotonic() - t_in)
 
     def _on_status(self, msg: VpsStatus) -> None:
