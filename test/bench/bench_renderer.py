@@ -16,7 +16,8 @@ cv2.setNumThreads(1), the camera node's budget (``--core N``, default the last c
 jobs tend to sit on cpu 0); "all cores": every core and OpenCV's threads. The baseline is
 measured before and after the one-core cases; ratios use the faster of the two (conservative).
 The machine is shared with other engineers' jobs on 2 cores: numbers are noisy; medians.
-Prints a table and writes bench_results/renderer.json. ``--quick``: fewer frames.
+Prints a table and writes bench_results/renderer.json and renderer_frames.png (what each case
+looks like). ``--quick``: fewer frames.
 """
 
 from __future__ import annotations
@@ -130,6 +131,28 @@ def bench_case(label: str, scn: str, ss: int, eff: dict, rkw: dict, n: int, sims
             "n": n, "realtime_30fps": timing.realtime_capable(FPS), "build_s": sim.build_s}
 
 
+def contact_sheet(sims: dict, path: Path) -> None:
+    """A PNG of what the cases look like: full frames, and 4x zooms on a corner of the board."""
+    tiles = []
+    for label, scn, ss, eff, rkw in CASES:
+        key = (scn, ss, json.dumps(eff, sort_keys=True), repr(rkw))
+        if key not in sims:
+            continue
+        f = sims[key].frame(0.5)
+        img = f.image.copy()
+        u, v = np.round(f.corners_px[0]).astype(int)
+        zoom = cv2.resize(f.image[max(v - 20, 0):v + 20, max(u - 20, 0):u + 20], (160, 160),
+                          interpolation=cv2.INTER_NEAREST)
+        img = cv2.resize(img, (480, 270), interpolation=cv2.INTER_AREA)
+        img[:160, -160:] = zoom
+        cv2.putText(img, f"{label} [{scn}]", (6, 262), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 255), 1)
+        tiles.append(img)
+    while len(tiles) % 3:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i:i + 3]) for i in range(0, len(tiles), 3)]
+    cv2.imwrite(str(path), np.vstack(rows))
+
+
 def use_cores(cpus: set[int]) -> None:
     """Run on ``cpus`` with as many OpenCV threads."""
     os.sched_setaffinity(0, cpus)
@@ -195,7 +218,9 @@ def main(argv: list[str]) -> int:
           ", ".join(f"ss={k}: {v:.1f} s" for k, v in sorted(builds.items())))
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(results, indent=2))
-    print(f"wrote {OUT.relative_to(ROOT)}")
+    png = OUT.with_name("renderer_frames.png")
+    contact_sheet(sims, png)
+    print(f"wrote {OUT.relative_to(ROOT)} and {png.relative_to(ROOT)} (frames, with a 4x zoom on a corner)")
     return 0
 
 
