@@ -263,7 +263,7 @@ class VpsNode(Node):
         st.detected = bool(res.detected)
         st.track_state = res.track_state
         st.reset_counter = int(res.reset_counter) % 256
-        st.reprojection_error_px = float(res.reprojection_error_px)
+        st.reprojection_error_px = float(res.reprojection_error_px) if res.detected else math.nan
         st.latency_ms = float(latency_ms)
         st.detector_path = res.detector_path
         st.rejected_reason = res.rejected_reason

@@ -163,7 +163,10 @@ def reprojection_jacobian(obj: np.ndarray, R: np.ndarray, t: np.ndarray,
     proj, (jt, jk) = _project(obj, R, t, camera, jacobian=True)
     rx = obj @ R.T  # (N, 3) rotated points
     jt3 = jt.reshape(-1, 2, 3)
-    jth = np.einsum("nij,njk->nik", jt3, -np.stack([skew(p) for p in rx]))
+    sk = np.zeros((len(rx), 3, 3))  # -[p]x for every rotated point
+    sk[:, 0, 1], sk[:, 0, 2], sk[:, 1, 2] = rx[:, 2], -rx[:, 1], rx[:, 0]
+    sk[:, 1, 0], sk[:, 2, 0], sk[:, 2, 1] = -rx[:, 2], rx[:, 1], -rx[:, 0]
+    jth = np.einsum("nij,njk->nik", jt3, sk)
     J = np.concatenate([jt3, jth], axis=2).reshape(-1, 6)
     return proj, J, jk
 

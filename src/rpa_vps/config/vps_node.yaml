@@ -1,0 +1,49 @@
+# Example parameters of vps_node (ros2 run rpa_vps vps_node --ros-args --params-file vps_node.yaml).
+# Every value here is the default unless said otherwise; see src/rpa_vps/docs/vps.md.
+vps_node:
+  ros__parameters:
+    # The chessboard: inner corners and square size (the thesis board: 7 x 5, 28 mm).
+    # Prefer a board with inner_cols + inner_rows odd (e.g. 8 x 5): its colouring is not
+    # symmetric under a half turn, so its yaw is never ambiguous by 180 deg.
+    board_inner_cols: 7
+    board_inner_rows: 5
+    board_square_size_m: 0.028
+
+    # Camera optical frame in base_link (FLU): position (m) and roll, pitch, yaw about the
+    # fixed x, y, z axes (deg). 180, 0, -90: looking straight down, image top = vehicle front.
+    # -90, 0, -90: looking forward along base_link x, image up = vehicle up.
+    camera_xyz_m: [0.0, 0.0, 0.0]
+    camera_rpy_deg: [180.0, 0.0, -90.0]
+
+    # The board frame (origin at the centre of the inner corners, x along the columns, z out of
+    # the printed face) in map. 0,0,0: lying face up, columns pointing along map x (east).
+    # A board on a wall facing map -y: board_rpy_deg: [90.0, 0.0, 0.0].
+    board_xyz_m: [0.0, 0.0, 0.0]
+    board_rpy_deg: [0.0, 0.0, 0.0]
+    map_frame_id: map
+    camera_frame_id: camera_optical_frame   # only when an image arrives without a frame_id
+
+    # Outlier gates and the track.
+    gate_max_reprojection_px: 2.0
+    gate_max_jump_m: 0.15
+    gate_max_speed_mps: 5.0
+    gate_max_jump_deg: 20.0
+    gate_max_rate_dps: 360.0
+    gate_reinit_after: 5
+    track_timeout_s: 0.5
+
+    # Covariance model (checked for consistency in test/bench/bench_vps.py).
+    cov_sigma_floor_px: 0.02
+    cov_inflation: 1.0
+    cov_focal_sigma_rel: 0.001
+    cov_principal_sigma_px: 0.1
+
+    # Detector cost controls.
+    detector_search_width_px: 640
+    detector_full_every: 3
+    detector_full_budget_ms: 3.0
+
+    # What to publish.
+    publish_target: true
+    publish_vehicle: true
+    publish_covariance: true
