@@ -37,8 +37,8 @@ s x s samples per pixel on a rotated grid, then a box filter; the board texture 
 sampled bilinearly at the level whose texel spans at most ``texel_px`` output pixels (default
 ``2 / s``). Together they keep rendered edges and corners free of pixel locking: corners
 detected with findChessboardCorners + cornerSubPix land within ~0.07 px (median) of the ground
-truth at ss=2, with or without distortion. Construction precomputes the rays (about 0.5 s per
-million samples; 1280x720 at ss=2 is 3.7 M samples): build a SimCamera once. Effects
+truth at ss=2, with or without distortion. Construction precomputes the rays (~2.4 s for
+1280x720 at ss=2, 3.7 M samples, ~0.4 s at ss=1): build a SimCamera once. Effects
 (:class:`Effects`, all off by default): Gaussian blur, motion blur (fixed, or from the motion
 over the exposure: a kernel, or the exact mean of several renders), gain / brightness,
 Gaussian sensor noise (seeded), JPEG quality.

@@ -144,8 +144,8 @@ class Renderer:
     this many output pixels where the board is most magnified (the bilinear texture filter's
     width; smaller is sharper; default ``2 / s``). ``black_dn`` / ``white_dn`` are the DN of the
     black squares and of the white squares and border before any effect. Construction
-    precomputes the ray of every sample (about 0.4 s per million samples); reuse a Renderer
-    rather than rebuilding it.
+    precomputes the ray of every sample (about 0.5-0.7 s per million samples here, 1280x720 at
+    ss=2 is 3.7 M); reuse a Renderer rather than rebuilding it.
     """
 
     def __init__(self, camera: CameraModel, target: ChessboardTarget, supersampling: int = 2,
