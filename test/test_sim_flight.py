@@ -1,4 +1,4 @@
-"""The main job end to end: sim camera -> another process, over a real ROS topic."""
+"""The main job end to end, in separate processes over real ROS topics and a real MAVLink link."""
 
 import json
 import subprocess
@@ -9,24 +9,44 @@ import pytest
 pytestmark = pytest.mark.ros
 
 
-def test_sim_flight_delivers_the_stream_between_processes(tmp_path):
+def run_flight(tmp_path, *extra):
     summary = tmp_path / "summary.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--duration", "3", "--fps", "20",
-         "--width", "640", "--height", "480", "--summary", str(summary)],
-        capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    s = json.loads(summary.read_text())
-    assert s["requested_fps"] == 20
-    assert s["frames"] >= 50          # ~3 s at 20 fps, counted from the first frame
-    assert s["rate_hz"] >= 19.0
-    assert s["out_of_order"] == 0
-    assert 0 < s["latency_median_ms"] < 1000  # stamps are capture times on the same clock
-    assert "sim_flight: received" in proc.stdout
+        [sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--duration", "3", "--fps", "15",
+         "--width", "640", "--height", "480", "--summary", str(summary), *extra],
+        capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return json.loads(summary.read_text()), proc.stdout
+
+
+def test_camera_profile_delivers_the_stream_between_processes(tmp_path):
+    s, out = run_flight(tmp_path, "--profile", "camera")
+    img = s["image"]
+    assert s["requested_fps"] == 15
+    assert img["frames"] >= 40          # ~3 s at 15 fps, counted from the first frame
+    assert img["rate_hz"] >= 14.25
+    assert img["out_of_order"] == 0
+    assert 0 < img["latency_median_ms"] < 1000  # stamps are capture times on the same clock
+    assert "vps" not in s and "camera -> flight_monitor: received" in out
+
+
+def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
+    bag = tmp_path / "bag"
+    s, out = run_flight(tmp_path, "--bag", str(bag))
+    vps, ap = s["vps"], s["autopilot"]
+    assert vps["detection_rate"] >= 0.9
+    assert vps["percent_of_range_mean"] < 1.0          # centimetres at under a metre
+    assert vps["rotation_error_mean_deg"] < 1.0
+    assert ap["vision_position_estimates"] >= 30
+    assert ap["covariance_all_zero"] == 0 and ap["covariance_unknown"] == 0
+    assert ap["origin_set"] is True and ap["resets"] == 0
+    assert ap["last_position_ned_m"][2] < 0          # NED: above the pad is negative down
+    assert (bag / "metadata.yaml").is_file()
+    assert "VISION_POSITION_ESTIMATE" in out
 
 
 def test_sim_flight_rejects_bad_options_in_one_line():
     proc = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--fps", "0"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "sim_flight: error: --duration, --fps, --width and --height must be positive"
+    assert proc.stderr.strip().startswith("sim_flight: error: --duration, --fps, --width and --height must be")

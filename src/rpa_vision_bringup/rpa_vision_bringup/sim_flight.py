@@ -1,16 +1,29 @@
 """The main job: a simulated flight, with no camera or autopilot attached.
 
-``./rpa sim`` (or ``./rpa run rpa_vision_bringup sim_flight``) starts, each in its
+``./rpa sim`` (or ``ros2 run rpa_vision_bringup sim_flight``) starts, each in its
 own process as on the aircraft:
 
-- ``camera_node`` with the synthetic camera (``source:=sim``) at 1280x720, 30 fps;
-- ``flight_monitor``, a consumer that measures what actually arrives over the
-  ROS topic (rate, latency, missing frames).
+- ``camera_node`` with the synthetic camera (``source:=sim``, 1280x720, 30 fps): a
+  downward camera over a chessboard landing pad, hovering with a small wobble,
+  with optical blur, sensor noise and JPEG artefacts of a Wi-Fi drone camera
+  (``--ideal`` turns them off); it also publishes the ground truth (the
+  motion-capture reference);
+- ``vps_node``: the chessboard pose, target-in-camera and vehicle-in-map;
+- ``bridge_node`` (``mavlink_bridge``): VISION_POSITION_ESTIMATE over MAVLink 2 to
+- ``sim_autopilot``: a pymavlink ArduCopter stand-in in GUIDED_NOGPS;
+- ``recorder``: a rosbag2 (MCAP) bag of the poses, status, ground truth and
+  autopilot feedback;
+- ``flight_monitor``: a consumer that measures what arrives over the image topic.
 
 It runs for ``--duration`` seconds from the first received frame (the sim camera
-needs a few seconds to set up its renderer), stops everything with SIGINT and
-prints the received rate and latency. Exit code 0 when the stream arrived at (at least) 95 %
-of the requested rate, 1 otherwise, 2 for a usage error.
+needs a few seconds to set up its renderer), stops everything with SIGINT, then
+analyses the bag (``analyze_flight``) and prints: the image rate and latency
+between processes, the VPS accuracy against ground truth, and what the autopilot
+received. ``--profile camera`` runs only the camera and the monitor.
+
+Exit code 0 when the stream arrived at >= 95 % of the requested rate (and, for the
+full profile, the autopilot received vision estimates), 1 otherwise, 2 for a usage
+error.
 """
 
 from __future__ import annotations
@@ -29,60 +42,141 @@ from rpa_common.errors import UserError
 
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
-STARTUP_TIMEOUT_S = 30.0  # until the first frame arrives
+STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
+BOARD = {"cols": 9, "rows": 6, "square_m": 0.04}  # the pad the sim renders and the VPS looks for
+WIFI_CAMERA = {"sim_blur_sigma_px": 0.8, "sim_noise_sigma_dn": 2.0, "sim_jpeg_quality": 80}  # a cheap streamed camera
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sim_flight", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profile", choices=("full", "camera"), default="full",
+                   help="full: camera, VPS, bridge, autopilot, recorder, monitor (default); camera: camera + monitor")
     p.add_argument("--duration", type=float, default=10.0, help="seconds of flight (default 10)")
     p.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
-    p.add_argument("--trajectory", default="hover", help="sim trajectory name (default hover)")
+    p.add_argument("--trajectory", default="hover", choices=("hover", "static", "approach", "circle"),
+                   help="sim camera trajectory (default hover)")
+    p.add_argument("--distance", type=float, default=0.0,
+                   help="camera height above the pad in m (default: where the pad spans half the image)")
+    p.add_argument("--ideal", action="store_true",
+                   help="render without optical blur, sensor noise and JPEG artefacts (default: a Wi-Fi drone camera)")
+    p.add_argument("--bag", type=Path, default=None, help="keep the recorded bag here (default: a temp folder)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
     p.add_argument("--verbose", action="store_true", help="show every node's log lines")
     return p
 
 
+def free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
+    camera = ProcessSpec("camera", "rpa_vps", "camera_node", params={
+        "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
+        "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
+        "sim_board_cols": BOARD["cols"], "sim_board_rows": BOARD["rows"], "sim_square_size_m": BOARD["square_m"],
+        **({} if args.ideal else WIFI_CAMERA)})
+    monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
+        "expected_fps": args.fps, "summary_path": str(work / "monitor.json"), "duration_s": args.duration})
+    if args.profile == "camera":
+        return [monitor, camera]
+    port = free_udp_port()
+    vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
+        "board_inner_cols": BOARD["cols"], "board_inner_rows": BOARD["rows"],
+        "board_square_size_m": BOARD["square_m"]})
+    bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
+        "url": f"udpin:127.0.0.1:{port}", "set_origin": True,
+        "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0})
+    autopilot = ProcessSpec("sim_autopilot", "rpa_vision_bringup", "sim_autopilot", args=[
+        "--url", f"udpout:127.0.0.1:{port}", "--mode", "GUIDED_NOGPS", "--armed",
+        "--summary", str(work / "autopilot.json")])
+    recorder = ProcessSpec("recorder", "rpa_vision_bringup", "recorder", params={
+        "output": str(args.bag or work / "bag"),
+        "topics": ["camera/camera_info", "camera/ground_truth/target_pose", "vps/target/pose",
+                   "vps/target/pose_cov", "vps/vehicle/pose", "vps/vehicle/pose_cov", "vps/status",
+                   "autopilot/state", "autopilot/local_position", "/diagnostics"]})
+    # Consumers first, so that nothing the camera publishes goes unseen.
+    return [monitor, recorder, autopilot, bridge, vps, camera]
+
+
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    if args.duration <= 0 or args.fps <= 0 or args.width <= 0 or args.height <= 0:
-        raise UserError("--duration, --fps, --width and --height must be positive")
+    if args.duration <= 0 or args.fps <= 0 or args.width <= 0 or args.height <= 0 or args.distance < 0:
+        raise UserError("--duration, --fps, --width and --height must be positive (--distance >= 0)")
+    if args.bag is not None and args.bag.exists():
+        raise UserError(f"--bag {args.bag} already exists")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    tmp = Path(tempfile.mkdtemp(prefix="rpa_sim_"))
-    mon_json = tmp / "monitor.json"
-    camera = ProcessSpec("camera", "rpa_vps", "camera_node", params={
-        "source": "sim", "fps": args.fps, "width": args.width, "height": args.height,
-        "encoding": "bgr8", "sim_trajectory": args.trajectory})
-    monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
-        "expected_fps": args.fps, "summary_path": str(mon_json), "duration_s": args.duration})
-    print(f"sim_flight: camera sim {args.width}x{args.height} @ {args.fps:g} fps -> flight_monitor "
-          f"(separate processes), {args.duration:g} s", flush=True)
-    quiet = () if args.verbose else ("camera",)
+    work = Path(tempfile.mkdtemp(prefix="rpa_sim_"))
+    specs = plan(args, work)
+    names = " -> ".join(s.name for s in reversed(specs) if s.name != "flight_monitor")
+    print(f"sim_flight ({args.profile}): sim camera {args.width}x{args.height} @ {args.fps:g} fps, "
+          f"{args.duration:g} s; processes: {names}, flight_monitor", flush=True)
+    quiet = () if args.verbose else tuple(s.name for s in specs if s.name != "flight_monitor")
     with Runner(quiet=quiet) as run:
-        run.start(monitor)
-        time.sleep(1.0)
-        run.start(camera)
+        for spec in specs:
+            run.start(spec)
+            time.sleep(0.3)
         died = run.wait_any(args.duration + STARTUP_TIMEOUT_S)
         codes = run.stop()
     died = [(n, c) for n, c in died if not (n == "flight_monitor" and c == 0)]
     if died:
         for name, code in died:
-            tail = "\n".join(run.captured.get(name, [])[-5:])
+            tail = "\n".join(run.captured.get(name, [])[-8:])
             print(f"sim_flight: {name} exited early with code {code}\n{tail}", file=sys.stderr)
         return 1
+    mon_json = work / "monitor.json"
     if not mon_json.exists():
         print(f"sim_flight: the monitor wrote no summary (exit codes {codes})", file=sys.stderr)
         return 1
-    summary = json.loads(mon_json.read_text())
-    summary["requested_fps"] = args.fps
+    summary: dict = {"profile": args.profile, "requested_fps": args.fps, "image": json.loads(mon_json.read_text())}
+    ok = summary["image"]["rate_hz"] >= 0.95 * args.fps
+    img = summary["image"]
+    print(f"\nsim_flight: camera -> flight_monitor: received {img['frames']} frames at {img['rate_hz']:.2f} fps "
+          f"(requested {args.fps:g}), missing {img['missing']}, latency median {img['latency_median_ms']:.1f} ms "
+          f"/ p95 {img['latency_p95_ms']:.1f} ms")
+    if args.profile == "full":
+        ok = _report_full(args, work, summary) and ok
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
-    print(f"\nsim_flight: received {summary['frames']} frames at {summary['rate_hz']:.2f} fps "
-          f"(requested {args.fps:g}), missing {summary['missing']}, latency median "
-          f"{summary['latency_median_ms']:.1f} ms / p95 {summary['latency_p95_ms']:.1f} ms")
-    return 0 if summary["rate_hz"] >= 0.95 * args.fps else 1
+    return 0 if ok else 1
+
+
+def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
+    from rpa_vision_bringup import analysis as an
+    from rpa_vision_bringup.recording import read_bag
+
+    ap_json = work / "autopilot.json"
+    ap = json.loads(ap_json.read_text()) if ap_json.exists() else {}
+    summary["autopilot"] = ap
+    bag = args.bag or work / "bag"
+    est, ref, status = [], [], []
+    for m in read_bag(bag, [an.VPS_POSE, an.GROUND_TRUTH, an.VPS_STATUS]):
+        (est if m.topic == an.VPS_POSE else ref if m.topic == an.GROUND_TRUTH else status).append(m.msg)
+    if est and ref:
+        acc = an.accuracy(an.PoseSeries.from_msgs(est), an.PoseSeries.from_msgs(ref)).summary()
+        summary["vps"] = acc
+        lat = sorted(s.latency_ms for s in status)
+        print(f"sim_flight: VPS: {acc['matched']}/{acc['reference_frames']} frames with a pose, target-in-camera "
+              f"error mean {100 * acc['position_error_mean_m']:.2f} cm ({acc['percent_of_range_mean']:.2f} % of "
+              f"range), max {100 * acc['position_error_max_m']:.2f} cm, rotation {acc['rotation_error_mean_deg']:.2f}"
+              f" deg; latency median {lat[len(lat) // 2]:.1f} ms")
+    else:
+        print(f"sim_flight: VPS: no poses to compare ({len(est)} estimates, {len(ref)} ground-truth frames)")
+    if ap.get("vision_position_estimates"):
+        print(f"sim_flight: autopilot: {ap['vision_position_estimates']} VISION_POSITION_ESTIMATE at "
+              f"{ap['rate_hz']:.1f} Hz, {ap['gaps_over_300ms']} gaps > 300 ms, resets {ap['resets']}, "
+              f"zero covariances {ap['covariance_all_zero']}, origin set {ap.get('origin_set')}, "
+              f"last NED {ap['last_position_ned_m']} m, yaw {ap['last_yaw_deg']} deg")
+    else:
+        print("sim_flight: autopilot: received no VISION_POSITION_ESTIMATE")
+    print(f"sim_flight: bag: {bag}  (analyse again: ./rpa run rpa_vision_bringup analyze_flight {bag})")
+    return bool(ap.get("vision_position_estimates")) and bool(est)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
