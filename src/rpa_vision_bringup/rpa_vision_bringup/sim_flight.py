@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import random
 import sys
 import tempfile
 import time
@@ -112,11 +113,15 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.bag is not None and args.bag.exists():
         raise UserError(f"--bag {args.bag} already exists")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if "ROS_DOMAIN_ID" not in os.environ:
+        # A simulated flight must not mix with another one (or a real aircraft) on this host.
+        os.environ["ROS_DOMAIN_ID"] = str(random.randint(150, 230))
     work = Path(tempfile.mkdtemp(prefix="rpa_sim_"))
     specs = plan(args, work)
     names = " -> ".join(s.name for s in reversed(specs) if s.name != "flight_monitor")
     print(f"sim_flight ({args.profile}): sim camera {args.width}x{args.height} @ {args.fps:g} fps, "
-          f"{args.duration:g} s; processes: {names}, flight_monitor", flush=True)
+          f"{args.duration:g} s; processes: {names}, flight_monitor; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}",
+          flush=True)
     quiet = () if args.verbose else tuple(s.name for s in specs if s.name != "flight_monitor")
     with Runner(quiet=quiet) as run:
         for spec in specs:
