@@ -42,12 +42,12 @@ class Recorder(Node):
         topics = declare(self, "topics", DEFAULT_TOPICS,
                          "Topics to record (relative names resolve in the node's namespace)")
         self.all_topics = declare(self, "all_topics", False, "Record every topic that appears")
-        default_out = f"bags/rpa_{datetime.now():%Y%m%d_%H%M%S}"
-        out = declare(self, "output", default_out, "Bag folder to create")
+        out = declare(self, "output", "bags/rpa_%Y%m%d_%H%M%S",
+                      "Bag folder to create; strftime fields (%Y, %H ...) are filled with the start time")
         storage = declare(self, "storage", "mcap", "Bag storage plugin", choices=("mcap", "sqlite3"))
         period = declare(self, "discovery_period_s", 0.5, "How often to look for new topics", 0.05, 10.0)
         self.wanted = {self.resolve_topic_name(t) for t in topics}
-        path = Path(out).expanduser()
+        path = Path(datetime.now().strftime(out)).expanduser()
         path.parent.mkdir(parents=True, exist_ok=True)
         self.bag = BagWriter(path, storage=storage)
         self.diag = Diagnostics(self, "recorder")
