@@ -101,7 +101,8 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         cov[0, 2] = cov[2, 0] = 0.5
         s1 = g.now_ns()
         g.status(s1, 7)
-        time.sleep(0.1)
+        assert wait_for(lambda: g.diag.get("reset_counter") == "7", 5)  # the status is in before its pose
+        s1 = g.now_ns()
         g.pose(s1, cov=cov)
         m = vpe_with(peer, s1 // 1000)
         assert (m.x, m.y, m.z) == (2.0, 1.0, -3.0)
@@ -116,7 +117,8 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         # the VPS resets: the counter follows
         s2 = g.now_ns()
         g.status(s2, 8)
-        time.sleep(0.1)
+        assert wait_for(lambda: g.diag.get("reset_counter") == "8", 5)
+        s2 = g.now_ns()
         g.pose(s2, cov=cov)
         assert vpe_with(peer, s2 // 1000).reset_counter == 8
 
@@ -163,7 +165,8 @@ def test_pose_input_configured_noise_origin_and_link_loss():
     peer = AutopilotPeer(heartbeat_rate_hz=5.0).start()
     params = {"url": f"udpout:127.0.0.1:{peer.port}", "input_type": "pose", "position_noise_m": 0.1,
               "set_origin": True, "origin_latitude_deg": 47.3977419, "origin_longitude_deg": 8.5455938,
-              "origin_altitude_m": 488.25, "origin_retry_period_s": 0.3, "autopilot_timeout_s": 0.8,
+              "origin_altitude_m": 488.25, "origin_retry_period_s": 0.3, "origin_max_attempts": 1000,
+              "autopilot_timeout_s": 0.8,
               "heartbeat_rate_hz": 5.0}
     try:
         with node_process("rpa_mavlink_bridge", "bridge_node", params=params) as proc, ros_context("mb_test2") as node:
