@@ -47,13 +47,23 @@ class ProcessSpec:
 
 
 def ros_value(v: Any) -> str:
-    """A parameter value as ``-p name:=value`` expects it (YAML syntax)."""
+    """A parameter value as ``-p name:=value`` expects it (YAML syntax).
+
+    A string that YAML would read as something else ("0", "true", "1e3", "", "a: b")
+    is single-quoted, so a string parameter stays a string.
+    """
+    import yaml
+
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (list, tuple)):
         return "[" + ",".join(ros_value(x) for x in v) + "]"
-    if isinstance(v, str) and (v == "" or any(c in v for c in ":,[]{}#") or v.lower() in ("true", "false")):
-        return "'" + v.replace("'", "''") + "'"
+    if isinstance(v, str):
+        try:
+            plain = yaml.safe_load(v) == v and not any(c in v for c in ",[]{}")
+        except yaml.YAMLError:
+            plain = False
+        return v if plain else "'" + v.replace("'", "''") + "'"
     return str(v)
 
 
