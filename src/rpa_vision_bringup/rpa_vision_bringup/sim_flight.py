@@ -125,6 +125,8 @@ def _run(argv: Sequence[str] | None) -> int:
     quiet = () if args.verbose else tuple(s.name for s in specs if s.name != "flight_monitor")
     with Runner(quiet=quiet) as run:
         for spec in specs:
+            if spec.name == "camera" and args.profile == "full":
+                _wait_for_recorder(run)
             run.start(spec)
             time.sleep(0.3)
         died = run.wait_any(args.duration + STARTUP_TIMEOUT_S)
@@ -150,6 +152,16 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
     return 0 if ok else 1
+
+
+def _wait_for_recorder(run: Runner, timeout_s: float = 15.0) -> None:
+    """Start the camera only once the recorder records the VPS output, so no early pose goes unrecorded."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        lines = run.captured.get("recorder", [])
+        if sum(("recording /vps/target/pose " in x or "recording /vps/status " in x) for x in lines) >= 2:
+            return
+        time.sleep(0.1)
 
 
 def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
