@@ -221,7 +221,6 @@ class VpsNode(Node):
             return
         stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         res = self.pipeline.process(gray, camera, stamp_s)
-        self._publish(msg, res)
         latency = (time.monotonic() - t_recv) * 1e3
         self._latencies.append(latency)
         self._proc_ms.append(res.timing_ms.get("total", math.nan))
@@ -230,7 +229,9 @@ class VpsNode(Node):
             self.diag.count("poses_published")
         elif res.rejected_reason:
             self.diag.count(f"rejected_{res.rejected_reason.split(':')[0]}")
+        # Status first: the bridge takes a pose's reset_counter from the status with its stamp.
         self._publish_status(msg, res, latency)
+        self._publish(msg, res)
 
     def _refuse(self, key: str, message: str) -> None:
         """Count and log a refused input, throttled per kind (rclpy throttles per call site)."""
