@@ -24,7 +24,7 @@ def test_camera_profile_delivers_the_stream_between_processes(tmp_path):
     img = s["image"]
     assert s["requested_fps"] == 15
     assert img["frames"] >= 40          # ~3 s at 15 fps, counted from the first frame
-    assert img["rate_hz"] >= 14.25
+    assert img["steady_rate_hz"] >= 14.25 and img["rate_hz"] > 10
     assert img["out_of_order"] == 0
     assert 0 < img["latency_median_ms"] < 1000  # stamps are capture times on the same clock
     assert "vps" not in s and "camera -> flight_monitor: received" in out

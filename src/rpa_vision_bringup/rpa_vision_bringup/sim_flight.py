@@ -21,7 +21,8 @@ analyses the bag (``analyze_flight``) and prints: the image rate and latency
 between processes, the VPS accuracy against ground truth, and what the autopilot
 received. ``--profile camera`` runs only the camera and the monitor.
 
-Exit code 0 when the stream arrived at >= 95 % of the requested rate (and, for the
+Exit code 0 when the stream arrived at >= 95 % of the requested rate after its first
+second (start-up stalls are reported, not judged) (and, for the
 full profile, the autopilot received vision estimates), 1 otherwise, 2 for a usage
 error.
 """
@@ -142,11 +143,11 @@ def _run(argv: Sequence[str] | None) -> int:
         print(f"sim_flight: the monitor wrote no summary (exit codes {codes})", file=sys.stderr)
         return 1
     summary: dict = {"profile": args.profile, "requested_fps": args.fps, "image": json.loads(mon_json.read_text())}
-    ok = summary["image"]["rate_hz"] >= 0.95 * args.fps
     img = summary["image"]
+    ok = img["steady_rate_hz"] >= 0.95 * args.fps
     print(f"\nsim_flight: camera -> flight_monitor: received {img['frames']} frames at {img['rate_hz']:.2f} fps "
-          f"(requested {args.fps:g}), missing {img['missing']}, latency median {img['latency_median_ms']:.1f} ms "
-          f"/ p95 {img['latency_p95_ms']:.1f} ms")
+          f"({img['steady_rate_hz']:.2f} after the first second; requested {args.fps:g}), missing {img['missing']}, "
+          f"latency median {img['latency_median_ms']:.1f} ms / p95 {img['latency_p95_ms']:.1f} ms")
     if args.profile == "full":
         ok = _report_full(args, work, summary) and ok
     if args.summary:

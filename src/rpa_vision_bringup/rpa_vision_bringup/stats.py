@@ -23,6 +23,8 @@ class StreamStats:
     missing: int = 0
     latencies_s: list[float] = field(default_factory=list)
     out_of_order: int = 0
+    warmup_s: float = 1.0
+    _steady_first: tuple[int, float] | None = None  # (count, rx) of the first arrival after the warm-up
 
     def add(self, stamp_s: float, rx_s: float) -> None:
         if self.count == 0:
@@ -34,6 +36,8 @@ class StreamStats:
         if self.count and stamp_s <= self.last_stamp:
             self.out_of_order += 1
         self.count += 1
+        if self._steady_first is None and rx_s - self.first_rx >= self.warmup_s:
+            self._steady_first = (self.count, rx_s)
         self.last_rx = rx_s
         self.last_stamp = max(stamp_s, self.last_stamp) if self.count > 1 else stamp_s
         self.latencies_s.append(rx_s - stamp_s)
@@ -44,6 +48,16 @@ class StreamStats:
         if self.count < 2 or not self.last_rx > self.first_rx:
             return 0.0
         return (self.count - 1) / (self.last_rx - self.first_rx)
+
+    @property
+    def steady_rate_hz(self) -> float:
+        """Arrival rate after the first ``warmup_s`` (start-up stalls of a pipeline excluded)."""
+        if self._steady_first is None:
+            return 0.0
+        n0, t0 = self._steady_first
+        if self.count - n0 < 1 or not self.last_rx > t0:
+            return 0.0
+        return (self.count - n0) / (self.last_rx - t0)
 
     def latency_percentile_ms(self, q: float) -> float:
         if not self.latencies_s:
@@ -57,6 +71,7 @@ class StreamStats:
         return {
             "frames": self.count,
             "rate_hz": round(self.rate_hz, 3),
+            "steady_rate_hz": round(self.steady_rate_hz, 3),
             "missing": self.missing,
             "out_of_order": self.out_of_order,
             "latency_median_ms": round(self.latency_percentile_ms(50), 3),

@@ -38,3 +38,14 @@ def test_ros_value_quotes_what_yaml_would_misread():
     assert ros_value("0") == "'0'"          # a V4L2 index given as a string parameter stays a string
     assert ros_value("true") == "'true'"
     assert ros_value("/dev/video0") == "/dev/video0"
+
+
+def test_steady_rate_excludes_the_warm_up():
+    s = StreamStats(expected_period_s=0.1, warmup_s=1.0)
+    s.add(0.0, 0.0)
+    s.add(0.1, 0.6)           # a start-up stall of half a second
+    for i in range(2, 31):    # then steady 10 Hz
+        s.add(i * 0.1, 0.6 + (i - 1) * 0.1)
+    assert math.isclose(s.steady_rate_hz, 10.0, rel_tol=1e-9)
+    assert s.rate_hz < 9.0
+    assert StreamStats().steady_rate_hz == 0.0
