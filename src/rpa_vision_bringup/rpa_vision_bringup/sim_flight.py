@@ -21,7 +21,7 @@ analyses the bag (``analyze_flight``) and prints: the image rate and latency
 between processes, the VPS accuracy against ground truth, and what the autopilot
 received. ``--profile camera`` runs only the camera and the monitor.
 
-Exit code 0 when the stream arrived at >= 95 % of the requested rate after its first
+Exit code 0 when the stream arrived at >= 95 % (``--min-rate``) of the requested rate after its first
 second (start-up stalls are reported, not judged) (and, for the
 full profile, the autopilot received vision estimates), 1 otherwise, 2 for a usage
 error.
@@ -66,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render without optical blur, sensor noise and JPEG artefacts (default: a Wi-Fi drone camera)")
     p.add_argument("--bag", type=Path, default=None, help="keep the recorded bag here (default: a temp folder)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    p.add_argument("--min-rate", type=float, default=0.95,
+                   help="exit code 0 needs the steady image rate >= this fraction of --fps (default 0.95)")
     p.add_argument("--verbose", action="store_true", help="show every node's log lines")
     return p
 
@@ -111,6 +113,8 @@ def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.duration <= 0 or args.fps <= 0 or args.width <= 0 or args.height <= 0 or args.distance < 0:
         raise UserError("--duration, --fps, --width and --height must be positive (--distance >= 0)")
+    if not 0.0 <= args.min_rate <= 1.0:
+        raise UserError("--min-rate must be between 0 and 1")
     if args.bag is not None and args.bag.exists():
         raise UserError(f"--bag {args.bag} already exists")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -144,7 +148,7 @@ def _run(argv: Sequence[str] | None) -> int:
         return 1
     summary: dict = {"profile": args.profile, "requested_fps": args.fps, "image": json.loads(mon_json.read_text())}
     img = summary["image"]
-    ok = img["steady_rate_hz"] >= 0.95 * args.fps
+    ok = img["steady_rate_hz"] >= args.min_rate * args.fps
     print(f"\nsim_flight: camera -> flight_monitor: received {img['frames']} frames at {img['rate_hz']:.2f} fps "
           f"({img['steady_rate_hz']:.2f} after the first second; requested {args.fps:g}), missing {img['missing']}, "
           f"latency median {img['latency_median_ms']:.1f} ms / p95 {img['latency_p95_ms']:.1f} ms")
