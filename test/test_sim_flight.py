@@ -35,8 +35,11 @@ def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
     # checks the chain (the VPS drops stale frames by design when it falls behind).
     bag = tmp_path / "bag"
     s, out = run_flight(tmp_path, "--bag", str(bag), "--min-rate", "0.6")
-    vps, ap = s["vps"], s["autopilot"]
-    assert vps["matched"] >= 20 and vps["detection_rate"] >= 0.6
+    vps, trk, ap = s["vps"], s["vps_track"], s["autopilot"]
+    # Under load the VPS skips stale frames, so judge detection over the frames it processed.
+    why = f"track {trk}\n{out[-2500:]}"
+    assert trk["processed_frames"] >= 20 and trk["detection_rate"] >= 0.9 and trk["resets"] == 0, why
+    assert vps["matched"] >= 20 and vps["matched"] >= trk["detected"] - 2, why   # every pose was recorded
     assert vps["percent_of_range_mean"] < 1.0          # centimetres at under a metre
     assert vps["rotation_error_mean_deg"] < 1.0
     assert ap["vision_position_estimates"] >= 30

@@ -137,6 +137,36 @@ def accuracy(est: PoseSeries, ref: PoseSeries, tol_s: float = 1e-3, bin_m: float
     return AccuracyReport(int(ia.size), int(ref.t.size), int(est.t.size), est.t[ia], rng, err, rot, pe, pr, bins)
 
 
+def track_summary(status: Sequence[Any]) -> dict[str, Any]:
+    """What ``vps/status`` (one message per image the VPS processed) says about the track.
+
+    The VPS drops a frame that is already stale when it reaches it, so frames processed can be
+    fewer than frames captured; the detection rate here is over the frames it processed, which
+    judges the detector apart from the machine's load.
+    """
+    status = sorted(status, key=stamp_s)
+    n = len(status)
+    detected = sum(bool(s.detected) for s in status)
+    resets = [int(s.reset_counter) for s in status]
+    lat = np.array([float(s.latency_ms) for s in status])
+    rejected: dict[str, int] = {}
+    paths: dict[str, int] = {}
+    for s in status:
+        if s.rejected_reason:
+            rejected[s.rejected_reason] = rejected.get(s.rejected_reason, 0) + 1
+        if s.detected and s.detector_path:
+            paths[s.detector_path] = paths.get(s.detector_path, 0) + 1
+    return {
+        "processed_frames": n,
+        "detected": detected,
+        "detection_rate": round(detected / n, 4) if n else math.nan,
+        "resets": int(sum((b - a) % 256 for a, b in itertools.pairwise(resets))),
+        "latency_median_ms": round(float(np.median(lat)), 3) if n else math.nan,
+        "rejected": rejected,
+        "detector_paths": paths,
+    }
+
+
 def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str, Any]]:
     """Per-topic statistics from (topic, bag time ns, decoded msg) tuples."""
     per: dict[str, list[tuple[float, float]]] = {}

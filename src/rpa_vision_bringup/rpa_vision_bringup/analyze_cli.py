@@ -8,7 +8,6 @@ estimate and a ground-truth reference, the VPS accuracy per range bin. Writes
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 from collections.abc import Sequence
@@ -37,7 +36,7 @@ def _run(argv: Sequence[str] | None) -> int:
 
     msgs: list[tuple[str, int, object]] = []
     poses: dict[str, list] = {args.estimate: [], args.reference: []}
-    resets = []
+    status = []
     n = 0
     for m in read_bag(args.bag):
         n += 1
@@ -50,13 +49,12 @@ def _run(argv: Sequence[str] | None) -> int:
         if m.topic in poses:
             poses[m.topic].append(m.msg)
         if m.topic == an.VPS_STATUS:
-            resets.append(int(m.msg.reset_counter))
+            status.append(m.msg)
     if n == 0:
         raise UserError(f"bag {args.bag} holds no messages")
     report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}
-    if resets:
-        report["vps_track"] = {"status_messages": len(resets),
-                               "resets": int(sum((b - a) % 256 for a, b in itertools.pairwise(resets)))}
+    if status:
+        report["vps_track"] = an.track_summary(status)
     if poses[args.estimate] and poses[args.reference]:
         rep = an.accuracy(an.PoseSeries.from_msgs(poses[args.estimate]),
                           an.PoseSeries.from_msgs(poses[args.reference]), args.tolerance_ms / 1000.0)
@@ -82,6 +80,11 @@ def _print(report: dict) -> None:
         rate = s.get("rate_hz_from_stamps", math.nan)
         print(f"{topic:40s} {s['messages']:7d} {rate:8.2f} {s.get('missing', 0):8d} "
               f"{s.get('latency_median_ms', math.nan):10.2f}")
+    trk = report.get("vps_track")
+    if trk:
+        print(f"\nVPS track: {trk['detected']}/{trk['processed_frames']} processed frames with a pose "
+              f"({100 * trk['detection_rate']:.1f} %), resets {trk['resets']}, "
+              f"latency median {trk['latency_median_ms']:.1f} ms, rejected {trk['rejected'] or 'none'}")
     acc = report.get("accuracy")
     if acc:
         print(f"\nVPS accuracy: {acc['matched']}/{acc['reference_frames']} frames matched, "

@@ -180,14 +180,23 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
     est, ref, status = [], [], []
     for m in read_bag(bag, [an.VPS_POSE, an.GROUND_TRUTH, an.VPS_STATUS]):
         (est if m.topic == an.VPS_POSE else ref if m.topic == an.GROUND_TRUTH else status).append(m.msg)
+    if ref:
+        # The recorder discovers the camera's topics only once the camera runs, so the first frames
+        # may have no ground truth in the bag: judge the VPS over the window the reference covers.
+        t0, t1 = min(map(an.stamp_s, ref)), max(map(an.stamp_s, ref))
+        status = [s for s in status if t0 - 1e-3 <= an.stamp_s(s) <= t1 + 1e-3]
+    if status:
+        summary["vps_track"] = trk = an.track_summary(status)
+        print(f"sim_flight: VPS: processed {trk['processed_frames']}/{len(ref)} frames (skipping stale ones), "
+              f"pose in {trk['detected']} ({100 * trk['detection_rate']:.1f} %), resets {trk['resets']}, "
+              f"latency median {trk['latency_median_ms']:.1f} ms")
     if est and ref:
         acc = an.accuracy(an.PoseSeries.from_msgs(est), an.PoseSeries.from_msgs(ref)).summary()
         summary["vps"] = acc
-        lat = sorted(s.latency_ms for s in status)
         print(f"sim_flight: VPS: {acc['matched']}/{acc['reference_frames']} frames with a pose, target-in-camera "
               f"error mean {100 * acc['position_error_mean_m']:.2f} cm ({acc['percent_of_range_mean']:.2f} % of "
               f"range), max {100 * acc['position_error_max_m']:.2f} cm, rotation {acc['rotation_error_mean_deg']:.2f}"
-              f" deg; latency median {lat[len(lat) // 2]:.1f} ms")
+              f" deg")
     else:
         print(f"sim_flight: VPS: no poses to compare ({len(est)} estimates, {len(ref)} ground-truth frames)")
     if ap.get("vision_position_estimates"):

@@ -84,3 +84,21 @@ def test_analyze_flight_bad_input_is_one_line(tmp_path, capsys):
     (tmp_path / "notabag").mkdir()
     assert analyze_main([str(tmp_path / "notabag")]) == 2
     assert "not a rosbag2 bag" in capsys.readouterr().err
+
+
+def test_track_summary_counts_processed_frames_detections_resets_and_reasons():
+    from types import SimpleNamespace as NS
+
+    def st(t, det, reset, reason="", path="roi", lat=2.0):
+        return NS(header=NS(stamp=NS(sec=t, nanosec=0)), detected=det, reset_counter=reset,
+                  rejected_reason=reason, detector_path=path if det else "", latency_ms=lat)
+
+    # out of order on purpose; the counter wraps 255 -> 1 (two resets) after one at 254 -> 255
+    msgs = [st(3, True, 255), st(1, True, 254), st(2, False, 254, "reprojection"), st(4, True, 1, path="full"),
+            st(5, False, 1, "jump", lat=4.0)]
+    s = an.track_summary(msgs)
+    assert s["processed_frames"] == 5 and s["detected"] == 3 and s["detection_rate"] == pytest.approx(0.6)
+    assert s["resets"] == 3
+    assert s["rejected"] == {"reprojection": 1, "jump": 1} and s["detector_paths"] == {"roi": 2, "full": 1}
+    assert s["latency_median_ms"] == pytest.approx(2.0)
+    assert math.isnan(an.track_summary([])["detection_rate"])
