@@ -131,7 +131,7 @@ def _run(argv: Sequence[str] | None) -> int:
     with Runner(quiet=quiet) as run:
         for spec in specs:
             if spec.name == "camera" and args.profile == "full":
-                _wait_for_recorder(run)
+                _wait_until_ready(run)
             run.start(spec)
             time.sleep(0.3)
         died = run.wait_any(args.duration + STARTUP_TIMEOUT_S)
@@ -159,14 +159,20 @@ def _run(argv: Sequence[str] | None) -> int:
     return 0 if ok else 1
 
 
-def _wait_for_recorder(run: Runner, timeout_s: float = 15.0) -> None:
-    """Start the camera only once the recorder records the VPS output, so no early pose goes unrecorded."""
+def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
+    """Start the camera only once the chain is up: the recorder records the VPS output (so no early
+    pose goes unrecorded) and the bridge has heard the autopilot (so the poses reach it)."""
+
+    def seen(name: str, *needles: str) -> int:
+        return sum(any(n in x for n in needles) for x in run.captured.get(name, []))
+
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        lines = run.captured.get("recorder", [])
-        if sum(("recording /vps/target/pose " in x or "recording /vps/status " in x) for x in lines) >= 2:
+        if (seen("recorder", "recording /vps/target/pose ", "recording /vps/status ") >= 2
+                and seen("mavlink_bridge", "autopilot mode ") >= 1):
             return
         time.sleep(0.1)
+    print(f"sim_flight: the chain was not ready after {timeout_s:g} s; starting the camera anyway", flush=True)
 
 
 def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
