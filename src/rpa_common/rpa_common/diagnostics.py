@@ -4,12 +4,20 @@ Each node owns one :class:`Diagnostics`. The hot path only bumps counters and
 stores values (no I/O, no allocation beyond a dict update); a timer publishes a
 ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` once per period, with
 per-second rates derived from the counters.
+
+Health follows the data, not the connection: :meth:`Diagnostics.expect_flow` names a
+counter that must keep moving (frames, poses, heartbeats). When it has not moved for
+``within_s`` the status turns WARN or ERROR ("no poses for 3.2 s"), whatever the node's
+own status says, and back when it moves again. A failure while publishing is counted
+and never escapes the timer (it would stop the executor).
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
@@ -18,6 +26,16 @@ from rpa_common.qos import RELIABLE_QOS
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
                           DiagnosticStatus.ERROR, DiagnosticStatus.STALE)
+
+
+@dataclass
+class _Flow:
+    key: str
+    within_s: float
+    what: str
+    level: int
+    last_value: int = -1
+    last_change: float = 0.0
 
 
 class Diagnostics:
@@ -35,11 +53,41 @@ class Diagnostics:
         self._rate_base: dict[str, int] = {}
         self._rate_t = time.monotonic()
         self.rates: dict[str, float] = {}
+        self._flows: dict[str, _Flow] = {}
+        self._lock = threading.Lock()
+        self.publish_failures = 0
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         self._timer = node.create_timer(period_s, self.publish)
 
     def count(self, key: str, n: int = 1) -> None:
-        self.counters[key] += n
+        with self._lock:
+            self.counters[key] += n
+
+    def expect_flow(self, key: str, within_s: float, what: str = "", level: int = ERROR) -> None:
+        """The counter ``key`` must grow at least once every ``within_s`` seconds, else ``level``."""
+        with self._lock:
+            self.counters[key] += 0
+            self._flows[key] = _Flow(key, float(within_s), what or key, level,
+                                     self.counters[key], time.monotonic())
+
+    def stop_expecting(self, key: str) -> None:
+        with self._lock:
+            self._flows.pop(key, None)
+
+    def flow_problem(self, now: float | None = None) -> tuple[int, str]:
+        """The worst stalled flow as (level, message), or (OK, "") when all move."""
+        now = time.monotonic() if now is None else now
+        worst = (OK, "")
+        with self._lock:
+            for f in self._flows.values():
+                v = self.counters.get(f.key, 0)
+                if v != f.last_value:
+                    f.last_value, f.last_change = v, now
+                    continue
+                age = now - f.last_change
+                if age >= f.within_s and f.level > worst[0]:
+                    worst = (f.level, f"no {f.what} for {age:.1f} s")
+        return worst
 
     def set(self, key: str, value: object) -> None:
         self.values[key] = value if isinstance(value, str) else _fmt(value)
@@ -50,28 +98,40 @@ class Diagnostics:
 
     def error(self, key: str, message: str) -> None:
         """Count a problem under ``key`` and remember it as the last error."""
-        self.counters[key] += 1
+        with self._lock:
+            self.counters[key] += 1
         self.last_error = message
 
     def snapshot(self) -> DiagnosticStatus:
         now = time.monotonic()
         dt = max(now - self._rate_t, 1e-9)
-        self.rates = {k: (v - self._rate_base.get(k, 0)) / dt for k, v in self.counters.items()}
-        self._rate_base = dict(self.counters)
+        with self._lock:
+            counters = dict(self.counters)
+        self.rates = {k: (v - self._rate_base.get(k, 0)) / dt for k, v in counters.items()}
+        self._rate_base = counters
         self._rate_t = now
-        kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counters.items())]
+        level, message = self.level, self.message
+        flow_level, flow_message = self.flow_problem(now)
+        if flow_level > level:
+            level, message = flow_level, flow_message
+        elif flow_level:
+            message = f"{message}; {flow_message}"
+        kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(counters.items())]
         kv += [KeyValue(key=f"{k} rate (1/s)", value=f"{r:.2f}") for k, r in sorted(self.rates.items())]
         kv += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
         if self.last_error:
             kv.append(KeyValue(key="last error", value=self.last_error))
-        return DiagnosticStatus(level=self.level, name=self.name, message=self.message,
+        return DiagnosticStatus(level=level, name=self.name, message=message,
                                 hardware_id=self.hardware_id, values=kv)
 
     def publish(self) -> None:
-        msg = DiagnosticArray()
-        msg.header.stamp = self._node.get_clock().now().to_msg()
-        msg.status = [self.snapshot()]
-        self._pub.publish(msg)
+        try:
+            msg = DiagnosticArray()
+            msg.header.stamp = self._node.get_clock().now().to_msg()
+            msg.status = [self.snapshot()]
+            self._pub.publish(msg)
+        except Exception:  # e.g. during shutdown; never stop the executor
+            self.publish_failures += 1
 
 
 def _fmt(value: object) -> str:

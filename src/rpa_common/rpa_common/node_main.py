@@ -7,7 +7,10 @@
 - a :class:`~rpa_common.errors.UserError` at start-up (a bad parameter, a missing
   file) reported as one line with exit code 2;
 - clean shutdown on SIGINT / SIGTERM, or when a callback raises :class:`NodeFinished`:
-  the node's ``close()`` (if any) runs, the node is destroyed, rclpy shut down, exit 0.
+  the node's ``close()`` (if any) runs, the node is destroyed, rclpy shut down, exit 0;
+- :class:`NodeFailed` raised from a callback (e.g. a worker thread that gave up, see
+  :mod:`rpa_common.workers`): one line on stderr, the same clean shutdown, exit 1, so a
+  supervisor (systemd, the bring-up runner) respawns the node.
 """
 
 from __future__ import annotations
@@ -22,6 +25,10 @@ from rpa_common.errors import UserError
 
 class NodeFinished(Exception):
     """Raise from a callback when the node's job is done: spinning stops and the exit code is 0."""
+
+
+class NodeFailed(Exception):
+    """Raise from a callback when the node cannot go on: spinning stops and the exit code is 1."""
 
 
 def run_node(factory: Callable[[], object], description: str, argv: Sequence[str] | None = None,
@@ -56,6 +63,9 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         rc = 2
     except (KeyboardInterrupt, ExternalShutdownException, NodeFinished):
         rc = 0
+    except NodeFailed as exc:
+        print(f"{prog}: failed: {exc}", file=sys.stderr)
+        rc = 1
     finally:
         if node is not None:
             close = getattr(node, "close", None)
