@@ -22,7 +22,7 @@ def cli_main(fn: Callable[[Sequence[str] | None], int | None], argv: Sequence[st
     except UserError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+    except (FileNotFoundError, FileExistsError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
         what = exc.filename if getattr(exc, "filename", None) else exc
         print(f"{name}: error: {exc.strerror or type(exc).__name__}: {what}", file=sys.stderr)
         return 2

@@ -114,7 +114,7 @@ class Diagnostics:
         flow_level, flow_message = self.flow_problem(now)
         if flow_level > level:
             level, message = flow_level, flow_message
-        elif flow_level:
+        elif flow_message:
             message = f"{message}; {flow_message}"
         kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(counters.items())]
         kv += [KeyValue(key=f"{k} rate (1/s)", value=f"{r:.2f}") for k, r in sorted(self.rates.items())]

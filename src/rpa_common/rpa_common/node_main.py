@@ -44,13 +44,22 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         epilog=(parameters_help + "\n\n" if parameters_help else "")
         + "Set parameters with: --ros-args -p name:=value  (or --params-file FILE.yaml)",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.parse_args(remove_ros_args(args)[1:])
+    try:
+        plain = remove_ros_args(args)
+    except Exception as exc:  # RCLInvalidROSArgsError: e.g. '-p name:=' with no value
+        print(f"{prog}: error: {ros_args_error(exc)}", file=sys.stderr)
+        return 2
+    parser.parse_args(plain[1:])
 
     def _term(_sig: int, _frm: object) -> None:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _term)
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:
+        print(f"{prog}: error: {ros_args_error(exc)}", file=sys.stderr)
+        return 2
     node = None
     rc = 0
     try:
@@ -75,3 +84,11 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         if rclpy.ok():
             rclpy.try_shutdown()
     return rc
+
+
+def ros_args_error(exc: BaseException) -> str:
+    """One readable line for rcl's argument errors (which carry a C file and line)."""
+    text = str(exc).split(", at /")[0].replace("Error: error not set", "").strip().rstrip(".")
+    text = text.removeprefix("Failed to parse ROS arguments: ")
+    return (f"invalid ROS arguments: {text} (a parameter needs a value: -p name:=value; "
+            "quote an empty string: -p name:=\"''\")")

@@ -1,0 +1,206 @@
+"""Faults in the shared node kit (issue 9): logging that raised, threads that died, health
+that stayed OK while nothing flowed, and a traceback for a bad ROS argument."""
+
+import io
+import subprocess
+import sys
+import threading
+
+import pytest
+from rpa_common.log import SafeLog, Throttle, message_kind
+from rpa_common.testing import wait_for
+from rpa_common.workers import Worker
+
+
+class _FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+# ---- logging -------------------------------------------------------------------------------------
+@pytest.mark.ros
+def test_one_helper_logging_at_every_severity_through_rclpy_never_raises():
+    """The camera's fault: one call site forwarding several severities made rclpy raise
+    'Logger severity cannot be changed between calls'. Reproduce it with rclpy itself, then
+    show SafeLog does the same job without raising."""
+    import rclpy
+    from rclpy.logging import get_logger
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        raw = get_logger("faults_raw")
+
+        def forward(level: str, message: str) -> None:  # the old camera_node._on_event shape
+            {"info": raw.info, "warning": raw.warning}[level](message)
+
+        forward("info", "first")
+        with pytest.raises(ValueError, match="severity cannot be changed"):
+            forward("warning", "second")
+
+        log = SafeLog(get_logger("faults_safe"), period_s=0.0)
+        errors: list[BaseException] = []
+
+        def worker() -> None:
+            try:
+                for i in range(60):
+                    log.log(("info", "warning", "error", "debug")[i % 4], f"event {i}")
+            except BaseException as exc:
+                errors.append(exc)
+
+        threads = [threading.Thread(target=worker) for _ in range(3)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert errors == [] and log.failures == 0
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_safelog_survives_a_backend_that_raises_and_says_so_on_stderr():
+    class Broken:
+        def info(self, m): raise RuntimeError("context is shut down")
+        warning = error = debug = info
+
+    err = io.StringIO()
+    log = SafeLog(Broken(), stream=err)
+    assert log.warning("pose dropped: stale") is True
+    assert log.failures == 1
+    assert "pose dropped: stale" in err.getvalue() and "context is shut down" in err.getvalue()
+
+
+def test_throttle_is_per_kind_and_counts_what_it_held_back():
+    clock = _FakeClock()
+    th = Throttle(2.0, clock=clock)
+    assert th.allow("a") and th.allow("b")
+    assert not th.allow("a") and not th.allow("a")
+    clock.t = 2.5
+    assert th.take_suppressed("a") == 2 and th.allow("a")
+    assert message_kind("dropped 3 frames in 0.5 s") == message_kind("dropped 17 frames in 12.25 s")
+    assert message_kind("stale") != message_kind("non-finite")
+
+
+def test_safelog_keys_throttle_each_reason_on_its_own():
+    lines = []
+
+    class Rec:
+        def warning(self, m): lines.append(m)
+        info = error = debug = warning
+
+    log = SafeLog(Rec(), period_s=60.0)
+    for reason in ("stale", "non_finite", "stale", "bad_covariance", "non_finite", "beyond_float32"):
+        log.warning(f"pose dropped: {reason}", key=reason)
+    assert lines == ["pose dropped: stale", "pose dropped: non_finite", "pose dropped: bad_covariance",
+                     "pose dropped: beyond_float32"]
+    assert log.warning("always", throttle=False) and log.warning("always", throttle=False)
+    assert lines[-2:] == ["always", "always"]
+
+
+# ---- workers -------------------------------------------------------------------------------------
+def test_worker_reports_every_exception_and_restarts():
+    runs, reports = [], []
+
+    def target(stop: threading.Event) -> None:
+        runs.append(1)
+        if len(runs) < 3:
+            raise ValueError(f"boom {len(runs)}")
+        stop.wait(30)
+
+    w = Worker("t", target, on_error=lambda exc, n: reports.append((str(exc), n)), backoff_s=0.01).start()
+    try:
+        assert wait_for(lambda: len(runs) == 3, 10)
+        assert reports == [("boom 1", 0), ("boom 2", 1)]
+        assert w.alive and w.restarts == 2 and w.errors == 2 and "ValueError: boom 2" in w.last_error
+    finally:
+        w.stop()
+    assert not w.alive
+
+
+def test_worker_gives_up_after_max_restarts_and_calls_on_give_up():
+    gave_up = []
+    w = Worker("t", lambda stop: 1 / 0, on_give_up=gave_up.append, backoff_s=0.001, max_restarts=2).start()
+    assert wait_for(lambda: bool(gave_up), 10)
+    assert w.gave_up and w.restarts == 2 and isinstance(gave_up[0], ZeroDivisionError)
+    assert wait_for(lambda: not w.alive, 5)
+
+
+def test_worker_whose_reporter_raises_still_restarts():
+    runs = []
+
+    def target(stop):
+        runs.append(1)
+        if len(runs) == 1:
+            raise OSError("device gone")
+        stop.wait(30)
+
+    def bad_reporter(exc, n):
+        raise RuntimeError("reporter broke")
+
+    w = Worker("t", target, on_error=bad_reporter, backoff_s=0.001).start()
+    try:
+        assert wait_for(lambda: len(runs) == 2, 10)
+    finally:
+        w.stop()
+
+
+# ---- health follows the data ---------------------------------------------------------------------
+@pytest.mark.ros
+def test_diagnostics_turn_error_when_a_flow_stops_and_ok_when_it_resumes():
+    import rclpy
+    from rpa_common.diagnostics import ERROR, OK, Diagnostics
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node("flow", context=ctx)
+        diag = Diagnostics(node, "unit", period_s=60.0)
+        diag.status(OK, "connected")
+        diag.expect_flow("frames", 0.2, "frames")
+        import time
+
+        t0 = time.monotonic() - 10.0
+        diag.flow_problem(t0)
+        diag.count("frames")
+        assert diag.flow_problem(t0 + 0.1) == (OK, "")
+        level, msg = diag.flow_problem(t0 + 0.5)
+        assert level == ERROR and msg.startswith("no frames for 0.4")
+        st = diag.snapshot()  # "connected" alone is not health
+        assert st.level == ERROR and "no frames" in st.message
+        diag.count("frames", 3)
+        assert diag.flow_problem() == (OK, "")
+        assert diag.snapshot().level == OK
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+# ---- a bad ROS argument is one line, exit 2 -------------------------------------------------------
+@pytest.mark.ros
+def test_empty_parameter_value_is_one_line_and_exit_2():
+    from rpa_common.testing import resolve
+
+    exe = resolve("rpa_sensor_quality", "sensor_quality_node")
+    r = subprocess.run([exe, "--ros-args", "-p", "source:="], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "Traceback" not in r.stdout
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "invalid ROS arguments" in lines[0] and "source:=" in lines[0]
+
+
+def test_cli_main_turns_file_exists_into_one_line(capsys):
+    from rpa_common.cli import cli_main
+
+    def fn(argv):
+        raise FileExistsError(17, "File exists", "/tmp/out")
+
+    assert cli_main(fn, prog="analyze_flight") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["analyze_flight: error: File exists: /tmp/out"]
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
