@@ -4,3 +4,4 @@ sensor_quality:
   ros__parameters:
     camera_db_file: ""          # your camera database YAML, extending the shipped one ("" = shipped only)
     max_grid_points: 4000000    # largest tasks x altitudes x ground ranges one envelope request may ask for
+    max_tasks: 32               # most tasks (or custom n50 thresholds) one request may ask for

@@ -18,11 +18,12 @@ from rpa_common.cli import cli_main
 
 from rpa_sensor_quality.camera_db import CameraDatabase, load_camera_info, load_database, resolve_camera
 from rpa_sensor_quality.criteria import CRITERIA, DEFAULT_CRITERIA, TARGETS, Criteria, Target, get_criteria
-from rpa_sensor_quality.envelope import Envelope, camera_dict, envelope, grid_axis, point
+from rpa_sensor_quality.envelope import Envelope, axis_spec, camera_dict, envelope, grid_axes, point
 from rpa_sensor_quality.errors import SensorQualityError
 from rpa_sensor_quality.optics import Camera, Footprint, target_size
 
 PROG = "sensor_quality"
+MAX_POSITIONS = 10_000  # altitudes one `gsd` call may list
 
 
 # ---- argument groups ------------------------------------------------------------------
@@ -134,15 +135,16 @@ def _criteria(a: argparse.Namespace) -> Criteria:
     return get_criteria(a.criteria, a.tasks, a.n50)
 
 
-def parse_axis(name: str, spec: str, *, min_value: float, strict: bool) -> np.ndarray:
+def parse_axis(name: str, spec: str, *, min_value: float, strict: bool) -> tuple[float, float, int]:
+    """MIN:MAX:STEPS, validated (steps included) without building the axis."""
     parts = spec.split(":")
     if len(parts) != 3:
-        raise SensorQualityError(f"{name} must be MIN:MAX:STEPS (e.g. 1:120:200), got {spec!r}")
+        raise SensorQualityError(f"{name} must be MIN:MAX:STEPS (e.g. 1:120:200), got {spec[:60]!r}")
     try:
         lo, hi, n = float(parts[0]), float(parts[1]), float(parts[2])
     except ValueError:
-        raise SensorQualityError(f"{name} must be MIN:MAX:STEPS of numbers, got {spec!r}") from None
-    return grid_axis(name, lo, hi, n, min_value=min_value, strict=strict)
+        raise SensorQualityError(f"{name} must be MIN:MAX:STEPS of numbers, got {spec[:60]!r}") from None
+    return axis_spec(name, lo, hi, n, min_value=min_value, strict=strict)
 
 
 # ---- output ---------------------------------------------------------------------------
@@ -199,6 +201,8 @@ def cmd_gsd(a: argparse.Namespace) -> int:
     cam = _camera(a, load_database(a.db))
     tgt = _target(a)
     crit = _criteria(a) if tgt is not None else None
+    if len(a.altitude_m) > MAX_POSITIONS:
+        raise SensorQualityError(f"{len(a.altitude_m)} altitudes given; at most {MAX_POSITIONS} per call")
     results = [point(cam, h, a.ground_range_m, a.look_angle_deg, tgt, crit) for h in a.altitude_m]
     if a.json:
         _print_json([r.to_dict() for r in results])
@@ -245,10 +249,11 @@ def cmd_envelope(a: argparse.Namespace) -> int:
     cam = _camera(a, load_database(a.db))
     tgt = _target(a)
     crit = _criteria(a)
-    alt = parse_axis("altitude", a.altitude_m, min_value=0.0, strict=True)
-    gr = parse_axis("ground range", a.ground_range_m, min_value=0.0, strict=False)
-    if a.grid_rows < 0:
-        raise SensorQualityError(f"--grid-rows must be >= 0, got {a.grid_rows}")
+    alt_spec = parse_axis("altitude", a.altitude_m, min_value=0.0, strict=True)
+    gr_spec = parse_axis("ground range", a.ground_range_m, min_value=0.0, strict=False)
+    if a.grid_rows < 0 or a.grid_rows > 1000:
+        raise SensorQualityError(f"--grid-rows must be in [0, 1000], got {a.grid_rows}")
+    alt, gr = grid_axes(alt_spec, gr_spec, len(crit.tasks))
     env = envelope(cam, tgt, crit, alt, gr, a.required_probability, a.look_angle_deg)
     if a.plot:
         from rpa_sensor_quality.plot import plot_envelope

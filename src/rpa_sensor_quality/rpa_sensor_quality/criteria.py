@@ -24,6 +24,7 @@ import numpy as np
 from rpa_sensor_quality import errors as chk
 from rpa_sensor_quality.errors import SensorQualityError
 
+MAX_TASKS = 32  # tasks per request, a guard against a runaway request (each costs a pass over the grid)
 JOHNSON = "johnson"  # kind: probability from cycles through Eq 4.8
 DORI = "dori"  # kind: pass/fail on pixel density
 
@@ -37,8 +38,8 @@ class Target:
     name: str = ""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "height_m", chk.positive("target height_m", self.height_m))
-        object.__setattr__(self, "width_m", chk.positive("target width_m", self.width_m))
+        object.__setattr__(self, "height_m", chk.size_m("target height_m", self.height_m))
+        object.__setattr__(self, "width_m", chk.size_m("target width_m", self.width_m))
 
     @property
     def critical_dimension_m(self) -> float:
@@ -53,7 +54,7 @@ TARGETS: dict[str, Target] = {
 
 def critical_dimension(height_m: float, width_m: float) -> float:
     """Eq 4.5."""
-    return math.sqrt(chk.positive("target height_m", height_m) * chk.positive("target width_m", width_m))
+    return math.sqrt(chk.size_m("target height_m", height_m) * chk.size_m("target width_m", width_m))
 
 
 def cycles(critical_dimension_m: float, gsd_avg_m: object) -> np.ndarray:
@@ -106,7 +107,10 @@ class Criteria:
         for task, value in self.thresholds.items():
             if not isinstance(task, str) or not task.strip():
                 raise SensorQualityError(f"task names must be non-empty strings, got {task!r}")
-            clean[task] = chk.positive(f"threshold of task '{task}'", value)
+            if len(task) > chk.MAX_TASK_NAME:
+                raise SensorQualityError(f"task names are at most {chk.MAX_TASK_NAME} characters, got one of "
+                                         f"{len(task)} ({task[:20]!r}...)")
+            clean[task] = chk.threshold(f"threshold of task '{task}'", value)
         object.__setattr__(self, "thresholds", clean)
 
     @property
@@ -140,11 +144,15 @@ class Criteria:
             return critical_dimension_m / (2.0 * t * required_ratio(p))
         return 1.0 / t
 
-    def select(self, tasks: Sequence[str] = (), thresholds: Sequence[float] = ()) -> Criteria:
+    def select(self, tasks: Sequence[str] = (), thresholds: Sequence[float] = (),
+               max_tasks: int = MAX_TASKS) -> Criteria:
         """A copy restricted to ``tasks`` (all when empty), with custom ``thresholds`` if given.
 
         Custom thresholds (one per task, same order) may name tasks the set does not have.
+        More than ``max_tasks`` tasks or thresholds are refused before any of them is looked at.
         """
+        check_task_count(len(tasks), max_tasks)
+        check_task_count(len(thresholds), max_tasks, "custom thresholds (n50)")
         tasks = tuple(tasks)
         if len(set(tasks)) != len(tasks):
             raise SensorQualityError(f"tasks are repeated: {', '.join(tasks)}")
@@ -173,9 +181,16 @@ CRITERIA: dict[str, Criteria] = {
 DEFAULT_CRITERIA = "thesis"
 
 
-def get_criteria(name: str = "", tasks: Sequence[str] = (), thresholds: Sequence[float] = ()) -> Criteria:
+def get_criteria(name: str = "", tasks: Sequence[str] = (), thresholds: Sequence[float] = (),
+                 max_tasks: int = MAX_TASKS) -> Criteria:
     """A named criteria set ("" -> thesis), optionally restricted to tasks, with custom thresholds."""
     key = (name or DEFAULT_CRITERIA).strip().lower()
     if key not in CRITERIA:
-        raise SensorQualityError(f"unknown criteria '{name}' (known: {', '.join(CRITERIA)})")
-    return CRITERIA[key].select(tasks, thresholds)
+        raise SensorQualityError(f"unknown criteria '{str(name)[:40]}' (known: {', '.join(CRITERIA)})")
+    return CRITERIA[key].select(tasks, thresholds, max_tasks)
+
+
+def check_task_count(n: int, max_tasks: int, what: str = "tasks") -> None:
+    """Refuse a request for more than ``max_tasks`` tasks (the work of a request grows with them)."""
+    if n > max_tasks:
+        raise SensorQualityError(f"{n} {what} requested; at most {max_tasks} per request")

@@ -25,29 +25,66 @@ from dataclasses import dataclass
 import numpy as np
 
 from rpa_sensor_quality import errors as chk
-from rpa_sensor_quality.criteria import Criteria, Target, cycles
+from rpa_sensor_quality.criteria import MAX_TASKS, Criteria, Target, check_task_count, cycles
 from rpa_sensor_quality.errors import SensorQualityError
-from rpa_sensor_quality.optics import Camera, Footprint, Gsd, footprint, gsd, gsd_avg_grid
+from rpa_sensor_quality.optics import Camera, Footprint, Gsd, _footprint, footprint, gsd, gsd_avg_grid
 
 MAX_GRID_POINTS = 4_000_000  # tasks x altitudes x ground ranges, a guard against a runaway request
 
 
-def grid_axis(name: str, start: float, stop: float, steps: int, *, min_value: float, strict: bool) -> np.ndarray:
-    """An evenly spaced inclusive axis; one step needs start == stop."""
+def axis_spec(name: str, start: float, stop: float, steps: float, *, min_value: float, strict: bool,
+              max_steps: int = MAX_GRID_POINTS) -> tuple[float, float, int]:
+    """Validate an evenly spaced inclusive axis (one step needs start == stop) without building it.
+
+    Distances are bounded like any altitude or ground range; ``steps`` above ``max_steps`` is
+    refused here, before anything the size of the axis is allocated.
+    """
     a = chk.finite(f"{name} min", start)
     b = chk.finite(f"{name} max", stop)
     n = chk.finite(f"{name} steps", steps)
     if n != int(n) or n < 1:
         raise SensorQualityError(f"{name} steps must be a whole number >= 1 (an empty grid has no points), got {steps}")
+    if n > max_steps:
+        raise SensorQualityError(f"{name} steps {n:.0f} exceed the limit of {max_steps} points")
     n = int(n)
     chk.array(f"{name} min", a, min_value=min_value, strict=strict)
     if b < a:
         raise SensorQualityError(f"{name} max ({b:g}) is below its min ({a:g})")
+    zero_ok = not strict and min_value <= 0.0
+    chk.distance(f"{name} min", a, zero_ok=zero_ok)
+    chk.distance(f"{name} max", b, zero_ok=zero_ok)
     if n == 1 and b != a:
         raise SensorQualityError(f"{name} has 1 step but min {a:g} != max {b:g}; give steps >= 2")
     if n > 1 and b == a:
         raise SensorQualityError(f"{name} has {n} steps but min == max ({a:g})")
+    return a, b, n
+
+
+def grid_axis(name: str, start: float, stop: float, steps: float, *, min_value: float, strict: bool,
+              max_steps: int = MAX_GRID_POINTS) -> np.ndarray:
+    """An evenly spaced inclusive axis; one step needs start == stop. Checked before it is allocated."""
+    a, b, n = axis_spec(name, start, stop, steps, min_value=min_value, strict=strict, max_steps=max_steps)
     return np.linspace(a, b, n)
+
+
+def check_grid_size(n_tasks: int, n_altitudes: int, n_ground_ranges: int, max_points: int = MAX_GRID_POINTS) -> None:
+    """Refuse tasks x altitudes x ground ranges above ``max_points`` (plain integer arithmetic, no allocation)."""
+    n = int(n_tasks) * int(n_altitudes) * int(n_ground_ranges)
+    if n > max_points:
+        raise SensorQualityError(f"grid of {n_tasks} tasks x {n_altitudes} x {n_ground_ranges} = {n} points "
+                                 f"exceeds the limit of {max_points}")
+
+
+def grid_axes(altitude: tuple[float, float, float], ground_range: tuple[float, float, float], n_tasks: int,
+              max_points: int = MAX_GRID_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """The altitude and ground-range axes of an envelope from (min, max, steps) each.
+
+    Both axes and the size of the whole grid are checked first; only then is anything allocated.
+    """
+    alt = axis_spec("altitude", *altitude, min_value=0.0, strict=True, max_steps=max_points)
+    gr = axis_spec("ground range", *ground_range, min_value=0.0, strict=False, max_steps=max_points)
+    check_grid_size(n_tasks, alt[2], gr[2], max_points)
+    return np.linspace(*alt), np.linspace(*gr)
 
 
 @dataclass(frozen=True)
@@ -135,22 +172,28 @@ def _check_look_angle(look_angle_deg: float | None) -> float | None:
 
 def envelope(camera: Camera, target: Target, criteria: Criteria, altitude_m: Sequence[float] | np.ndarray,
              ground_range_m: Sequence[float] | np.ndarray, required_probability: float = 0.5,
-             look_angle_deg: float | None = None, max_points: int = MAX_GRID_POINTS) -> Envelope:
-    """Probability grids over altitude (rows) x ground range (columns) for each task, and the limits."""
+             look_angle_deg: float | None = None, max_points: int = MAX_GRID_POINTS,
+             max_tasks: int = MAX_TASKS) -> Envelope:
+    """Probability grids over altitude (rows) x ground range (columns) for each task, and the limits.
+
+    The task count and the grid size are checked before the grids are computed, and every
+    result must be finite (else :class:`SensorQualityError`).
+    """
     t0 = time.perf_counter()
     p_req = chk.probability("required_probability", required_probability)
     look = _check_look_angle(look_angle_deg)
-    alt = chk.array("altitude_m", altitude_m, min_value=0.0, strict=True).reshape(-1)
-    gr = chk.array("ground_range_m", ground_range_m, min_value=0.0).reshape(-1)
-    n = len(criteria.tasks) * alt.size * gr.size
-    if n > max_points:
-        raise SensorQualityError(f"grid of {len(criteria.tasks)} tasks x {alt.size} x {gr.size} = {n} points "
-                                 f"exceeds the limit of {max_points}")
+    check_task_count(len(criteria.tasks), max_tasks)
+    n_alt, n_gr = np.size(altitude_m), np.size(ground_range_m)
+    check_grid_size(len(criteria.tasks), n_alt, n_gr, max_points)
+    alt = chk.distances("altitude_m", altitude_m).reshape(-1)
+    gr = chk.distances("ground_range_m", ground_range_m, zero_ok=True).reshape(-1)
     g_avg = gsd_avg_grid(camera, alt, gr, look)
+    chk.finite_result("GSD_avg", g_avg, positive=True)
     dc = target.critical_dimension_m
     prob = np.empty((len(criteria.tasks), alt.size, gr.size))
     for i, task in enumerate(criteria.tasks):
         prob[i] = criteria.probability(task, g_avg, dc)
+    chk.finite_result("probability", prob)
     limits = tuple(task_limit(camera, target, criteria, task, p_req, gr, look) for task in criteria.tasks)
     return Envelope(camera, target, criteria, p_req, look, alt, gr, g_avg, prob, limits, time.perf_counter() - t0)
 
@@ -161,6 +204,8 @@ def task_limit(camera: Camera, target: Target, criteria: Criteria, task: str, re
     g_max = criteria.max_gsd_m(task, required_probability, target.critical_dimension_m)
     gr = np.asarray(ground_range_m, dtype=np.float64)
     k = math.sqrt(camera.gsd_h_per_m * camera.gsd_v_per_m)
+    chk.finite_result(f"{task}: largest GSD_avg", g_max, positive=True)
+    chk.finite_result("GSD per metre of range", k, positive=True)
     if look_angle_deg is None:
         c = (g_max / k) ** 2
         h_max = g_max / k
@@ -172,7 +217,9 @@ def task_limit(camera: Camera, target: Target, criteria: Criteria, task: str, re
         ok = gr <= r_max
         high = np.where(ok, np.sqrt(np.clip(r_max**2 - gr**2, 0.0, None)), np.nan)
         low = np.where(ok, 0.0, np.nan)
-    return TaskLimit(task, criteria.threshold(task), g_max, h_max, gr_max, low, high, footprint(camera, h_max))
+    chk.finite_result(f"{task}: largest altitude / ground range", [h_max, gr_max], positive=True)
+    return TaskLimit(task, criteria.threshold(task), g_max, h_max, gr_max, low, high,
+                     _footprint(camera, h_max, 0.0))
 
 
 def _pointing_band(gr: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -229,15 +276,19 @@ class PointResult:
 
 
 def point(camera: Camera, altitude_m: float, ground_range_m: float = 0.0, look_angle_deg: float | None = None,
-          target: Target | None = None, criteria: Criteria | None = None) -> PointResult:
+          target: Target | None = None, criteria: Criteria | None = None, max_tasks: int = MAX_TASKS) -> PointResult:
     """GSD, cycles and task probabilities at one position; the footprint is that of the camera at the look angle."""
-    chk.finite("altitude_m", altitude_m)
-    chk.finite("ground_range_m", ground_range_m)
-    g = gsd(camera, float(altitude_m), float(ground_range_m), _check_look_angle(look_angle_deg))
-    fp = footprint(camera, float(altitude_m), float(g.geometry.look_angle_deg))
+    h = chk.distance("altitude_m", altitude_m)
+    gr = chk.distance("ground_range_m", ground_range_m, zero_ok=True)
+    if criteria is not None:
+        check_task_count(len(criteria.tasks), max_tasks)
+    g = gsd(camera, h, gr, _check_look_angle(look_angle_deg))
+    fp = footprint(camera, h, float(g.geometry.look_angle_deg))
     if target is None:
         return PointResult(camera, None, criteria, g, math.nan, {}, fp)
     n = float(cycles(target.critical_dimension_m, g.avg_m))
+    chk.finite_result("cycles N", n, positive=True)
     probs = {} if criteria is None else {
         t: float(criteria.probability(t, g.avg_m, target.critical_dimension_m)) for t in criteria.tasks}
+    chk.finite_result("probability", list(probs.values()))
     return PointResult(camera, target, criteria, g, n, probs, fp)

@@ -7,7 +7,12 @@ Node name ``sensor_quality``; services (relative to the node, so a namespace pre
 - ``~/size``     (rpa_interfaces/srv/SensorQualitySize):     default ``/sensor_quality/size``
 
 A bad request is answered with ``success=false`` and the reason in ``message``; the node
-logs it (throttled), counts it in /diagnostics and keeps serving.
+logs it (throttled), counts it in /diagnostics and keeps serving. Sizes (tasks, grid points)
+are checked before anything is allocated, and a result that is not finite is an error.
+
+Each service has its own mutually exclusive callback group and the node spins on a
+multi-threaded executor, so a long envelope does not hold up /point or /size (two envelopes
+still run one after the other, which bounds the memory a burst of them can take).
 """
 
 from __future__ import annotations
@@ -17,22 +22,25 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rpa_common.diagnostics import OK, WARN, Diagnostics
 from rpa_common.errors import UserError
+from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import declare
 
 from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint, SensorQualitySize
 from rpa_sensor_quality.camera_db import load_database, resolve_camera
-from rpa_sensor_quality.criteria import Criteria, Target, get_criteria
-from rpa_sensor_quality.envelope import MAX_GRID_POINTS, envelope, grid_axis, point
+from rpa_sensor_quality.criteria import MAX_TASKS, Criteria, Target, get_criteria
+from rpa_sensor_quality.envelope import MAX_GRID_POINTS, envelope, grid_axes, point
 from rpa_sensor_quality.errors import SensorQualityError
 from rpa_sensor_quality.optics import Camera, target_size
 
 PARAMETERS_HELP = """Parameters:
   camera_db_file (string, default ""): a camera database YAML extending the shipped one
   max_grid_points (int, default 4000000): largest tasks x altitudes x ground ranges one envelope may ask for
+  max_tasks (int, default 32): most tasks (or custom thresholds) one request may ask for
 
 Services: ~/envelope, ~/point, ~/size (default /sensor_quality/envelope, /point, /size)."""
 
@@ -44,15 +52,20 @@ class SensorQualityNode(Node):
         self.max_grid_points = declare(self, "max_grid_points", MAX_GRID_POINTS,
                                        "largest tasks x altitudes x ground ranges per envelope request",
                                        min_value=1, max_value=50_000_000)
+        self.max_tasks = declare(self, "max_tasks", MAX_TASKS, "most tasks (or custom thresholds) per request",
+                                 min_value=1, max_value=1_000_000)
+        self.log = SafeLog(self.get_logger)
         self.db = load_database(db_file or None)
         self.diag = Diagnostics(self, "sensor quality")
         self.diag.set("cameras", len(self.db.cameras))
         self.diag.status(OK, "serving")
-        self.create_service(SensorQualityEnvelope, "~/envelope", self._wrap("envelope", self._envelope))
-        self.create_service(SensorQualityPoint, "~/point", self._wrap("point", self._point))
-        self.create_service(SensorQualitySize, "~/size", self._wrap("size", self._size))
-        self.get_logger().info(f"serving {self.resolve_service_name('~/envelope')} (+ point, size) with "
-                               f"{len(self.db.cameras)} cameras")
+        for srv_type, name, handler in ((SensorQualityEnvelope, "envelope", self._envelope),
+                                        (SensorQualityPoint, "point", self._point),
+                                        (SensorQualitySize, "size", self._size)):
+            self.create_service(srv_type, f"~/{name}", self._wrap(name, handler),
+                                callback_group=MutuallyExclusiveCallbackGroup())
+        self.log.info(f"serving {self.resolve_service_name('~/envelope')} (+ point, size) with "
+                      f"{len(self.db.cameras)} cameras", throttle=False)
 
     def _wrap(self, name: str, handler: Callable) -> Callable:
         def callback(request: object, response: object) -> object:
@@ -64,7 +77,8 @@ class SensorQualityNode(Node):
             except UserError as exc:
                 self._fail(name, response, str(exc))
             except Exception as exc:  # a bug must not take the service down
-                self.get_logger().error(f"{name}: internal error: {exc!r}")
+                self.diag.count("internal errors")
+                self.log.error(f"{name}: internal error: {exc!r}", key=f"{name} internal error")
                 self._fail(name, response, f"internal error: {exc!r}")
             self.diag.set(f"{name} last latency (ms)", (time.perf_counter() - t0) * 1e3)
             return response
@@ -76,7 +90,7 @@ class SensorQualityNode(Node):
         response.message = message
         self.diag.error(f"{name} rejected", f"{name}: {message}")
         self.diag.status(WARN, f"last {name} request rejected")
-        self.get_logger().warning(f"{name} request rejected: {message}", throttle_duration_sec=2.0)
+        self.log.warning(f"{name} request rejected: {message}")
 
     # ---- translation ----------------------------------------------------------------------
     def _camera(self, req: object) -> Camera:
@@ -92,20 +106,18 @@ class SensorQualityNode(Node):
                                      "(set it true for a fixed gimbal, or leave look_angle_deg 0)")
         return None
 
-    @staticmethod
-    def _target_criteria(req: object) -> tuple[Target, Criteria]:
+    def _target_criteria(self, req: object) -> tuple[Target, Criteria]:
         target = Target(req.target_height_m, req.target_width_m)
-        return target, get_criteria(req.criteria, list(req.tasks), list(req.n50_cycles))
+        return target, get_criteria(req.criteria, req.tasks, req.n50_cycles, max_tasks=self.max_tasks)
 
     def _envelope(self, req: SensorQualityEnvelope.Request, res: SensorQualityEnvelope.Response) -> None:
         cam = self._camera(req)
         target, crit = self._target_criteria(req)
-        alt = grid_axis("altitude", req.altitude_min_m, req.altitude_max_m, req.altitude_steps,
-                        min_value=0.0, strict=True)
-        gr = grid_axis("ground range", req.ground_range_min_m, req.ground_range_max_m, req.ground_range_steps,
-                       min_value=0.0, strict=False)
+        alt, gr = grid_axes((req.altitude_min_m, req.altitude_max_m, req.altitude_steps),
+                            (req.ground_range_min_m, req.ground_range_max_m, req.ground_range_steps),
+                            len(crit.tasks), self.max_grid_points)
         env = envelope(cam, target, crit, alt, gr, req.required_probability, self._look(req),
-                       max_points=self.max_grid_points)
+                       max_points=self.max_grid_points, max_tasks=self.max_tasks)
         _fill_camera(res, cam)
         res.image_width_px, res.image_height_px = cam.width_px, cam.height_px
         res.target_critical_dimension_m = target.critical_dimension_m
@@ -130,7 +142,7 @@ class SensorQualityNode(Node):
     def _point(self, req: SensorQualityPoint.Request, res: SensorQualityPoint.Response) -> None:
         cam = self._camera(req)
         target, crit = self._target_criteria(req)
-        r = point(cam, req.altitude_m, req.ground_range_m, self._look(req), target, crit)
+        r = point(cam, req.altitude_m, req.ground_range_m, self._look(req), target, crit, max_tasks=self.max_tasks)
         geo, fp = r.gsd.geometry, r.footprint
         _fill_camera(res, cam)
         res.slant_range_m = float(geo.slant_range_m)
@@ -170,7 +182,8 @@ def _f64(a: np.ndarray) -> array.array:
 
 def main(argv: list[str] | None = None) -> int:
     return run_node(SensorQualityNode, "Sensor-quality services: GSD, Johnson-criteria probabilities and the "
-                    "operational envelope (thesis ch. 4).", argv, parameters_help=PARAMETERS_HELP)
+                    "operational envelope (thesis ch. 4).", argv, parameters_help=PARAMETERS_HELP,
+                    multithreaded=True)
 
 
 if __name__ == "__main__":

@@ -104,8 +104,8 @@ def geometry(altitude_m: object, ground_range_m: object = 0.0, look_angle_deg: f
     ``look_angle_deg=None``: the camera points at the target, theta = atan(GR / h).
     A number: a fixed gimbal, theta is that angle everywhere.
     """
-    h = chk.array("altitude_m", altitude_m, min_value=0.0, strict=True)
-    g = chk.array("ground_range_m", ground_range_m, min_value=0.0)
+    h = chk.distances("altitude_m", altitude_m)
+    g = chk.distances("ground_range_m", ground_range_m, zero_ok=True)
     r = np.hypot(h, g)
     if look_angle_deg is None:
         theta = np.arctan2(g, h)
@@ -130,7 +130,10 @@ def gsd(camera: Camera, altitude_m: object, ground_range_m: object = 0.0,
     geo = geometry(altitude_m, ground_range_m, look_angle_deg)
     h = camera.gsd_h_per_m * geo.slant_range_m
     v = camera.gsd_v_per_m * geo.slant_range_m / np.cos(geo.look_angle_rad)
-    return Gsd(h, v, np.sqrt(h * v), geo)
+    avg = np.sqrt(h * v)
+    for what, value in (("GSD_H", h), ("GSD_V", v), ("GSD_avg", avg)):
+        chk.finite_result(what, value, positive=True)
+    return Gsd(h, v, avg, geo)
 
 
 def gsd_avg_grid(camera: Camera, altitude_m: np.ndarray, ground_range_m: np.ndarray,
@@ -191,6 +194,11 @@ def footprint(camera: Camera, altitude_m: float, tilt_deg: float = 0.0) -> Footp
     With half-angles a = HFOV/2, b = VFOV/2 and tilt t, the frame edges meet the ground at
     h tan(t - b) (near) and h tan(t + b) (far), with widths 2 h tan(a) cos(b) / cos(t -/+ b).
     """
+    return _footprint(camera, chk.distance("altitude_m", altitude_m), tilt_deg)
+
+
+def _footprint(camera: Camera, altitude_m: float, tilt_deg: float) -> Footprint:
+    """:func:`footprint` for any altitude > 0 (the envelope's largest altitude may lie beyond MAX_DISTANCE_M)."""
     h = chk.positive("altitude_m", altitude_m)
     t = math.radians(chk.look_angle_deg("tilt_deg", tilt_deg))
     a = math.radians(camera.hfov_deg) / 2.0
@@ -202,6 +210,8 @@ def footprint(camera: Camera, altitude_m: float, tilt_deg: float = 0.0) -> Footp
     else:
         far = h * math.tan(t + b)
         far_w = 2.0 * h * math.tan(a) * math.cos(b) / math.cos(t + b)
+        chk.finite_result("footprint far edge", [far, far_w])
+    chk.finite_result("footprint near edge", [near, near_w])
     return Footprint(h, math.degrees(t), near, far, near_w, far_w)
 
 
@@ -229,4 +239,6 @@ def target_size(camera: Camera, bbox_width_px: float, bbox_height_px: float, alt
             f"bounding box {w:g} x {hpx:g} px is larger than the image ({camera.width_px} x {camera.height_px} px)")
     g = gsd(camera, altitude_m, ground_range_m, look_angle_deg)
     gh, gv = float(g.h_m), float(g.v_m)
-    return TargetSize(w * gh, hpx * gv, gh, gv)
+    size = TargetSize(w * gh, hpx * gv, gh, gv)
+    chk.finite_result("target size", [size.width_m, size.height_m, size.critical_dimension_m], positive=True)
+    return size
