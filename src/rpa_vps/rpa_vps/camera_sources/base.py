@@ -9,6 +9,7 @@ simulation clock for the simulated camera in ``sim_time`` mode.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -18,6 +19,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from rpa_common.workers import Worker
 
 from rpa_vps.camera_model import CameraModel
 from rpa_vps.errors import CameraSourceError, ImageCodecError
@@ -32,6 +34,24 @@ _log = logging.getLogger("rpa_vps.camera_sources")
 def log_event(level: str, message: str) -> None:
     """The default event sink: Python logging."""
     _log.log(getattr(logging, level.upper(), logging.INFO), message)
+
+
+class _SafeSink:
+    """An event sink that never raises: a failing sink must not take a reader or render
+    thread down (rclpy's logger raises when one call site logs at two severities). A
+    failure is counted, and the event goes to Python logging instead."""
+
+    def __init__(self, sink: EventSink) -> None:
+        self.sink = sink
+        self.failures = 0
+
+    def __call__(self, level: str, message: str) -> None:
+        try:
+            self.sink(level, message)
+        except Exception as exc:
+            self.failures += 1
+            with contextlib.suppress(Exception):
+                log_event(level, f"{message} (event sink failed: {type(exc).__name__}: {exc})")
 
 
 class EndOfStream(CameraSourceError):
@@ -81,6 +101,10 @@ class SourceStats:
     frames_read_in_pass: int = 0
     """Frames decoded in the current (or last) pass over a file or folder."""
     last_error: str = ""
+    thread_errors: int = 0
+    """Exceptions that escaped a source's worker thread (each one reported, the thread restarted)."""
+    failed: str = ""
+    """Why the source's worker thread gave up (then :meth:`CameraSource.next_frame` raises)."""
     extra: dict[str, float] = field(default_factory=dict)
     """Source-specific values (the sim's render time, real-time factor, ...)."""
 
@@ -154,10 +178,12 @@ class CameraSource:
     """
 
     kind = "source"
+    MAX_THREAD_RESTARTS = 20
+    """Restarts of a worker thread (reader, renderer) before the source counts as failed."""
 
     def __init__(self, output: OutputFormat | None = None, on_event: EventSink | None = None) -> None:
         self.output = output or OutputFormat()
-        self.on_event: EventSink = on_event or log_event
+        self.on_event: EventSink = _SafeSink(on_event or log_event)
         self.stats = SourceStats()
         self._lock = threading.Lock()
         self._seq = 0
@@ -208,6 +234,32 @@ class CameraSource:
         with self._lock:
             self.stats.last_error = message
         self.on_event(level, message)
+
+    def _supervise(self, name: str, target: Callable[[threading.Event], None], stop: threading.Event,
+                   max_restarts: int | None = None) -> Worker:
+        """Run ``target(stop)`` as a supervised thread: an exception is reported once (an
+        error event and ``thread_errors``) and the target restarted with back-off; past
+        ``max_restarts`` the source is marked failed and :meth:`next_frame` raises."""
+
+        def on_error(exc: BaseException, restarts: int) -> None:
+            with self._lock:
+                self.stats.thread_errors += 1
+            self._error(f"{self.description}: {name} thread failed ({type(exc).__name__}: {exc}); "
+                        f"restart {restarts + 1}", "error")
+
+        def on_give_up(exc: BaseException) -> None:
+            with self._lock:
+                self.stats.failed = f"{name} thread gave up after {exc.__class__.__name__}: {exc}"
+
+        return Worker(name, target, on_error=on_error, on_give_up=on_give_up, backoff_s=0.1, max_backoff_s=2.0,
+                      max_restarts=self.MAX_THREAD_RESTARTS if max_restarts is None else max_restarts,
+                      stop=stop).start()
+
+    def _check_failed(self) -> None:
+        with self._lock:
+            failed = self.stats.failed
+        if failed:
+            raise CameraSourceError(f"{self.description}: {failed}")
 
 
 class Pacer:

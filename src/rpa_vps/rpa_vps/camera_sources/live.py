@@ -20,6 +20,7 @@ import time
 
 import cv2
 import numpy as np
+from rpa_common.workers import Worker
 
 from rpa_vps.camera_sources.base import CameraSource, EventSink, Frame, OutputFormat, Pacer
 from rpa_vps.errors import CameraSourceError
@@ -62,8 +63,10 @@ class LiveSource(CameraSource):
         self._latest_seq = 0
         self._taken_seq = 0
         self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread: Worker | None = None
         self._cap: cv2.VideoCapture | None = None
+        self._ever_connected = False
+        self._runs = 0
 
     # subclasses: open the capture (raise CameraSourceError) -----------------------------
     def _connect(self) -> cv2.VideoCapture:
@@ -86,8 +89,7 @@ class LiveSource(CameraSource):
             if require_first:
                 raise
             self._error(f"{exc}; retrying with back-off")
-        self._thread = threading.Thread(target=self._run, name=f"{self.kind}-reader", daemon=True)
-        self._thread.start()
+        self._thread = self._supervise(f"{self.kind}-reader", self._run, self._stop)
         return self
 
     def close(self) -> None:
@@ -95,17 +97,28 @@ class LiveSource(CameraSource):
         with self._cond:
             self._cond.notify_all()
         if self._thread is not None:
-            self._thread.join(5.0)
+            self._thread.stop(5.0)
         if self._cap is not None:
             self._cap.release()
             self._cap = None
         with self._lock:
             self.stats.connected = False
 
+    def _release(self) -> None:
+        cap, self._cap = self._cap, None
+        with self._lock:
+            self.stats.connected = False
+        if cap is not None:
+            try:
+                cap.release()
+            except Exception as exc:  # a broken capture must not stop the re-open
+                self._error(f"{self.description}: releasing the capture failed: {type(exc).__name__}: {exc}")
+
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
         """The newest frame not handed out yet, waiting up to ``timeout_s`` for one."""
         if self._thread is None:
             self.open()
+        self._check_failed()
         self._pacer.wait(self._stop)
         deadline = time.monotonic() + timeout_s
         with self._cond:
@@ -122,9 +135,14 @@ class LiveSource(CameraSource):
         return self._emit(image, stamp)
 
     # ---- the reader thread -----------------------------------------------------------------
-    def _run(self) -> None:
-        was_connected = self._cap is not None
-        while not self._stop.is_set():
+    def _run(self, stop: threading.Event) -> None:
+        """Read until ``stop``; run under :meth:`_supervise`, which restarts it after an exception
+        (then the capture, in an unknown state, is re-opened)."""
+        self._runs += 1
+        if self._runs > 1 and self._cap is not None:
+            self._release()
+        was_connected = self._ever_connected or self._cap is not None
+        while not stop.is_set():
             if self._cap is None:
                 try:
                     self._cap = self._connect()
@@ -142,14 +160,13 @@ class LiveSource(CameraSource):
                     n = self.stats.reconnects
                 if was_connected:
                     self.on_event("info", f"{self.description}: reconnected (reconnect {n})")
-                was_connected = True
+                was_connected = self._ever_connected = True
             ok, image = self._cap.read()
             stamp = time.time_ns()
             if self._stop.is_set():
                 break
             if not ok or image is None or image.size == 0:
-                self._cap.release()
-                self._cap = None
+                self._release()
                 delay = self._backoff.next_delay()
                 with self._lock:
                     self.stats.read_failures += 1

@@ -15,8 +15,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rpa_vps.camera_sources.base import CameraSource, EndOfStream, EventSink, Frame, OutputFormat, Pacer
-from rpa_vps.errors import CameraSourceError
+from rpa_vps.camera_sources.base import (
+    CameraSource,
+    EndOfStream,
+    EventSink,
+    Frame,
+    OutputFormat,
+    Pacer,
+    native_encoding,
+)
+from rpa_vps.errors import CameraSourceError, ImageCodecError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".pnm", ".webp")
 MAX_FPS = 1000.0
@@ -87,6 +95,12 @@ class PacedSource(CameraSource):
         level, message = self._end_message(n)
         self._passes += 1
         if n == 0:
+            try:  # a retry (the node restarts its capture loop) starts a fresh pass
+                with self._lock:
+                    self.stats.frames_read_in_pass = 0
+                self._start_pass()
+            except CameraSourceError:
+                pass
             raise CameraSourceError(f"{message}; no frame could be read")
         if not self.loop:
             self.on_event(level, message + "; loop is off, stopping")
@@ -188,7 +202,9 @@ class ImageFolderSource(PacedSource):
     """Every image file in a folder (not its subfolders), in natural sort order, at ``fps``.
 
     The folder is listed again at the start of every pass, so images added while it
-    loops are picked up. An unreadable image is skipped and counted as a read failure.
+    loops are picked up. An unreadable image (corrupt, truncated, or of a type a camera
+    frame cannot be: a float TIFF) is skipped and counted as a read failure every time,
+    and reported once per file name.
     """
 
     kind = "folder"
@@ -201,6 +217,7 @@ class ImageFolderSource(PacedSource):
         super().__init__(fps, loop, output, on_event)
         self._files: list[Path] = []
         self._pos = 0
+        self._reported: set[str] = set()
         self._list()
 
     @property
@@ -223,12 +240,27 @@ class ImageFolderSource(PacedSource):
         while self._pos < len(self._files):
             p = self._files[self._pos]
             self._pos += 1
-            image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-            if image is not None and image.size:
+            why = ""
+            try:
+                image = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                if image is None or not image.size:
+                    why = "not decodable (corrupt, truncated or not an image)"
+                else:
+                    native_encoding(image)  # one a camera frame can be, or ImageCodecError
+            except (cv2.error, ImageCodecError, OSError) as exc:
+                why = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+            if not why:
                 return image, self._pos - 1, p.name
             with self._lock:
                 self.stats.read_failures += 1
-            self._error(f"{self.description}: cannot read image {p.name}, skipped")
+            message = f"{self.description}: cannot read image {p.name} ({why}), skipped"
+            if p.name in self._reported:
+                with self._lock:
+                    self.stats.last_error = message
+                self.on_event("debug", message)
+            else:
+                self._reported.add(p.name)
+                self._error(message)
         return None
 
     def _end_message(self, n: int) -> tuple[str, str]:

@@ -30,6 +30,8 @@ import threading
 import time
 from collections.abc import Sequence
 
+from rpa_common.workers import Worker
+
 from rpa_vps.camera_model import CameraModel
 from rpa_vps.camera_sources.base import CameraSource, EventSink, Frame, OutputFormat
 from rpa_vps.errors import CameraSourceError, VpsError
@@ -88,7 +90,8 @@ class SimSource(CameraSource):
         self.render_timing = None
         self._stop = threading.Event()
         self._queue: queue.Queue = queue.Queue(maxsize=RENDER_AHEAD)
-        self._thread: threading.Thread | None = None
+        self._thread: Worker | None = None
+        self._k = 0  # the next tick to render (kept across render-thread restarts)
         self._t0_mono: float | None = None
         self._t0_ns = 0
         self._render_s = 0.0
@@ -133,7 +136,7 @@ class SimSource(CameraSource):
     def close(self) -> None:
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(5.0)
+            self._thread.stop(5.0)
         with self._lock:
             self.stats.connected = False
 
@@ -145,6 +148,7 @@ class SimSource(CameraSource):
             return None
         if self._thread is None:
             self._start()
+        self._check_failed()
         try:
             k, f = self._queue.get(timeout=timeout_s)
         except queue.Empty:
@@ -176,26 +180,27 @@ class SimSource(CameraSource):
         # scene time 0 is when the first frame can be ready
         ahead = self._render_s + 0.25 * self.period if self.timing == "realtime" else 0.0
         self._t0_mono, self._t0_ns = time.monotonic() + ahead, time.time_ns() + round(ahead * 1e9)
-        self._thread = threading.Thread(target=self._render_loop, name="sim-render", daemon=True)
-        self._thread.start()
+        self._thread = self._supervise("sim-render", self._render_loop, self._stop)
 
     def _due(self, k: int) -> float:
         assert self._t0_mono is not None
         return self._t0_mono + k * self.period
 
-    def _render_loop(self) -> None:
+    def _render_loop(self, stop: threading.Event) -> None:
         """Render tick after tick into a queue of RENDER_AHEAD frames. In realtime timing, skip
         ahead to the first tick that can still be ready in time, and drop a frame that missed
-        its tick; in sim_time timing, render every tick."""
+        its tick; in sim_time timing, render every tick. Runs under :meth:`_supervise`: after an
+        exception it is restarted and goes on from the tick after the one that failed."""
         realtime = self.timing == "realtime"
-        k = 0
-        while not self._stop.is_set():
+        k = self._k
+        while not stop.is_set():
             if realtime:
                 now = time.monotonic()
                 first = math.ceil((now + self._render_s - self._t0_mono) / self.period - 0.1)
                 if first > k:
                     self._count_drops(first - k, "skipped")
                     k = first
+            self._k = k + 1  # a restart after an exception goes on after the tick that raised
             a = time.monotonic()
             try:
                 f = self.sim.frame(k * self.period)
