@@ -10,7 +10,8 @@ Rules, in the order they are applied:
 
 1. non-finite position or orientation -> ``not_finite``; a zero or far-from-unit
    quaternion -> ``bad_orientation``; an unexpected ``frame_id`` -> ``wrong_frame``;
-   a zero stamp -> ``no_stamp``.
+   a zero stamp -> ``no_stamp``; a value MAVLink cannot carry (beyond float32, about
+   3.4e38, in the position or in the covariance as it would go out) -> ``out_of_range``.
 2. older than ``pose_timeout_s`` (ROS time minus header stamp) -> ``stale``; more
    than ``pose_timeout_s`` in the future -> ``future_stamp``; not newer than the last
    accepted pose -> ``out_of_order``. Nothing is ever sent twice, and nothing is sent
@@ -25,14 +26,24 @@ Euler terms (:mod:`rpa_mavlink_bridge.frames`) and falls back to the configured 
 when the message has none (PoseStamped), or has zeros, negative variances or
 non-finite values on it: zeros would claim certainty. ``configured`` always uses the
 configured noise; ``unknown`` sends MAVLink's "unknown" (NaN in the first element),
-which makes ArduPilot use VISO_POS_M_NSE / VISO_YAW_M_NSE.
+which makes ArduPilot use VISO_POS_M_NSE / VISO_YAW_M_NSE. A message covariance
+that is not positive semi-definite (impossible cross terms) is repaired by
+:func:`repair_covariance`: its variances are kept, its correlations are replaced by the
+nearest valid ones. Every fallback and every repair is counted and comes back in
+``Decision.covariance_note`` for the node to log.
+
+:class:`StatusPairing` holds a pose until the VpsStatus of the same stamp arrived (or a
+short wait passed), so the pose of a frame carries that frame's ``reset_counter``
+whichever of the two messages arrives first.
 """
 
 from __future__ import annotations
 
 import math
-from collections import OrderedDict, defaultdict
-from dataclasses import dataclass, field
+import time
+from collections import OrderedDict, defaultdict, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -45,6 +56,7 @@ class DropReason(StrEnum):
     BAD_ORIENTATION = "bad_orientation"
     WRONG_FRAME = "wrong_frame"
     NO_STAMP = "no_stamp"
+    OUT_OF_RANGE = "out_of_range"
     STALE = "stale"
     FUTURE_STAMP = "future_stamp"
     OUT_OF_ORDER = "out_of_order"
@@ -54,6 +66,8 @@ class DropReason(StrEnum):
 
 EXPECTED_DROPS = frozenset({DropReason.RATE_CAP})
 COVARIANCE_SOURCES = ("message", "configured", "unknown")
+FLOAT32_MAX = 3.4028234663852886e38  # the largest value a MAVLink float field can carry
+CORRELATION_FLOOR = 1e-6  # smallest eigenvalue of a repaired correlation matrix
 
 
 @dataclass(frozen=True)
@@ -100,6 +114,8 @@ class Decision:
     speed: VisionSpeed | None = None
     dropped: DropReason | None = None
     covariance_from: str = ""  # "message", "configured" or "unknown"
+    covariance_note: str = ""  # why the message's covariance was replaced or repaired ("" when it was not)
+    detail: str = ""  # for a drop: what was wrong, for the log line
 
 
 @dataclass(frozen=True)
@@ -155,28 +171,116 @@ class RateCap:
 
 
 class ResetCounterTracker:
-    """The VPS reset counter for each pose: the status with the same stamp, else the latest.
+    """The VPS reset counter for each pose: the status with the same stamp.
 
-    Matching by stamp means a pose published just before its own status message still
-    carries that frame's counter once the status has arrived; otherwise the latest one
-    is used. ``seen`` stays False (and the counter 0) when no status ever arrived.
+    ``lookup`` falls back, when the pose's own status never arrived, to the newest
+    status older than the pose, else to the latest. ``seen`` stays False (and the
+    counter 0) when no status ever arrived.
     """
 
-    def __init__(self, history: int = 64) -> None:
+    def __init__(self, history: int = 256) -> None:
         self._by_stamp: OrderedDict[int, int] = OrderedDict()
         self._history = history
         self.latest = 0
+        self.latest_stamp_ns = -1
         self.seen = False
 
     def record(self, stamp_ns: int, counter: int) -> None:
         self.latest = int(counter) % 256
+        self.latest_stamp_ns = max(self.latest_stamp_ns, stamp_ns)
         self.seen = True
         self._by_stamp[stamp_ns] = self.latest
+        self._by_stamp.move_to_end(stamp_ns)
         while len(self._by_stamp) > self._history:
             self._by_stamp.popitem(last=False)
 
+    def has(self, stamp_ns: int) -> bool:
+        return stamp_ns in self._by_stamp
+
     def lookup(self, stamp_ns: int) -> int:
-        return self._by_stamp.get(stamp_ns, self.latest)
+        exact = self._by_stamp.get(stamp_ns)
+        if exact is not None:
+            return exact
+        older = [(s, c) for s, c in self._by_stamp.items() if s < stamp_ns]
+        return max(older)[1] if older else self.latest
+
+
+@dataclass
+class _Held:
+    pose: PoseSample
+    deadline_s: float
+    t_in_s: float
+
+
+class StatusPairing:
+    """Poses wait (at most ``wait_s``, in arrival order) for the VpsStatus of their stamp.
+
+    The VPS publishes a frame's status and its poses on different topics, so either can
+    arrive first. A pose is released when its status has arrived, when a status of a
+    later frame has arrived (its own was lost: topics keep their order), or when
+    ``wait_s`` has passed. ``release`` returns ``(pose, matched, held_s)``; the bridge then
+    looks its counter up by stamp. Poses leave in the order they came, so holding one
+    never turns the next into ``out_of_order``.
+    """
+
+    def __init__(self, wait_s: float, tracker: ResetCounterTracker, max_held: int = 64,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.wait_s = wait_s
+        self.tracker = tracker
+        self.max_held = max_held
+        self._clock = clock
+        self._held: deque[_Held] = deque()
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+    def add(self, pose: PoseSample, now_s: float | None = None) -> None:
+        now = self._clock() if now_s is None else now_s
+        self._held.append(_Held(pose, now + self.wait_s, now))
+
+    def release(self, now_s: float | None = None) -> list[tuple[PoseSample, bool, float]]:
+        now = self._clock() if now_s is None else now_s
+        out = []
+        while self._held:
+            h = self._held[0]
+            matched = self.tracker.has(h.pose.stamp_ns)
+            overtaken = self.tracker.latest_stamp_ns > h.pose.stamp_ns
+            if not (matched or overtaken or now >= h.deadline_s or len(self._held) > self.max_held):
+                break
+            self._held.popleft()
+            out.append((h.pose, matched, now - h.t_in_s))
+        return out
+
+
+def repair_covariance(c: np.ndarray, floor: float = CORRELATION_FLOOR) -> tuple[np.ndarray, str]:
+    """A symmetric positive semi-definite version of ``c`` (n x n, positive diagonal), and what was wrong.
+
+    The variances (the diagonal, which is what ArduPilot fuses) are kept exactly. When the
+    cross terms are impossible, the correlation matrix ``R = D^-1/2 C D^-1/2`` has a negative
+    eigenvalue: those eigenvalues are clipped to ``floor``, ``R`` is rescaled to a unit diagonal
+    (still positive definite) and ``C' = D^1/2 R' D^1/2``. A non-symmetric matrix is replaced by
+    its symmetric part first. Returns ``(c, "")`` for a valid covariance.
+    """
+    c = np.asarray(c, dtype=float)
+    problems = []
+    sym = 0.5 * (c + c.T)
+    d = np.sqrt(np.diag(sym))
+    if np.max(np.abs(c - c.T)) > 1e-9 * float(np.max(np.diag(sym))):
+        problems.append("not symmetric")
+    r = sym / np.outer(d, d)
+    w, v = np.linalg.eigh(r)
+    if w.min() < -1e-9:
+        problems.append(f"not positive semi-definite (correlation eigenvalue {w.min():.3g})")
+        r = (v * np.maximum(w, floor)) @ v.T
+        s = np.sqrt(np.diag(r))
+        r = r / np.outer(s, s)
+        sym = r * np.outer(d, d)
+    return sym, "; ".join(problems)
+
+
+def _beyond_float32(values: object) -> bool:
+    a = np.abs(np.asarray(values, dtype=float))
+    return bool(np.any(a[np.isfinite(a)] > FLOAT32_MAX))
 
 
 @dataclass
@@ -205,17 +309,23 @@ class VisionBridge:
 
     def process(self, pose: PoseSample, now_ros_ns: int, now_mono_s: float, link_ready: bool = True) -> Decision:
         self.counters["received"] += 1
-        reason = self._check(pose, now_ros_ns, now_mono_s, link_ready)
-        if reason is not None:
-            self.counters[f"dropped_{reason}"] += 1
-            return Decision(dropped=reason)
         cfg = self.config
+        reason = self._check_content(pose)
+        if reason is not None:
+            return self._drop(reason)
         p_ned = frames.enu_to_ned(pose.position)
         roll, pitch, yaw = frames.attitude_enu_to_ned(pose.orientation)
-        cov, source = self._covariance(pose, (roll, pitch, yaw))
+        cov, source, note = self._covariance(pose, (roll, pitch, yaw))
+        packed = (math.nan,) + (0.0,) * 20 if cov is None else tuple(frames.pack_upper_triangle(cov))
+        if _beyond_float32((*p_ned, roll, pitch, yaw, *packed)):
+            where = "position" if _beyond_float32(p_ned) else "covariance"
+            return replace(self._drop(DropReason.OUT_OF_RANGE, f"{where} beyond float32 (|value| > {FLOAT32_MAX:.4g})"),
+                           covariance_note=note)
+        reason, detail = self._check_time(pose, now_ros_ns, now_mono_s, link_ready)
+        if reason is not None:
+            return replace(self._drop(reason, detail), covariance_note=note)
         counter = self.reset.lookup(pose.stamp_ns)
         usec = pose.stamp_ns // 1000
-        packed = (math.nan,) + (0.0,) * 20 if cov is None else tuple(frames.pack_upper_triangle(cov))
         position = VisionPosition(usec, float(p_ned[0]), float(p_ned[1]), float(p_ned[2]),
                                   roll, pitch, yaw, packed, counter)
         pos_cov = None if cov is None else cov[:3, :3]
@@ -224,45 +334,68 @@ class VisionBridge:
         self.counters["sent"] += 1
         if speed is not None:
             self.counters["speed_sent"] += 1
-        return Decision(position=position, speed=speed, covariance_from=source)
+        return Decision(position=position, speed=speed, covariance_from=source, covariance_note=note)
 
     # ------------------------------------------------------------ internals
-    def _check(self, pose: PoseSample, now_ros_ns: int, now_mono_s: float, link_ready: bool) -> DropReason | None:
+    def _drop(self, reason: DropReason, detail: str = "") -> Decision:
+        self.counters[f"dropped_{reason}"] += 1
+        return Decision(dropped=reason, detail=detail)
+
+    def _check_content(self, pose: PoseSample) -> DropReason | None:
         cfg = self.config
         values = (*pose.position, *pose.orientation)
         if not all(math.isfinite(v) for v in values):
             return DropReason.NOT_FINITE
+        if _beyond_float32(pose.position):
+            return DropReason.OUT_OF_RANGE
         if abs(math.sqrt(sum(q * q for q in pose.orientation)) - 1.0) > cfg.quaternion_norm_tolerance:
             return DropReason.BAD_ORIENTATION
         if cfg.expected_frame_id and pose.frame_id != cfg.expected_frame_id:
             return DropReason.WRONG_FRAME
         if pose.stamp_ns <= 0:
             return DropReason.NO_STAMP
+        return None
+
+    def _check_time(self, pose: PoseSample, now_ros_ns: int, now_mono_s: float,
+                    link_ready: bool) -> tuple[DropReason | None, str]:
+        cfg = self.config
         age_ns = now_ros_ns - pose.stamp_ns
         timeout_ns = int(cfg.pose_timeout_s * 1e9)
         if age_ns > timeout_ns:
-            return DropReason.STALE
+            return DropReason.STALE, f"{age_ns * 1e-9:.3f} s old, limit {cfg.pose_timeout_s:g} s"
         if -age_ns > timeout_ns:
-            return DropReason.FUTURE_STAMP
+            return DropReason.FUTURE_STAMP, f"{-age_ns * 1e-9:.3f} s ahead of the node clock"
         if pose.stamp_ns <= self._last_accepted_ns:
-            return DropReason.OUT_OF_ORDER
+            return DropReason.OUT_OF_ORDER, ""
         self._last_accepted_ns = pose.stamp_ns
         if cfg.require_autopilot and not link_ready:
-            return DropReason.LINK_DOWN
+            return DropReason.LINK_DOWN, ""
         if not self._cap.allow(now_mono_s):
-            return DropReason.RATE_CAP
-        return None
+            return DropReason.RATE_CAP, ""
+        return None, ""
 
-    def _covariance(self, pose: PoseSample, rpy: tuple[float, float, float]) -> tuple[np.ndarray | None, str]:
+    def _covariance(self, pose: PoseSample, rpy: tuple[float, float, float]) -> tuple[np.ndarray | None, str, str]:
         source = self.config.covariance_source
         if source == "unknown":
-            return None, "unknown"
+            return None, "unknown", ""
+        note = ""
         if source == "message" and pose.covariance is not None:
             c = np.asarray(pose.covariance, dtype=float)
-            if c.size == 36 and np.all(np.isfinite(c)) and np.all(np.diag(c.reshape(6, 6)) > 0):
-                return frames.pose_covariance_enu_to_ned(c, rpy), "message"
+            if c.size != 36:
+                problem = f"{c.size} values instead of 36"
+            elif not np.all(np.isfinite(c)):
+                problem = "a non-finite value"
+            elif not np.all(np.diag(c.reshape(6, 6)) > 0):
+                problem = "a zero or negative variance"
+            else:
+                fixed, what = repair_covariance(c.reshape(6, 6))
+                if what:
+                    self.counters["covariance_repaired"] += 1
+                    note = f"message covariance {what}: repaired (variances kept)"
+                return frames.pose_covariance_enu_to_ned(fixed, rpy), "message", note
             self.counters["covariance_fallback"] += 1
-        return self.config.configured_covariance(), "configured"
+            note = f"message covariance has {problem}: configured noise used instead"
+        return self.config.configured_covariance(), "configured", note
 
     def _speed(self, stamp_ns: int, p_ned: np.ndarray, pos_cov: np.ndarray | None, counter: int) -> VisionSpeed | None:
         prev = self._last_sent
@@ -276,6 +409,9 @@ class VisionBridge:
             cov9 = (math.nan,) + (0.0,) * 8
         else:
             cov9 = tuple(float(x) for x in ((pos_cov + prev.position_cov_ned) / dt ** 2).ravel())
+        if _beyond_float32((*v, *cov9)):
+            self.counters["speed_out_of_range"] += 1
+            return None
         return VisionSpeed(stamp_ns // 1000, float(v[0]), float(v[1]), float(v[2]), cov9, counter)
 
 
