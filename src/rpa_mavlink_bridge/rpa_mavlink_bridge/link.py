@@ -8,6 +8,16 @@ thread on the non-blocking transport, so a pose costs no thread hand-off and a
 caller never waits on the link (the lock it shares with the thread is only ever held
 for such non-blocking writes).
 
+Failures of any kind are retried: an error while opening, reading or writing (an
+``OSError``, ``termios.error`` for a path that is not a tty, or anything else) closes
+the transport and re-opens it after a back-off that doubles from
+``reconnect_period_s`` up to ``reconnect_max_period_s`` and resets once an autopilot
+is heard again. Each error is counted by kind (``LinkStats.errors``, with the last
+message of each kind in ``LinkStats.error_messages``) for the node to log once per
+kind. A message that cannot be packed (a value beyond float32) is refused by
+:meth:`MavlinkLink.send` (``False``, counted as ``tx_errors``), never raised. The thread
+itself runs under :class:`rpa_common.workers.Worker`, so even a bug in it restarts it.
+
 Protocol state lives in two pymavlink ``MAVLink`` objects of the MAVLink 2
 ``ardupilotmega`` dialect, one that only encodes (sequence numbers, outgoing
 signatures; under the write lock) and one that only decodes (parser buffer,
@@ -46,6 +56,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rpa_common.errors import UserError
+from rpa_common.workers import Worker
 
 MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 
@@ -385,6 +396,7 @@ class LinkConfig:
     heartbeat_rate_hz: float = 1.0
     autopilot_timeout_s: float = 3.0
     reconnect_period_s: float = 1.0
+    reconnect_max_period_s: float = 5.0  # the back-off after repeated failures doubles up to this
     signing_key: bytes | None = None
     signing_link_id: int = 0
     autopilot_system_id: int = 0  # 0: lock onto the first autopilot heard
@@ -404,6 +416,17 @@ class LinkStats:
     opens: int = 0
     open_failures: int = 0
     autopilot_losses: int = 0
+    autopilot_heartbeats: int = 0  # HEARTBEATs received from the autopilot being followed
+    tx_errors: int = 0         # messages that could not be packed (e.g. a value beyond float32): refused
+    thread_restarts: int = 0   # the link thread raised and was restarted
+    errors: dict[str, int] = field(default_factory=dict)  # link errors by kind ("OSError", "termios.error")
+    error_messages: dict[str, str] = field(default_factory=dict)  # the last message of each kind
+
+
+def error_kind(exc: BaseException) -> str:
+    """``OSError``, ``TransportClosed``, ``termios.error``: the class, with its module unless builtin."""
+    t = type(exc)
+    return t.__name__ if t.__module__ in ("builtins", __name__) else f"{t.__module__}.{t.__name__}"
 
 
 @dataclass(frozen=True)
@@ -446,23 +469,31 @@ class MavlinkLink:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         os.set_blocking(self._wake_w, False)
-        self._thread: threading.Thread | None = None
+        self._worker: Worker | None = None
+        self._failures = 0  # consecutive open/transport failures, for the back-off
         self._enc = self._new_mav(for_decoding=False)
 
     # ------------------------------------------------------------ public API
     def start(self) -> MavlinkLink:
-        if self._thread is None:
+        if self._worker is None:
             self._set(state=LinkState.OPENING)
-            self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
-            self._thread.start()
+            cfg = self.config
+            self._worker = Worker("mavlink-link", lambda _stop: self._run(), on_error=self._on_thread_error,
+                                  backoff_s=cfg.reconnect_period_s,
+                                  max_backoff_s=max(cfg.reconnect_period_s, cfg.reconnect_max_period_s),
+                                  stop=self._stop).start()
         return self
+
+    @property
+    def thread_alive(self) -> bool:
+        return self._worker is not None and self._worker.alive
 
     def close(self) -> None:
         self._stop.set()
         self._wake()
-        if self._thread is not None:
-            self._thread.join(5.0)
-            self._thread = None
+        if self._worker is not None:
+            self._worker.stop(5.0)
+            self._worker = None
         for fd in (self._wake_r, self._wake_w):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -477,13 +508,18 @@ class MavlinkLink:
         not take at once is flushed by the link thread. Returns False (and counts
         ``tx_dropped``) when the transport is not open or a stream's buffer is full.
         """
-        with self._io_lock:
-            t = self._transport
-            if t is None:
-                self._count("tx_dropped")
-                return False
-            ok = self._write(t, msg)
-            pending = t.wants_write()
+        try:
+            with self._io_lock:
+                t = self._transport
+                if t is None:
+                    self._count("tx_dropped")
+                    return False
+                ok = self._write(t, msg)
+                pending = t.wants_write()
+        except Exception as exc:  # a message that cannot be packed, or a transport that failed: never raise
+            self._record_error(exc, "send")
+            self._count("tx_errors")
+            return False
         if pending:
             self._wake()  # let the link thread wait for the stream to drain
         return ok
@@ -523,7 +559,14 @@ class MavlinkLink:
 
     def stats(self) -> LinkStats:
         with self._lock:
-            return replace(self._shared.stats)
+            st = self._shared.stats
+            return replace(st, errors=dict(st.errors), error_messages=dict(st.error_messages))
+
+    def snapshot(self) -> tuple[LinkState, Autopilot | None, int]:
+        """``(state, autopilot, generation)`` read together (they change together)."""
+        with self._lock:
+            sh = self._shared
+            return sh.state, sh.autopilot, sh.generation
 
     def heartbeat_age_s(self) -> float:
         ap = self._shared.autopilot
@@ -534,6 +577,36 @@ class MavlinkLink:
         with self._lock:
             for k, v in kw.items():
                 setattr(self._shared, k, v)
+
+    def _record_error(self, exc: BaseException, where: str) -> str:
+        kind = error_kind(exc)
+        message = f"{where}: {kind}: {exc}"
+        with self._lock:
+            st = self._shared.stats
+            st.errors[kind] = st.errors.get(kind, 0) + 1
+            st.error_messages[kind] = message
+        return message
+
+    def _on_thread_error(self, exc: BaseException, restarts: int) -> None:
+        """The link thread raised past its own handling (a bug): count it; the Worker restarts it."""
+        message = self._record_error(exc, "link thread")
+        self._close_transport()
+        with self._lock:
+            sh = self._shared
+            sh.stats.thread_restarts += 1
+            sh.last_error = f"{self.endpoint}: {message}"
+            if sh.autopilot is not None:
+                sh.stats.autopilot_losses += 1
+                sh.state = LinkState.LOST
+            elif sh.state != LinkState.LOST:
+                sh.state = LinkState.OPENING
+            sh.autopilot = None
+
+    def _backoff_s(self) -> float:
+        """The wait before the next open: doubles with each consecutive failure, up to the maximum."""
+        cfg = self.config
+        top = max(cfg.reconnect_period_s, cfg.reconnect_max_period_s)
+        return min(top, cfg.reconnect_period_s * 2.0 ** max(0, min(self._failures - 1, 30)))
 
     def _count(self, name: str, n: int = 1) -> None:
         with self._lock:
@@ -591,7 +664,9 @@ class MavlinkLink:
     def _open(self) -> _Transport | None:
         try:
             t = open_transport(self.endpoint)  # may block (TCP connect): no lock is held here
-        except (OSError, UserError) as exc:
+        except Exception as exc:  # OSError, termios.error (not a tty), UserError (baud), anything: retried
+            self._record_error(exc, "open")
+            self._failures += 1
             with self._lock:
                 sh = self._shared
                 sh.stats.open_failures += 1
@@ -631,7 +706,7 @@ class MavlinkLink:
                     continue
                 transport = self._open()
                 if transport is None:
-                    next_open = now + self.config.reconnect_period_s
+                    next_open = self._clock() + self._backoff_s()
                     continue
                 dec = self._new_mav(for_decoding=True)
                 next_hb = now
@@ -655,8 +730,11 @@ class MavlinkLink:
                         transport.flush()
                 if self._autopilot_timed_out():
                     raise _AutopilotTimeout(f"no autopilot heartbeat for {self.config.autopilot_timeout_s:g} s")
-            except OSError as exc:  # TransportClosed included
+            except Exception as exc:  # TransportClosed, any OSError, termios.error, anything else: retried
                 timed_out = isinstance(exc, _AutopilotTimeout)
+                if not timed_out:
+                    self._record_error(exc, "link")
+                    self._failures += 1
                 self._close_transport()
                 transport = None
                 with self._lock:
@@ -668,8 +746,8 @@ class MavlinkLink:
                         sh.state = LinkState.OPENING
                     sh.autopilot = None
                     sh.last_error = f"{self.endpoint}: {exc}"
-                # After a silent autopilot re-open at once; after a transport error wait a little.
-                next_open = self._clock() + (0.0 if timed_out else self.config.reconnect_period_s)
+                # After a silent autopilot re-open at once; after a transport error back off.
+                next_open = self._clock() + (0.0 if timed_out else self._backoff_s())
         self._close_transport()
         self._set(autopilot=None)
 
@@ -715,10 +793,12 @@ class MavlinkLink:
             ap = sh.autopilot
             if (mtype == "HEARTBEAT" and self._is_autopilot(m, src_sys, ap)
                     and (ap is None or ap.component_id == src_comp)):
-                if ap is None:
+                sh.autopilot = Autopilot(src_sys, src_comp, m, now)
+                if ap is None:  # the heartbeat's content is in place before the state says connected
                     sh.generation += 1
                     sh.state = LinkState.CONNECTED
-                sh.autopilot = Autopilot(src_sys, src_comp, m, now)
+                    self._failures = 0
+                sh.stats.autopilot_heartbeats += 1
                 ap = sh.autopilot
         if ap is not None and src_sys == ap.system_id:
             self._rx.append((now, m))
