@@ -4,8 +4,11 @@ Subscribes (relative names, RELIABLE_QOS):
   vps/vehicle/pose_cov  geometry_msgs/PoseWithCovarianceStamped  (input_type "pose_cov", the default)
   vps/vehicle/pose      geometry_msgs/PoseStamped                (input_type "pose")
   vps/status            rpa_interfaces/VpsStatus                 (reset_counter; parameter status_topic)
+                        A pose waits (at most status_wait_s) for the status of its own stamp,
+                        so it carries that frame's reset_counter whichever arrives first.
 Publishes:
-  autopilot/state           rpa_interfaces/AutopilotState        (each heartbeat and link-state change)
+  autopilot/state           rpa_interfaces/AutopilotState        (each heartbeat and link-state change;
+                            "connected" only ever with the heartbeat's content)
   autopilot/ekf_status      rpa_interfaces/AutopilotEkfStatus    (EKF_STATUS_REPORT)
   autopilot/local_position  rpa_interfaces/AutopilotLocalPosition (LOCAL_POSITION_NED, converted to ENU)
   autopilot/statustext      rpa_interfaces/AutopilotStatusText   (STATUSTEXT)
@@ -13,20 +16,25 @@ Publishes:
 
 The node only translates: decisions are :class:`~rpa_mavlink_bridge.bridge.VisionBridge`'s,
 MAVLink I/O is :class:`~rpa_mavlink_bridge.link.MavlinkLink`'s background thread, so no
-callback ever waits on the link.
+callback ever waits on the link. Staleness is judged on the node clock, which follows
+/clock under ``use_sim_time:=true``; the node's own timers run on the steady clock.
+Every log line goes through :class:`rpa_common.log.SafeLog` (throttled per drop reason,
+per link-error kind), and no callback lets an exception reach the executor.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
+from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.qos import RELIABLE_QOS
 from std_msgs.msg import Header
@@ -46,6 +54,8 @@ from rpa_mavlink_bridge.bridge import (
     BridgeConfig,
     Origin,
     OriginAnnouncer,
+    PoseSample,
+    StatusPairing,
     VisionBridge,
 )
 from rpa_mavlink_bridge.link import (
@@ -64,6 +74,8 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
      {"choices": ("pose_cov", "pose")}),
     ("pose_topic", "", "input topic; empty = vps/vehicle/pose_cov or vps/vehicle/pose by input_type", {}),
     ("status_topic", "vps/status", "rpa_interfaces/VpsStatus topic giving reset_counter; empty = none", {}),
+    ("status_wait_s", 0.1, "hold a pose at most this long for the VpsStatus of its stamp (its reset_counter); "
+     "0 = never wait", {"min_value": 0.0, "max_value": 1.0}),
     ("url", "udpin:127.0.0.1:14550", "link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyAMA0", {}),
     ("baud", 921600, "serial baud rate (ArduPilot SERIALn_BAUD 921 = 921600)",
      {"min_value": 1200, "max_value": 4000000}),
@@ -75,7 +87,10 @@ PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
     ("heartbeat_rate_hz", 1.0, "HEARTBEAT rate", {"min_value": 0.1, "max_value": 10.0}),
     ("autopilot_timeout_s", 3.0, "autopilot counts as lost after this long without its heartbeat (then reconnect)",
      {"min_value": 0.5, "max_value": 60.0}),
-    ("reconnect_period_s", 1.0, "wait between attempts to (re)open the link", {"min_value": 0.1, "max_value": 60.0}),
+    ("reconnect_period_s", 1.0, "first wait before re-opening the link after an error (then doubling)",
+     {"min_value": 0.01, "max_value": 60.0}),
+    ("reconnect_max_period_s", 5.0, "longest wait between attempts to re-open the link",
+     {"min_value": 0.01, "max_value": 600.0}),
     ("signing_key_file", "", "MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase); empty = off", {}),
     ("require_autopilot", True, "send poses only while an autopilot heartbeat is current", {}),
     ("rate_cap_hz", 30.0, "maximum VISION_POSITION_ESTIMATE rate (ArduPilot needs >= 4 Hz, fuses <= 50 Hz)",
@@ -112,6 +127,7 @@ PARAMETERS_HELP = "Parameters:\n" + "\n".join(f"  {n:<24} {d!r:<24} {desc}" for 
 class BridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("mavlink_bridge")
+        self.log = SafeLog(self.get_logger)
         p = {name: params.declare(self, name, default, desc, **kw) for name, default, desc, kw in PARAMETERS}
         self.p = p
         try:
@@ -125,89 +141,158 @@ class BridgeNode(Node):
                 if p["set_origin"] else None
         except ValueError as exc:
             raise UserError(str(exc)) from None
+        if p["status_wait_s"] >= p["pose_timeout_s"]:
+            raise UserError(f"parameter 'status_wait_s' is {p['status_wait_s']}; it must be below pose_timeout_s "
+                            f"({p['pose_timeout_s']}), or every held pose would go stale")
         if p["rate_cap_hz"] < 4.0:
-            self.get_logger().warning(f"rate_cap_hz {p['rate_cap_hz']} is below the 4 Hz ArduPilot needs")
+            self.log.warning(f"rate_cap_hz {p['rate_cap_hz']} is below the 4 Hz ArduPilot needs", throttle=False)
         key = load_signing_key(p["signing_key_file"]) if p["signing_key_file"] else None
         self.link = MavlinkLink(LinkConfig(
             url=p["url"], baud=p["baud"], system_id=p["system_id"], component_id=p["component_id"],
             heartbeat_rate_hz=p["heartbeat_rate_hz"], autopilot_timeout_s=p["autopilot_timeout_s"],
-            reconnect_period_s=p["reconnect_period_s"], signing_key=key,
-            autopilot_system_id=p["autopilot_system_id"]))
+            reconnect_period_s=p["reconnect_period_s"], reconnect_max_period_s=p["reconnect_max_period_s"],
+            signing_key=key, autopilot_system_id=p["autopilot_system_id"]))
         self.url = str(self.link.endpoint)
         self.announcer = OriginAnnouncer(p["origin_retry_period_s"], p["origin_max_attempts"])
         self.statustext = messages.StatusTextAssembler()
+        self.pairing = StatusPairing(p["status_wait_s"], self.bridge.reset)
+        self._status_publishers = 0
         self._generation = 0
+        self._hb_generation = -1
         self._link_state = LinkState.CLOSED
         self._heartbeat: messages.HeartbeatInfo | None = None
-        self._last_pose_mono = math.nan
+        self._link_errors: dict[str, int] = {}
+        self._logged_error_kinds: set[str] = set()  # logged once each per outage
         self._callback_s: list[float] = []
+        self._held_s: list[float] = []
 
         self.diag = Diagnostics(self, "mavlink bridge", hardware_id=self.url)
         self.diag.set("url", self.url)
         self.diag.set("input_type", p["input_type"])
         self.diag.set("signing", "on" if key else "off")
+        # "connected" alone is not health: the autopilot's heartbeats and the poses must keep coming.
+        self.diag.expect_flow("link_autopilot_heartbeats", p["autopilot_timeout_s"], "autopilot heartbeats", ERROR)
+        self.diag.expect_flow("sent", max(1.0, p["pose_timeout_s"]), "poses sent", WARN)
         self.pub_state = self.create_publisher(AutopilotState, "autopilot/state", RELIABLE_QOS)
         self.pub_ekf = self.create_publisher(AutopilotEkfStatus, "autopilot/ekf_status", RELIABLE_QOS)
         self.pub_local = self.create_publisher(AutopilotLocalPosition, "autopilot/local_position", RELIABLE_QOS)
         self.pub_text = self.create_publisher(AutopilotStatusText, "autopilot/statustext", RELIABLE_QOS)
         topic = p["pose_topic"] or DEFAULT_TOPICS[p["input_type"]]
         msg_type = PoseWithCovarianceStamped if p["input_type"] == "pose_cov" else PoseStamped
-        self.create_subscription(msg_type, topic, self._on_pose, RELIABLE_QOS)
+        self.create_subscription(msg_type, topic, self._guard(self._on_pose), RELIABLE_QOS)
         if p["status_topic"]:
-            self.create_subscription(VpsStatus, p["status_topic"], self._on_status, RELIABLE_QOS)
-        self.create_timer(0.05, self._poll)
-        self.create_timer(1.0, self._update_diagnostics)
+            self.create_subscription(VpsStatus, p["status_topic"], self._guard(self._on_status), RELIABLE_QOS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)  # the link and the holds run on real time, /clock or not
+        self.create_timer(0.05, self._guard(self._poll), clock=steady)
+        self.create_timer(1.0, self._guard(self._update_diagnostics), clock=steady)
+        self._hold_timer = self.create_timer(0.01, self._guard(self._release_held), clock=steady, autostart=False)
         self.link.start()
-        self.get_logger().info(
+        self.log.info(
             f"bridging {topic} ({msg_type.__name__}) -> VISION_POSITION_ESTIMATE on {self.url} as "
-            f"{p['system_id']}/{p['component_id']}, cap {p['rate_cap_hz']:g} Hz, signing {'on' if key else 'off'}")
+            f"{p['system_id']}/{p['component_id']}, cap {p['rate_cap_hz']:g} Hz, signing {'on' if key else 'off'}",
+            throttle=False)
 
     def close(self) -> None:
         self.link.close()
 
+    def _guard(self, fn: Callable) -> Callable:
+        """``fn`` as a callback that never lets an exception reach the executor: logged, counted."""
+        def guarded(*args: object) -> None:
+            try:
+                fn(*args)
+            except Exception as exc:
+                self.diag.error("callback_errors", f"{fn.__name__}: {type(exc).__name__}: {exc}")
+                self.log.error(f"{fn.__name__} failed: {type(exc).__name__}: {exc}",
+                               key=f"callback:{fn.__name__}:{type(exc).__name__}")
+        guarded.__name__ = fn.__name__
+        return guarded
+
     # ------------------------------------------------------------ poses
+    def _waits_for_status(self) -> bool:
+        """Hold poses for their status while a status publisher exists (or poses are already held)."""
+        topic = self.p["status_topic"]
+        if not topic or self.pairing.wait_s <= 0:
+            return False
+        if len(self.pairing):
+            return True
+        if self._status_publishers == 0:  # refreshed by _poll; looked up here until one is seen
+            self._status_publishers = self.count_publishers(topic)
+        return self._status_publishers > 0
+
     def _on_pose(self, msg: PoseStamped | PoseWithCovarianceStamped) -> None:
+        sample = conversions.pose_sample(msg)
+        if not self._waits_for_status():
+            self._forward(sample)
+            return
+        self.pairing.add(sample)
+        self._release_held()
+
+    def _release_held(self) -> None:
+        for sample, matched, held_s in self.pairing.release():
+            self._held_s.append(held_s)
+            if not matched:
+                self.diag.count("reset_counter_unmatched")
+                self.log.warning(f"no VpsStatus with the stamp of a pose within {self.pairing.wait_s:g} s: "
+                                 f"it goes out with reset_counter {self.bridge.reset.lookup(sample.stamp_ns)} "
+                                 "(the newest before it)", key="reset_counter_unmatched")
+            self._forward(sample)
+        if len(self.pairing):
+            if self._hold_timer.is_canceled():
+                self._hold_timer.reset()
+        elif not self._hold_timer.is_canceled():
+            self._hold_timer.cancel()
+
+    def _forward(self, sample: PoseSample) -> None:
         t_in = time.monotonic()
-        d = self.bridge.process(conversions.pose_sample(msg), self.get_clock().now().nanoseconds, t_in,
-                                link_ready=self.link.connected)
-        self._last_pose_mono = t_in
+        d = self.bridge.process(sample, self.get_clock().now().nanoseconds, t_in, link_ready=self.link.connected)
+        if d.covariance_note:
+            kind = "covariance_fallback" if d.covariance_from == "configured" else "covariance_repaired"
+            self.log.warning(d.covariance_note, key=kind)
         if d.dropped is not None:
             if d.dropped not in EXPECTED_DROPS:
-                self.get_logger().warning(f"pose dropped: {d.dropped}", throttle_duration_sec=2.0)
-                self.diag.last_error = f"pose dropped: {d.dropped}"
+                line = f"pose dropped: {d.dropped}" + (f" ({d.detail})" if d.detail else "")
+                if d.dropped == "stale" and sample.stamp_ns < self.get_clock().now().nanoseconds - 3600 * 10**9:
+                    line += "; stamps an hour or more behind the node clock: is the VPS on simulated time " \
+                            "while this node is not (use_sim_time:=true)?"
+                self.log.warning(line, key=f"drop:{d.dropped}")
+                self.diag.last_error = line
             return
         sent = self.link.send(messages.vision_position_estimate(d.position))
         if d.speed is not None:
             sent = self.link.send(messages.vision_speed_estimate(d.speed)) and sent
         if not sent:
-            self.diag.count("link_send_failed")  # transport closed or stream buffer full (see link_tx_dropped)
+            self.diag.count("link_send_failed")  # transport closed, stream buffer full, or a message refused
         self._callback_s.append(time.monotonic() - t_in)
 
     def _on_status(self, msg: VpsStatus) -> None:
         before = self.bridge.reset.latest if self.bridge.reset.seen else None
         self.bridge.on_status(conversions.stamp_ns(msg.header.stamp), msg.reset_counter)
         if before is not None and before != self.bridge.reset.latest:
-            self.get_logger().info(f"VPS reset counter {before} -> {self.bridge.reset.latest}")
+            self.log.info(f"VPS reset counter {before} -> {self.bridge.reset.latest}", throttle=False)
+        if len(self.pairing):
+            self._release_held()
 
     # ------------------------------------------------------------ autopilot side
     def _header(self, frame_id: str = "") -> Header:
         return Header(stamp=self.get_clock().now().to_msg(), frame_id=frame_id)
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, state: LinkState, connected: bool) -> None:
+        connected = connected and self._heartbeat is not None  # never "connected" without the heartbeat's content
         self.pub_state.publish(conversions.autopilot_state(
-            self._header(), str(self.link.state), self.link.connected, self.url, self._heartbeat,
-            self.link.heartbeat_age_s()))
+            self._header(), str(state), connected, self.url, self._heartbeat, self.link.heartbeat_age_s()))
 
     def _poll(self) -> None:
         now = time.monotonic()
-        state = self.link.state
+        state, ap, generation = self.link.snapshot()
+        if state == LinkState.CONNECTED and ap is not None and generation != self._hb_generation:
+            self._hb_generation = generation  # the detecting heartbeat, before anything says "connected"
+            self._heartbeat = messages.heartbeat_info(ap.heartbeat)
         if state != self._link_state:
-            self._on_link_state(self._link_state, state)
+            self._on_link_state(self._link_state, state, ap)
             self._link_state = state
-            self._publish_state()
-        ap = self.link.autopilot
-        if self.link.generation != self._generation and ap is not None:
-            self._generation = self.link.generation
+            self._publish_state(state, state == LinkState.CONNECTED and ap is not None)
+        if generation != self._generation and ap is not None:
+            self._generation = generation
             self.announcer.on_autopilot(now)
             for msg_id, rate in ((mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.p["local_position_rate_hz"]),
                                  (mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT, self.p["ekf_status_rate_hz"])):
@@ -219,13 +304,15 @@ class BridgeNode(Node):
             self.link.send(messages.set_home_position(ap.system_id, self.origin, usec))
             self.announcer.sent(now)
             self.diag.count("origin sent")
-            self.get_logger().info(
+            self.log.info(
                 f"sent EKF origin / home {self.origin.latitude_deg:.7f}, {self.origin.longitude_deg:.7f}, "
                 f"{self.origin.altitude_m:.1f} m (attempt {self.announcer.attempts})")
         for t, m in self.link.drain_received():
             self._on_autopilot_message(t, m)
         for st in self.statustext.expire(now):
             self._publish_text(st)
+        if self.p["status_topic"]:
+            self._status_publishers = self.count_publishers(self.p["status_topic"])
         self._mirror_counters()
 
     def _mirror_counters(self) -> None:
@@ -234,20 +321,29 @@ class BridgeNode(Node):
         for k, v in self.bridge.counters.items():
             d.counters[k] = v
         st = self.link.stats()
-        for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "rx_messages", "rx_bad",
-                  "rx_bad_signature", "opens", "open_failures", "autopilot_losses"):
+        for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "tx_errors",
+                  "rx_messages", "rx_bad", "rx_bad_signature", "opens", "open_failures", "autopilot_losses",
+                  "autopilot_heartbeats", "thread_restarts"):
             d.counters[f"link_{k}"] = getattr(st, k)
+        for kind, n in st.errors.items():
+            d.counters[f"link_errors_{kind}"] = n
+            if n == self._link_errors.get(kind, 0):
+                continue
+            self._link_errors[kind] = n
+            if kind not in self._logged_error_kinds:  # once per kind until the link recovers
+                self._logged_error_kinds.add(kind)
+                self.log.warning(f"link {self.url}: {st.error_messages.get(kind, kind)}; retrying with back-off "
+                                 f"(counted as link_errors_{kind})", throttle=False)
 
-    def _on_link_state(self, old: LinkState, new: LinkState) -> None:
-        log = self.get_logger()
+    def _on_link_state(self, old: LinkState, new: LinkState, ap: object) -> None:
         if new == LinkState.CONNECTED:
-            ap = self.link.autopilot
-            who = f"system {ap.system_id} component {ap.component_id}" if ap else "?"
-            log.info(f"autopilot detected ({who}) on {self.url}")
+            self._logged_error_kinds.clear()
+            who = f"system {ap.system_id} component {ap.component_id}" if ap is not None else "?"
+            self.log.info(f"autopilot detected ({who}) on {self.url}")
         elif new == LinkState.LOST:
-            log.warning(f"autopilot lost on {self.url}: {self.link.last_error}; reconnecting")
+            self.log.warning(f"autopilot lost on {self.url}: {self.link.last_error}; reconnecting")
         elif new == LinkState.OPENING and old != LinkState.CLOSED:
-            log.warning(f"link {self.url} closed: {self.link.last_error}; reconnecting")
+            self.log.warning(f"link {self.url} closed: {self.link.last_error}; reconnecting")
 
     def _on_autopilot_message(self, t: float, m: object) -> None:
         mtype = m.get_type()
@@ -258,8 +354,9 @@ class BridgeNode(Node):
             hb = messages.heartbeat_info(m)
             prev, self._heartbeat = self._heartbeat, hb
             if prev is None or (prev.mode, prev.armed) != (hb.mode, hb.armed):
-                self.get_logger().info(f"autopilot mode {hb.mode}, {'armed' if hb.armed else 'disarmed'}")
-            self._publish_state()
+                self.log.info(f"autopilot mode {hb.mode}, {'armed' if hb.armed else 'disarmed'}", throttle=False)
+            state = self.link.state
+            self._publish_state(state, state == LinkState.CONNECTED)
         elif mtype == "EKF_STATUS_REPORT":
             self.pub_ekf.publish(conversions.ekf_status(self._header(), messages.ekf_status(m)))
         elif mtype == "LOCAL_POSITION_NED":
@@ -270,7 +367,7 @@ class BridgeNode(Node):
                 self._publish_text(st)
         elif mtype == "GPS_GLOBAL_ORIGIN":
             if self.origin is not None and not self.announcer.confirmed:
-                self.get_logger().info("autopilot confirmed the EKF origin (GPS_GLOBAL_ORIGIN)")
+                self.log.info("autopilot confirmed the EKF origin (GPS_GLOBAL_ORIGIN)", throttle=False)
             self.announcer.confirm()
         elif (mtype == "COMMAND_ACK" and m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
               and m.result != mavlink2.MAV_RESULT_ACCEPTED):
@@ -278,14 +375,13 @@ class BridgeNode(Node):
 
     def _publish_text(self, st: messages.StatusText) -> None:
         self.pub_text.publish(conversions.status_text(self._header(), st))
-        log = self.get_logger()
         line = f"autopilot: {st.text}"
         if st.severity <= mavlink2.MAV_SEVERITY_ERROR:
-            log.error(line)
+            self.log.error(line)
         elif st.severity <= mavlink2.MAV_SEVERITY_WARNING:
-            log.warning(line)
+            self.log.warning(line)
         else:
-            log.info(line)
+            self.log.info(line)
 
     # ------------------------------------------------------------ diagnostics
     def _update_diagnostics(self) -> None:
@@ -307,17 +403,17 @@ class BridgeNode(Node):
         if self._callback_s:
             d.set("pose_callback_max_ms", 1000.0 * max(self._callback_s))
             self._callback_s.clear()
+        if self._held_s:
+            d.set("pose_held_max_ms", 1000.0 * max(self._held_s))
+            self._held_s.clear()
         if self.link.last_error:
             d.set("link_last_error", self.link.last_error)
-        pose_age = time.monotonic() - self._last_pose_mono
         if state in (LinkState.OPENING, LinkState.CLOSED) and st.open_failures:
-            d.status(ERROR, f"cannot open {self.url}")
+            d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
         elif state == LinkState.LOST:
-            d.status(WARN, "autopilot lost, reconnecting")
+            d.status(ERROR, "autopilot lost, reconnecting")
         elif state != LinkState.CONNECTED:
             d.status(WARN, "waiting for autopilot heartbeat")
-        elif not pose_age <= max(1.0, self.p["pose_timeout_s"]):
-            d.status(WARN, "no poses")
         else:
             d.status(OK, "forwarding poses")
 
