@@ -283,7 +283,11 @@ def point(camera: Camera, altitude_m: float, ground_range_m: float = 0.0, look_a
     if criteria is not None:
         check_task_count(len(criteria.tasks), max_tasks)
     g = gsd(camera, h, gr, _check_look_angle(look_angle_deg))
-    fp = footprint(camera, h, float(g.geometry.look_angle_deg))
+    look = float(g.geometry.look_angle_deg)
+    if look >= 90.0:
+        raise SensorQualityError(f"the target is on the horizon: ground range {gr:g} m at altitude {h:g} m is a look "
+                                 f"angle of {look:.6g} deg from nadir (the model needs < 90)")
+    fp = footprint(camera, h, look)
     if target is None:
         return PointResult(camera, None, criteria, g, math.nan, {}, fp)
     n = float(cycles(target.critical_dimension_m, g.avg_m))

@@ -136,8 +136,9 @@ class SensorQualityNode(Node):
         res.footprint_height_m = [lim.footprint.length_m for lim in env.limits]
         res.compute_time_ms = env.compute_time_s * 1e3
         self.diag.set("envelope compute (ms)", res.compute_time_ms)
+        more = f" (+{len(env.limits) - 8} more)" if len(env.limits) > 8 else ""
         res.message = (f"{len(env.tasks)} tasks x {alt.size} x {gr.size}; max altitude " + ", ".join(
-            f"{lim.task} {lim.max_altitude_m:.2f} m" for lim in env.limits))
+            f"{lim.task} {lim.max_altitude_m:.2f} m" for lim in env.limits[:8]) + more)
 
     def _point(self, req: SensorQualityPoint.Request, res: SensorQualityPoint.Response) -> None:
         cam = self._camera(req)
