@@ -1,33 +1,81 @@
 """``recorder``: records topics to a rosbag2 bag (MCAP by default), like ``ros2 bag record``.
 
 ros2bag is not on PyPI. This node subscribes raw (the CDR bytes are written as
-received, never deserialised), discovers the requested topics as they appear, and
-matches each topic's publishers' reliability (best effort if any publisher is best
-effort, as images are). The bag timestamp is the receive time, as rosbag2 does;
+received, never deserialised). The bag timestamp is the receive time, as rosbag2 does;
 the header stamps inside the messages keep the capture times for analysis.
+
+Which topics, and from when:
+
+- ``topics`` names what to record (or ``all_topics:=true``: everything that appears).
+- ``topic_types`` gives the types of topics known up front, one ``topic:pkg/msg/Type`` per
+  entry (the suite's own topics are listed by default). A recorded topic with a known type
+  is subscribed at start, before any publisher exists, so it is recorded from its first
+  message. Those subscriptions are best effort (volatile), which matches both reliable and
+  best-effort publishers.
+- Any other recorded topic is subscribed when discovered (every ``discovery_period_s``),
+  matching its publishers' reliability (best effort if any publisher is best effort, as
+  images are); what it published before that is not in the bag.
+
+``recording <topic> [<type>]`` is logged once the topic's subscription has a publisher.
+
+Crash safety (see :mod:`rpa_vision_bringup.recording`): every ``flush_period_s`` the data is
+flushed to the file and ``metadata.yaml`` rewritten, so ``kill -9`` loses at most that
+period; ``recorder --reindex BAG`` repairs such a bag for every reader. A write error (a
+full disk) is logged and turns ``/diagnostics`` ERROR at once; the recorder then keeps what
+it wrote and exits 1 with one line. ``/diagnostics`` turns WARN when nothing was recorded
+for ``no_data_warn_s``.
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib
+import sys
 import time
+from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rpa_common.diagnostics import Diagnostics
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rpa_common.cli import cli_main
+from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
-from rpa_common.node_main import run_node
+from rpa_common.log import SafeLog
+from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.params import declare
 
-from rpa_vision_bringup.recording import BagWriter
+from rpa_vision_bringup.recording import BagWriter, normalize_type, reindex
 
 DEFAULT_TOPICS = [
     "camera/camera_info", "camera/ground_truth/target_pose",
     "vps/target/pose", "vps/target/pose_cov", "vps/vehicle/pose", "vps/vehicle/pose_cov", "vps/status",
     "/diagnostics",
 ]
+
+# The types of the suite's topics: a recorded topic listed here is subscribed at start.
+DEFAULT_TOPIC_TYPES = [
+    "camera/image_raw:sensor_msgs/msg/Image",
+    "camera/camera_info:sensor_msgs/msg/CameraInfo",
+    "camera/ground_truth/target_pose:geometry_msgs/msg/PoseStamped",
+    "vps/target/pose:geometry_msgs/msg/PoseStamped",
+    "vps/target/pose_cov:geometry_msgs/msg/PoseWithCovarianceStamped",
+    "vps/vehicle/pose:geometry_msgs/msg/PoseStamped",
+    "vps/vehicle/pose_cov:geometry_msgs/msg/PoseWithCovarianceStamped",
+    "vps/status:rpa_interfaces/msg/VpsStatus",
+    "autopilot/state:rpa_interfaces/msg/AutopilotState",
+    "autopilot/ekf_status:rpa_interfaces/msg/AutopilotEkfStatus",
+    "autopilot/local_position:rpa_interfaces/msg/AutopilotLocalPosition",
+    "autopilot/statustext:rpa_interfaces/msg/AutopilotStatusText",
+    "/diagnostics:diagnostic_msgs/msg/DiagnosticArray",
+]
+
+# Matches reliable and best-effort publishers alike (and volatile and transient-local ones).
+EARLY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
+PARAMETERS_HELP = """Repair a bag that was not closed (kill -9, a crash, a full disk), like `ros2 bag reindex`:
+  recorder --reindex BAG [BAG ...]"""
 
 
 def message_class(type_name: str) -> type:
@@ -36,34 +84,95 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
+def parse_topic_types(entries: Sequence[str]) -> dict[str, str]:
+    """``["topic:pkg/msg/Type", ...]`` -> {topic: type}; a malformed entry is a UserError."""
+    out: dict[str, str] = {}
+    for e in entries:
+        if not e.strip():
+            continue
+        topic, sep, msgtype = e.strip().rpartition(":")
+        if not sep or not topic or msgtype.count("/") not in (1, 2):
+            raise UserError(f"parameter 'topic_types': '{e}' is not 'topic:pkg/msg/Type'")
+        out[topic.strip()] = normalize_type(msgtype)
+    return out
+
+
 class Recorder(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
+        self.log = SafeLog(self.get_logger)
         topics = declare(self, "topics", DEFAULT_TOPICS,
                          "Topics to record (relative names resolve in the node's namespace)")
         self.all_topics = declare(self, "all_topics", False, "Record every topic that appears")
+        types = declare(self, "topic_types", DEFAULT_TOPIC_TYPES,
+                        "Types of topics known up front, as 'topic:pkg/msg/Type'; a recorded topic listed here is "
+                        "subscribed at start (best effort: matches any publisher) and recorded from its first message")
         out = declare(self, "output", "bags/rpa_%Y%m%d_%H%M%S",
                       "Bag folder to create; strftime fields (%Y, %H ...) are filled with the start time")
         storage = declare(self, "storage", "mcap", "Bag storage plugin", choices=("mcap", "sqlite3"))
         period = declare(self, "discovery_period_s", 0.5, "How often to look for new topics", 0.05, 10.0)
+        flush = declare(self, "flush_period_s", 1.0,
+                        "Flush to disk and rewrite metadata.yaml this often: what a kill -9 can lose", 0.05, 60.0)
+        fsync = declare(self, "fsync", True, "fsync at each flush (survives a power cut, not only a crash)")
+        no_data = declare(self, "no_data_warn_s", 10.0, "Diagnostics WARN when nothing was recorded this long",
+                          0.1, 3600.0)
         self.wanted = {self.resolve_topic_name(t) for t in topics}
+        self.known_types = {self.resolve_topic_name(t): ty for t, ty in parse_topic_types(types).items()}
         path = Path(datetime.now().strftime(out)).expanduser()
         path.parent.mkdir(parents=True, exist_ok=True)
-        self.bag = BagWriter(path, storage=storage)
+        self.failed = ""
         self.diag = Diagnostics(self, "recorder")
+        self.bag = BagWriter(path, storage=storage, flush_period_s=flush, fsync=fsync, on_error=self._on_writer_error)
         self.diag.set("output", str(path))
+        self.diag.status(OK, "recording")
+        self.diag.expect_flow("messages", no_data, "recorded messages", level=WARN)
         self._subs: dict[str, object] = {}
+        self._early: dict[str, str] = {}  # topic -> type, subscribed at start, not yet announced
+        for topic, msgtype in sorted(self.known_types.items()):
+            if self.all_topics or topic in self.wanted:
+                self._subscribe(topic, msgtype, EARLY_QOS, announce=False)
         self.create_timer(period, self._discover)
+        self.create_timer(0.1, self._check_writer)
+        self.log.info(f"recording to {path} ({storage})", throttle=False)
+        if self._early:
+            self.log.info(f"subscribed at start to {len(self._early)} topics of known type: "
+                          + ", ".join(sorted(self._early)), throttle=False)
         self._discover()
-        self.get_logger().info(f"recording to {path} ({storage})")
+
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile, announce: bool) -> None:
+        try:
+            cls = message_class(msgtype)
+            self.bag.add_topic(topic, msgtype)
+        except (ImportError, AttributeError, ValueError, UserError) as exc:
+            self.diag.error("unrecordable topics", f"{topic}: {exc}")
+            self.log.warning(f"{topic} [{msgtype}] cannot be recorded: {exc}", key=f"unrecordable {topic}")
+            self._subs[topic] = None
+            return
+        self._subs[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic: self._on_msg(t, data), qos, raw=True)
+        if announce:
+            self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
+        else:
+            self._early[topic] = msgtype
 
     def _discover(self) -> None:
-        for topic, types in self.get_topic_names_and_types():
+        graph = dict(self.get_topic_names_and_types())
+        for topic, msgtype in list(self._early.items()):
+            sub = self._subs.get(topic)
+            types = graph.get(topic, [])
+            if types and msgtype not in types:
+                self.diag.error("type mismatches", f"{topic} is published as {types}, recorded as {msgtype}")
+                self.log.warning(f"{topic} is published as {', '.join(types)} but topic_types says {msgtype}: "
+                                 "nothing of it is recorded", key=f"mismatch {topic}", period_s=30.0)
+            if sub is not None and sub.get_publisher_count() > 0:
+                self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
+                del self._early[topic]
+        for topic, types in graph.items():
             if topic in self._subs or not (self.all_topics or topic in self.wanted):
                 continue
             if len(types) != 1:
-                self.get_logger().warning(f"{topic} has several types {types}; not recorded",
-                                          throttle_duration_sec=10.0)
+                self.log.warning(f"{topic} has several types {types}; not recorded", key=f"types {topic}",
+                                 period_s=10.0)
                 continue
             pubs = self.get_publishers_info_by_topic(topic)
             if not pubs:
@@ -71,16 +180,7 @@ class Recorder(Node):
             best_effort = any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in pubs)
             qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT if best_effort
                              else ReliabilityPolicy.RELIABLE)
-            try:
-                cls = message_class(types[0])
-                self.bag.add_topic(topic, types[0])
-            except (ImportError, AttributeError, ValueError, UserError) as exc:
-                self.diag.error("unrecordable topics", f"{topic}: {exc}")
-                self._subs[topic] = None
-                continue
-            self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self._on_msg(t, data), qos, raw=True)
-            self.get_logger().info(f"recording {topic} [{types[0]}]")
+            self._subscribe(topic, types[0], qos, announce=True)
 
     def _on_msg(self, topic: str, data: bytes) -> None:
         if not self.bag.write(topic, time.time_ns(), data):
@@ -88,16 +188,62 @@ class Recorder(Node):
         else:
             self.diag.count("messages")
 
+    def _on_writer_error(self, message: str) -> None:
+        """From the writer thread: log at once, diagnostics ERROR at once."""
+        self.log.error(message, key="writer")
+        self.diag.error("write errors", message)
+        if self.bag.error is not None:
+            self.diag.status(ERROR, f"bag write failed: {self.bag.error}")
+            self.diag.publish()
+
+    def _check_writer(self) -> None:
+        self.diag.set("messages on disk", self.bag.flushed_messages)
+        if self.bag.error is not None and not self.failed:
+            self.failed = f"writing the bag failed: {self.bag.error}"
+            raise NodeFailed(self.failed)
+
     def close(self) -> None:
         self.bag.close()
-        total = sum(s.messages for s in self.bag.stats.values())
-        print(f"recorder: wrote {total} messages on {len(self.bag.stats)} topics to {self.bag.path}", flush=True)
-        for topic, s in sorted(self.bag.stats.items()):
-            print(f"  {topic}: {s.messages} msgs, {s.bytes / 1e6:.1f} MB, {s.dropped} dropped", flush=True)
+        res = self.bag.result
+        if res is not None:
+            counts = res.topics
+            print(f"recorder: kept {res.messages} messages on {len(counts)} topics in {self.bag.path}"
+                  + (f" ({res.note})" if res.note else ""), flush=True)
+        else:
+            counts = {t: s.messages for t, s in self.bag.stats.items()}
+            print(f"recorder: wrote {sum(counts.values())} messages on {len(counts)} topics to {self.bag.path}",
+                  flush=True)
+        for topic, n in sorted(counts.items()):
+            s = self.bag.stats.get(topic)
+            mb = f", {s.bytes / 1e6:.1f} MB, {s.dropped} dropped" if s is not None else ""
+            print(f"  {topic}: {n} msgs{mb}", flush=True)
+        if self.bag.error is not None and not self.failed:
+            self.failed = f"writing the bag failed: {self.bag.error}"
+            print(f"recorder: failed: {self.failed}", file=sys.stderr, flush=True)
 
 
-def main(argv=None) -> int:
-    return run_node(Recorder, "Record topics to a rosbag2 bag (MCAP or sqlite3).", argv)
+def _reindex(argv: Sequence[str] | None) -> int:
+    p = argparse.ArgumentParser(prog="recorder --reindex", description=PARAMETERS_HELP.split("\n", maxsplit=1)[0])
+    p.add_argument("--reindex", nargs="+", type=Path, required=True, metavar="BAG")
+    for bag in p.parse_args(argv).reindex:
+        print(f"recorder: {reindex(bag).line()}", flush=True)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv if argv is None else argv)
+    if "--reindex" in args[1:]:
+        return cli_main(_reindex, args[1:], prog="recorder")
+    nodes: list[Recorder] = []
+
+    def factory() -> Recorder:
+        nodes.append(Recorder())
+        return nodes[-1]
+
+    rc = run_node(factory, "Record topics to a rosbag2 bag (MCAP or sqlite3).", args, parameters_help=PARAMETERS_HELP)
+    if rc == 0 and nodes and nodes[0].failed:
+        rc = 1
+    return rc
 
 
 if __name__ == "__main__":
