@@ -67,6 +67,7 @@ class DropReason(StrEnum):
 EXPECTED_DROPS = frozenset({DropReason.RATE_CAP})
 COVARIANCE_SOURCES = ("message", "configured", "unknown")
 FLOAT32_MAX = 3.4028234663852886e38  # the largest value a MAVLink float field can carry
+_RANGE_DETAIL = "{where} beyond float32 (|value| > 3.4e38), which MAVLink cannot carry"
 CORRELATION_FLOOR = 1e-6  # smallest eigenvalue of a repaired correlation matrix
 
 
@@ -312,15 +313,15 @@ class VisionBridge:
         cfg = self.config
         reason = self._check_content(pose)
         if reason is not None:
-            return self._drop(reason)
+            return self._drop(reason, _RANGE_DETAIL.format(where="position") if reason == DropReason.OUT_OF_RANGE
+                              else "")
         p_ned = frames.enu_to_ned(pose.position)
         roll, pitch, yaw = frames.attitude_enu_to_ned(pose.orientation)
         cov, source, note = self._covariance(pose, (roll, pitch, yaw))
         packed = (math.nan,) + (0.0,) * 20 if cov is None else tuple(frames.pack_upper_triangle(cov))
         if _beyond_float32((*p_ned, roll, pitch, yaw, *packed)):
             where = "position" if _beyond_float32(p_ned) else "covariance"
-            return replace(self._drop(DropReason.OUT_OF_RANGE, f"{where} beyond float32 (|value| > {FLOAT32_MAX:.4g})"),
-                           covariance_note=note)
+            return replace(self._drop(DropReason.OUT_OF_RANGE, _RANGE_DETAIL.format(where=where)), covariance_note=note)
         reason, detail = self._check_time(pose, now_ros_ns, now_mono_s, link_ready)
         if reason is not None:
             return replace(self._drop(reason, detail), covariance_note=note)
