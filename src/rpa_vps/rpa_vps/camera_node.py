@@ -10,15 +10,22 @@ Publishes (relative names, sensor-data QoS for images):
   the TARGET frame's pose expressed in the camera optical frame, same stamp and frame_id as
   the image; the motion-capture reference for the VPS;
 - sim mode with ``sim_timing:=sim_time`` only: ``/clock`` (rosgraph_msgs/Clock), the sim clock;
-- ``/diagnostics``: fps, frames, drops, reconnects, read failures, last error.
+- ``/diagnostics``: fps, frames, drops, reconnects, read failures, published unmatched, last error.
+  Health follows the frames: no frame for ``stall_timeout_s`` (at least three frame periods)
+  is ERROR, whatever the source says about its connection.
 
 A capture thread reads and publishes, so the executor (diagnostics, parameter services)
-is never blocked by a camera, a stream or the renderer.
+is never blocked by a camera, a stream or the renderer. It runs supervised
+(:class:`rpa_common.workers.Worker`): an exception is logged once with its reason, counted
+(``capture thread errors``) and the thread restarted with back-off; a source that cannot
+deliver any more (its own thread gave up, a folder with no readable image left) after
+``capture_max_restarts`` restarts makes the node exit 1, so that a supervisor respawns it.
+All logging goes through :class:`rpa_common.log.SafeLog`, which never raises (rclpy's
+logger raises when one call site logs at two severities: that killed the threads).
 """
 
 from __future__ import annotations
 
-import re
 import threading
 import time
 from pathlib import Path
@@ -26,9 +33,11 @@ from pathlib import Path
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
-from rpa_common.node_main import run_node
+from rpa_common.log import SafeLog
+from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.params import declare
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.workers import Worker
 from sensor_msgs.msg import CameraInfo, Image
 
 from rpa_vps.camera_model import CameraModel
@@ -74,6 +83,10 @@ PARAMETERS_HELP = """parameters:
   camera_info_url    camera_calibration_parsers YAML: /path, file:///path or package://pkg/path
   loop               restart a video file or folder at its end  (default true)
   reconnect_initial_s, reconnect_max_s, stream_timeout_s   stream / device re-open back-off
+  wait_for_subscribers   wait for N subscribers on camera/image_raw before the first frame (default 0: don't)
+  wait_for_subscribers_timeout_s   then start anyway after this long (default 0: wait as long as it takes)
+  stall_timeout_s    no frame for this long: /diagnostics ERROR (default 2, at least 3 frame periods)
+  capture_max_restarts   capture restarts before the node exits 1 (default 5)
   sim_*              simulated camera: see docs/camera_node.md"""
 
 
@@ -101,24 +114,6 @@ def resolve_camera_info_url(url: str) -> Path | None:
     return Path(url).expanduser()
 
 
-class _Throttle:
-    """At most one log line per kind of message (its text with the numbers blanked) per period."""
-
-    def __init__(self, period_s: float = 2.0) -> None:
-        self.period_s = period_s
-        self._last: dict[str, float] = {}
-        self._lock = threading.Lock()
-
-    def allow(self, message: str) -> bool:
-        key = re.sub(r"\d+(\.\d+)?", "#", message)
-        now = time.monotonic()
-        with self._lock:
-            if now - self._last.get(key, -1e9) < self.period_s:
-                return False
-            self._last[key] = now
-            return True
-
-
 class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_node")
@@ -138,6 +133,17 @@ class CameraNode(Node):
                            0.01, 60.0))
         r1 = float(declare(self, "reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0))
         timeout = float(declare(self, "stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0))
+        self.wait_subscribers = int(declare(
+            self, "wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
+            "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
+            0, 10000))
+        self.wait_timeout_s = float(declare(
+            self, "wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
+            "0: wait as long as it takes", 0.0, 86400.0))
+        stall_s = float(declare(self, "stall_timeout_s", 2.0, "no frame for this long turns /diagnostics ERROR (s); "
+                                "at least three frame periods", 0.05, 3600.0))
+        max_restarts = int(declare(self, "capture_max_restarts", 5, "restarts of a failing capture before the "
+                                   "node exits 1 (so a supervisor respawns it)", 0, 1000))
         sim = {name.removeprefix("sim_"): declare(self, name, default, desc, **kw)
                for name, default, desc, kw in SIM_PARAMETERS}
 
@@ -148,7 +154,7 @@ class CameraNode(Node):
         self.info_model: CameraModel | None = CameraModel.load(path) if path is not None else None
         self.info_from = str(path) if path is not None else ""
 
-        self._throttle = _Throttle()
+        self.log = SafeLog(self.get_logger)
         self.diag = Diagnostics(self, "camera", hardware_id=self.source_name)
         if self.kind == "sim":
             import cv2
@@ -176,7 +182,8 @@ class CameraNode(Node):
                 self._Clock = Clock
                 self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
 
-        for key in ("frames", "captured", "drops", "reconnects", "read failures"):
+        for key in ("frames", "captured", "drops", "reconnects", "read failures", "published unmatched",
+                    "capture errors", "capture thread errors"):
             self.diag.count(key, 0)  # listed from the start, not only once they happen
         self.diag.set("source", self.source.description)
         self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
@@ -189,39 +196,115 @@ class CameraNode(Node):
         self._rate_t = time.monotonic()
         self.finished = ""
         self.failed = ""
+        self.waiting = self.wait_subscribers > 0
+        self._waited = False
+        period = 1.0 / (fps if fps > 0 else (getattr(self.source, "fps", 0.0) or 1e9))
+        render = getattr(getattr(self.source, "render_timing", None), "p90_s", 0.0)
+        self.stall_s = max(stall_s, 3.0 * period, 3.0 * render)
+        self.diag.set("stall timeout s", self.stall_s)
+        if not self.waiting:
+            self.diag.expect_flow("frames", self.stall_s, "frames")
         self._stop = threading.Event()
         self.create_timer(1.0, self._update_diagnostics)
-        self._thread = threading.Thread(target=self._capture_loop, name="camera-capture", daemon=True)
-        self._thread.start()
+        self.create_timer(0.1, self._check_failed)
+        self._worker = Worker("camera-capture", self._capture_loop, on_error=self._on_capture_error,
+                              on_give_up=self._on_capture_give_up, backoff_s=0.2, max_backoff_s=2.0,
+                              max_restarts=max_restarts, stop=self._stop)
+        self._worker.start()
         size = f"{width or 'native'}x{height or 'native'}"
-        self.get_logger().info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
-                               f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}")
+        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
+                      f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
 
-    # ---- capture thread --------------------------------------------------------------------
-    def _capture_loop(self) -> None:
-        while not self._stop.is_set():
+    # ---- capture thread ----------------------------------------------------------------------
+    MAX_CONSECUTIVE_ERRORS = 50
+    """Captures failing in a row (each logged and counted) before the capture loop is restarted."""
+
+    def _capture_loop(self, stop: threading.Event) -> None:
+        """Read and publish until ``stop``; runs under a :class:`Worker` that restarts it after an
+        exception. A per-frame failure (an odd frame, a codec error) is counted and skipped here."""
+        if not self._waited:
+            self._wait_for_subscribers(stop)
+            self._waited = True
+        failures = 0
+        while not stop.is_set():
             try:
                 frame = self.source.next_frame(0.5)
             except EndOfStream as exc:
-                if not self._stop.is_set():
+                if not stop.is_set():
                     self.finished = str(exc)
-                    self.get_logger().info(f"{exc}; no more frames (set loop:=true to repeat)")
+                    self.diag.stop_expecting("frames")
+                    self.log.info(f"{exc}; no more frames (set loop:=true to repeat)", throttle=False)
                 return
             except CameraSourceError as exc:
-                self.failed = str(exc)
-                self.get_logger().error(f"{exc}; capture stopped")
-                return
+                if stop.is_set():
+                    return
+                if self.source.snapshot().failed:  # the source's own thread gave up: nothing to retry
+                    self._fail(str(exc))
+                    return
+                raise  # the worker logs it, counts it and retries with back-off, then fails the node
             except Exception as exc:  # a bug or an odd frame: keep the node alive and say so
+                failures += 1
                 self.diag.error("capture errors", f"{type(exc).__name__}: {exc}")
-                self.get_logger().error(f"capture failed: {type(exc).__name__}: {exc}", throttle_duration_sec=2.0)
-                self._stop.wait(0.1)
+                self.log.error(f"capture failed: {type(exc).__name__}: {exc}")
+                if failures >= self.MAX_CONSECUTIVE_ERRORS:
+                    raise CameraSourceError(f"{failures} captures in a row failed, the last with "
+                                            f"{type(exc).__name__}: {exc}") from exc
+                stop.wait(0.1)
                 continue
-            if frame is not None and not self._stop.is_set():
+            failures = 0
+            if frame is not None and not stop.is_set():
                 try:
                     self.publish_frame(frame)
                 except VpsError as exc:
                     self.diag.error("publish errors", str(exc))
-                    self.get_logger().warning(f"frame not published: {exc}", throttle_duration_sec=2.0)
+                    self.log.warning(f"frame not published: {exc}")
+                except Exception as exc:  # e.g. the context going down: counted, never fatal to the thread
+                    if stop.is_set():
+                        return
+                    self.diag.error("publish errors", f"{type(exc).__name__}: {exc}")
+                    self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
+
+    def _wait_for_subscribers(self, stop: threading.Event) -> None:
+        """Hold the first frame until ``wait_for_subscribers`` subscribers matched camera/image_raw
+        (or ``wait_for_subscribers_timeout_s`` passed)."""
+        n = self.wait_subscribers
+        if n <= 0:
+            return
+        t0 = time.monotonic()
+        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} before the first frame"
+                      + (f" (at most {self.wait_timeout_s:g} s)" if self.wait_timeout_s else ""), throttle=False)
+        while not stop.is_set():
+            have = self.image_pub.get_subscription_count()
+            waited = time.monotonic() - t0
+            if have >= n:
+                self.log.info(f"{have} subscriber(s) matched after {waited:.1f} s: publishing", throttle=False)
+                break
+            if self.wait_timeout_s and waited >= self.wait_timeout_s:
+                self.log.warning(f"only {have} of {n} subscriber(s) matched after {waited:.1f} s "
+                                 "(wait_for_subscribers_timeout_s): publishing anyway", throttle=False)
+                break
+            stop.wait(0.05)
+        self.waiting = False
+        self.diag.expect_flow("frames", self.stall_s, "frames")
+
+    def _on_capture_error(self, exc: BaseException, restarts: int) -> None:
+        reason = f"{type(exc).__name__}: {exc}"
+        self.diag.error("capture thread errors", reason)
+        self.log.error(f"capture thread failed ({reason}); restarting it (restart {restarts + 1})")
+
+    def _on_capture_give_up(self, exc: BaseException) -> None:
+        self._fail(f"{type(exc).__name__}: {exc} (after {self._worker.restarts} restarts)")
+
+    def _fail(self, reason: str) -> None:
+        self.failed = reason
+        self.log.error(f"capture stopped: {reason}; exiting so that the node is respawned", throttle=False)
+
+    def _check_failed(self) -> None:
+        """Timer: a capture that cannot go on ends the node with exit code 1 (respawn acts)."""
+        if self.failed and not self._stop.is_set():
+            self.diag.status(ERROR, f"capture stopped: {self.failed}")
+            self.diag.publish()
+            raise NodeFailed(f"capture stopped: {self.failed}")
 
     def publish_frame(self, frame: Frame) -> None:
         stamp = _stamp(frame.stamp_ns)
@@ -230,6 +313,8 @@ class CameraNode(Node):
         info.header = img.header
         if self.clock_pub is not None:
             self.clock_pub.publish(self._Clock(clock=stamp))
+        if self.image_pub.get_subscription_count() == 0:
+            self.diag.count("published unmatched")  # nobody could receive it: not a drop, but lost
         self.image_pub.publish(img)
         self.info_pub.publish(info)
         gt = frame.ground_truth
@@ -252,18 +337,19 @@ class CameraNode(Node):
     def _check_info_size(self, width: int, height: int) -> None:
         m = self.info_model
         if m is None:
-            self.get_logger().warning("no camera_info_url: publishing an uncalibrated CameraInfo (K = 0)")
+            self.log.warning("no camera_info_url: publishing an uncalibrated CameraInfo (K = 0)", throttle=False)
             return
         if (m.width, m.height) == (width, height):
             return
         if abs(m.width / m.height - width / height) < 0.01:
             self.info_model = m.scaled(width, height)
-            self.get_logger().info(f"camera_info is for {m.width}x{m.height}: scaled to the {width}x{height} output")
+            self.log.info(f"camera_info is for {m.width}x{m.height}: scaled to the {width}x{height} output",
+                          throttle=False)
         else:
             msg = (f"camera_info is for {m.width}x{m.height} but the images are {width}x{height} (another aspect "
                    "ratio): calibrate at this size; publishing it unchanged")
             self.diag.error("camera_info mismatch", msg)
-            self.get_logger().warning(msg)
+            self.log.warning(msg, throttle=False)
 
     def _pose_msg(self, gt: object, header: object) -> object:
         """PoseStamped of the TARGET frame in the camera optical frame (``T_target_in_cam``)."""
@@ -278,15 +364,15 @@ class CameraNode(Node):
 
     # ---- events and diagnostics ---------------------------------------------------------------
     def _on_event(self, level: str, message: str) -> None:
-        if level == "debug" or not self._throttle.allow(message):
-            return
-        log = self.get_logger()
-        {"info": log.info, "warning": log.warning, "error": log.error}.get(level, log.info)(message)
+        """A source's event, from any thread: throttled per kind of message, never raises."""
+        if level != "debug":
+            self.log.log(level, message)
 
     def _update_diagnostics(self) -> None:
         s = self.source.snapshot()
         last = self._last_stats
-        for key in ("captured", "drops", "late", "read_failures", "reconnects", "reconnect_attempts", "loops"):
+        for key in ("captured", "drops", "late", "read_failures", "reconnects", "reconnect_attempts", "loops",
+                    "thread_errors"):
             delta = getattr(s, key) - getattr(last, key)
             if delta:
                 self.diag.count(key.replace("_", " "), delta)
@@ -305,6 +391,9 @@ class CameraNode(Node):
             self.diag.last_error = s.last_error
         if self.failed:
             self.diag.status(ERROR, f"capture stopped: {self.failed}")
+        elif self.waiting:
+            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on camera/image_raw "
+                                   f"({self.image_pub.get_subscription_count()} matched)")
         elif self.finished:
             self.diag.status(WARN, f"finished: {self.finished}")
         elif not s.connected:
@@ -319,7 +408,7 @@ class CameraNode(Node):
     def close(self) -> None:
         self._stop.set()
         self.source.close()
-        self._thread.join(5.0)
+        self._worker.stop(5.0)
 
 
 def main(argv: list[str] | None = None) -> int:
