@@ -1,10 +1,16 @@
 """The main job end to end, in separate processes over real ROS topics and a real MAVLink link."""
 
 import json
+import os
+import random
+import signal
 import subprocess
 import sys
+import threading
+from pathlib import Path
 
 import pytest
+from rpa_common.testing import wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -20,9 +26,11 @@ def run_flight(tmp_path, *extra, duration=3):
 
 
 def test_camera_profile_delivers_the_stream_between_processes(tmp_path):
-    s, out = run_flight(tmp_path, "--profile", "camera")
+    s, out = run_flight(tmp_path, "--profile", "camera", "--timing", "realtime")
     img = s["image"]
-    assert s["requested_fps"] == 15
+    assert s["requested_fps"] == 15 and s["timing"] == "realtime" and img["clock"] == "wall"
+    assert [c["check"] for c in s["verdict"]] == ["processes", "image rate"]
+    assert all(c["passed"] for c in s["verdict"]) and "verdict PASS" in out
     assert img["frames"] >= 40          # ~3 s at 15 fps, counted from the first frame
     assert img["steady_rate_hz"] >= 14.25 and img["rate_hz"] > 10
     assert img["out_of_order"] == 0
@@ -49,6 +57,55 @@ def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
     assert ap["last_position_ned_m"][2] < 0          # NED: above the pad is negative down
     assert (bag / "metadata.yaml").is_file()
     assert "VISION_POSITION_ESTIMATE" in out
+    # The default runs on simulated time: every node followed /clock, and the verdict says what it judged.
+    assert s["timing"] == "sim_time" and s["image"]["clock"] == "sim_time"
+    assert s["image"]["stream_rate_hz"] >= 0.95 * 15
+    assert [c["check"] for c in s["verdict"]] == ["processes", "image rate", "VPS", "autopilot"]
+    assert all(c["passed"] for c in s["verdict"]), s["verdict"]
+
+
+def _pids_in_domain(domain: str, needle: str) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            env = (d / "environ").read_bytes().split(b"\0")
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if f"ROS_DOMAIN_ID={domain}".encode() in env and needle in cmd:
+            pids.append(int(d.name))
+    return pids
+
+
+def test_a_child_that_dies_fails_the_flight_and_its_log_tail_is_printed(tmp_path):
+    """Issue 9: a dead child must fail the flight with the end of its log, without --verbose."""
+    domain = str(random.randint(100, 140))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--profile", "camera", "--duration", "60",
+         "--fps", "10", "--width", "320", "--height", "240"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "ROS_DOMAIN_ID": domain})
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    try:
+        # Once the monitor reports frames, the camera is up and has logged its start-up lines.
+        assert wait_for(lambda: any("camera/image_raw:" in x and " 0 frames" not in x for x in lines), 90), lines
+        pids = _pids_in_domain(domain, "__node:=camera")
+        assert pids, "no camera process found"
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+        proc.wait(90)
+        reader.join(5)
+        out, err = "".join(lines), proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 1, out + err
+    assert "camera exited early with exit code -9; the end of its log:" in err
+    assert "[camera]" in err and "camera_node:" in err, err  # its own start-up line, shown without --verbose
 
 
 def test_sim_flight_rejects_bad_options_in_one_line():

@@ -4,6 +4,12 @@ It subscribes to the camera image (sensor-data QoS, like any consumer) and print
 one line per ``report_period_s``; on shutdown (SIGINT, or ``duration_s`` after the
 first frame) it prints a summary and, if ``summary_path`` is set, writes it as
 JSON (the simulated flight reads it).
+
+``duration_s`` is measured in stream time (the images' header stamps), so on simulated
+time a flight lasts that many *simulated* seconds however slowly the simulation runs. Latency is receive wall
+time minus the header stamp: on simulated time it includes the simulation's lag behind
+wall time: the monitor then also listens to ``/clock`` and removes that lag (the wall time a
+clock tick arrived minus its value), so the latency it reports is the transport's.
 """
 
 from __future__ import annotations
@@ -36,16 +42,26 @@ class FlightMonitor(Node):
         self.duration_s = declare(self, "duration_s", 0.0,
                                   "Stop this long after the first frame (0 = run until stopped)", 0.0)
         self.image = StreamStats(expected_period_s=1.0 / fps)
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._sim_lag_s: float | None = None
+        if self.sim_time:
+            from rosgraph_msgs.msg import Clock
+
+            self.create_subscription(Clock, "/clock", self._on_clock, 10)
         self._last_report = (0, time.monotonic())
         self.diag = Diagnostics(self, "flight monitor")
         self.create_subscription(Image, self.image_topic, self._on_image, SENSOR_QOS)
         self.create_timer(period, self._report)
 
+    def _on_clock(self, msg) -> None:
+        self._sim_lag_s = time.time() - (msg.clock.sec + msg.clock.nanosec * 1e-9)
+
     def _on_image(self, msg: Image) -> None:
-        self.image.add(stamp_s(msg), time.time())
+        rx, st = time.time(), stamp_s(msg)
+        self.image.add(st, rx, None if self._sim_lag_s is None else rx - st - self._sim_lag_s)
 
     def _report(self) -> None:
-        if self.duration_s and self.image.count and time.time() - self.image.first_rx >= self.duration_s:
+        if self.duration_s and self.image.count and self.image.last_stamp - self.image.first_stamp >= self.duration_s:
             raise NodeFinished
         n0, t0 = self._last_report
         now = time.monotonic()
@@ -61,7 +77,8 @@ class FlightMonitor(Node):
         self.diag.set("missing", self.image.missing)
 
     def close(self) -> None:
-        summary = {"image_topic": self.image_topic, **self.image.summary()}
+        summary = {"image_topic": self.image_topic, "clock": "sim_time" if self.sim_time else "wall",
+                   **self.image.summary()}
         print("SUMMARY " + json.dumps(summary), flush=True)
         if self.summary_path:
             Path(self.summary_path).write_text(json.dumps(summary, indent=2))

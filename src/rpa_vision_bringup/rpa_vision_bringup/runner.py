@@ -80,7 +80,7 @@ class Runner:
 
     def start(self, spec: ProcessSpec) -> subprocess.Popen:
         proc = subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, **spec.env}, start_new_session=True)
+                                env={**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}, start_new_session=True)
         self.procs.append((spec, proc))
         self.captured[spec.name] = []
         t = threading.Thread(target=self._relay, args=(spec.name, proc), daemon=True)

@@ -21,10 +21,24 @@ analyses the bag (``analyze_flight``) and prints: the image rate and latency
 between processes, the VPS accuracy against ground truth, and what the autopilot
 received. ``--profile camera`` runs only the camera and the monitor.
 
-Exit code 0 when the stream arrived at >= 95 % (``--min-rate``) of the requested rate after its first
-second (start-up stalls are reported, not judged) (and, for the
-full profile, the autopilot received vision estimates), 1 otherwise, 2 for a usage
-error.
+Timing (``--timing``): ``sim_time`` (the default) renders every tick and stamps it with
+the simulation clock; the camera publishes ``/clock`` and every other node runs with
+``use_sim_time``, so when a loaded machine cannot render in real time the flight simply
+runs slower than wall time and nothing is lost to staleness (on an idle machine the sim
+clock keeps up with wall time and the two agree). ``realtime`` stamps with wall time and
+drops the ticks it cannot render in time, as a real camera would.
+
+The verdict lists what it judged, each with its threshold:
+
+- ``image rate``: frames per second of stream time (header stamps) at the monitor, >=
+  ``--min-rate`` x ``--fps``; with ``realtime`` timing, the wall-clock rate after the first
+  second (start-up stalls are reported, not judged). The real-time factor is reported;
+- ``processes``: every process ran to the end and stopped with exit code 0 (a child that
+  dies fails the flight, and the tail of its log is printed);
+- full profile only: ``VPS``: a pose on >= 90 % of the frames it processed, and ``autopilot``:
+  VISION_POSITION_ESTIMATE received.
+
+Exit code 0 when every judged check passes, 1 otherwise, 2 for a usage error.
 """
 
 from __future__ import annotations
@@ -33,6 +47,7 @@ import argparse
 import json
 import os
 import random
+import signal
 import sys
 import tempfile
 import time
@@ -45,6 +60,9 @@ from rpa_common.errors import UserError
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
 STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
+MIN_REALTIME_FACTOR = 0.2  # on simulated time, give up (and judge what arrived) below this
+MIN_DETECTION_RATE = 0.9   # of the frames the VPS processed
+LOG_TAIL_LINES = 15        # of a child that died
 BOARD = {"cols": 9, "rows": 6, "square_m": 0.04}  # the pad the sim renders and the VPS looks for
 WIFI_CAMERA = {"sim_blur_sigma_px": 0.8, "sim_noise_sigma_dn": 2.0, "sim_jpeg_quality": 80}  # a cheap streamed camera
 
@@ -66,8 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render without optical blur, sensor noise and JPEG artefacts (default: a Wi-Fi drone camera)")
     p.add_argument("--bag", type=Path, default=None, help="keep the recorded bag here (default: a temp folder)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    p.add_argument("--timing", choices=("sim_time", "realtime"), default="sim_time",
+                   help="sim_time: every tick rendered, /clock, use_sim_time everywhere (default); "
+                        "realtime: wall-clock stamps, ticks that cannot be rendered in time are dropped")
     p.add_argument("--min-rate", type=float, default=0.95,
-                   help="exit code 0 needs the steady image rate >= this fraction of --fps (default 0.95)")
+                   help="exit code 0 needs the image rate >= this fraction of --fps (default 0.95)")
     p.add_argument("--verbose", action="store_true", help="show every node's log lines")
     return p
 
@@ -85,18 +106,20 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
         "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
         "sim_board_cols": BOARD["cols"], "sim_board_rows": BOARD["rows"], "sim_square_size_m": BOARD["square_m"],
-        **({} if args.ideal else WIFI_CAMERA)})
+        "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
+    # The camera is the clock on simulated time; every other ROS node follows /clock.
+    clock = {"use_sim_time": True} if args.timing == "sim_time" else {}
     monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
-        "expected_fps": args.fps, "summary_path": str(work / "monitor.json"), "duration_s": args.duration})
+        "expected_fps": args.fps, "summary_path": str(work / "monitor.json"), "duration_s": args.duration, **clock})
     if args.profile == "camera":
         return [monitor, camera]
     port = free_udp_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
         "board_inner_cols": BOARD["cols"], "board_inner_rows": BOARD["rows"],
-        "board_square_size_m": BOARD["square_m"]})
+        "board_square_size_m": BOARD["square_m"], **clock})
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True,
-        "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0})
+        "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0, **clock})
     autopilot = ProcessSpec("sim_autopilot", "rpa_vision_bringup", "sim_autopilot", args=[
         "--url", f"udpout:127.0.0.1:{port}", "--mode", "GUIDED_NOGPS", "--armed",
         "--summary", str(work / "autopilot.json")])
@@ -104,7 +127,7 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
         "output": str(args.bag or work / "bag"),
         "topics": ["camera/camera_info", "camera/ground_truth/target_pose", "vps/target/pose",
                    "vps/target/pose_cov", "vps/vehicle/pose", "vps/vehicle/pose_cov", "vps/status",
-                   "autopilot/state", "autopilot/local_position", "/diagnostics"]})
+                   "autopilot/state", "autopilot/local_position", "/diagnostics"], **clock})
     # Consumers first, so that nothing the camera publishes goes unseen.
     return [monitor, recorder, autopilot, bridge, vps, camera]
 
@@ -128,35 +151,79 @@ def _run(argv: Sequence[str] | None) -> int:
           f"{args.duration:g} s; processes: {names}, flight_monitor; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}",
           flush=True)
     quiet = () if args.verbose else tuple(s.name for s in specs if s.name != "flight_monitor")
+    wall_limit_s = STARTUP_TIMEOUT_S + args.duration / (MIN_REALTIME_FACTOR if args.timing == "sim_time" else 1.0)
     with Runner(quiet=quiet) as run:
         for spec in specs:
             if spec.name == "camera" and args.profile == "full":
                 _wait_until_ready(run)
             run.start(spec)
             time.sleep(0.3)
-        died = run.wait_any(args.duration + STARTUP_TIMEOUT_S)
+        early = run.wait_any(wall_limit_s)
         codes = run.stop()
-    died = [(n, c) for n, c in died if not (n == "flight_monitor" and c == 0)]
-    if died:
-        for name, code in died:
-            tail = "\n".join(run.captured.get(name, [])[-8:])
-            print(f"sim_flight: {name} exited early with code {code}\n{tail}", file=sys.stderr)
-        return 1
+    verdict = Verdict()
+    died = {n: c for n, c in early if not (n == "flight_monitor" and c == 0)}
+    # A process stopped by our SIGINT before it could install its handler (still starting) shows -2.
+    died.update({n: c for n, c in codes.items() if c not in (0, -signal.SIGINT) and n not in died})
+    for name, code in died.items():
+        when = "exited early" if name in dict(early) else "stopped"
+        tail = "\n".join(f"  [{name}] {x}" for x in run.captured.get(name, [])[-LOG_TAIL_LINES:])
+        print(f"sim_flight: {name} {when} with exit code {code}; the end of its log:\n{tail}", file=sys.stderr)
+    verdict.judge("processes", not died, "every process ran and stopped with exit code 0" if not died else
+                  "failed: " + ", ".join(f"{n} (exit {c})" for n, c in died.items()))
     mon_json = work / "monitor.json"
     if not mon_json.exists():
         print(f"sim_flight: the monitor wrote no summary (exit codes {codes})", file=sys.stderr)
+        verdict.print()
         return 1
-    summary: dict = {"profile": args.profile, "requested_fps": args.fps, "image": json.loads(mon_json.read_text())}
+    summary: dict = {"profile": args.profile, "requested_fps": args.fps, "timing": args.timing,
+                     "image": json.loads(mon_json.read_text())}
     img = summary["image"]
-    ok = img["steady_rate_hz"] >= args.min_rate * args.fps
-    print(f"\nsim_flight: camera -> flight_monitor: received {img['frames']} frames at {img['rate_hz']:.2f} fps "
-          f"({img['steady_rate_hz']:.2f} after the first second; requested {args.fps:g}), missing {img['missing']}, "
-          f"latency median {img['latency_median_ms']:.1f} ms / p95 {img['latency_p95_ms']:.1f} ms")
+    _judge_image_rate(args, img, verdict)
     if args.profile == "full":
-        ok = _report_full(args, work, summary) and ok
+        _report_full(args, work, summary, verdict)
+    summary["verdict"] = verdict.checks
+    verdict.print()
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
-    return 0 if ok else 1
+    return 0 if verdict.ok else 1
+
+
+class Verdict:
+    """The checks a flight is judged on, each with what was measured against what."""
+
+    def __init__(self) -> None:
+        self.checks: list[dict] = []
+
+    def judge(self, name: str, passed: bool, detail: str) -> None:
+        self.checks.append({"check": name, "passed": bool(passed), "detail": detail})
+
+    @property
+    def ok(self) -> bool:
+        return all(c["passed"] for c in self.checks)
+
+    def print(self) -> None:
+        print(f"sim_flight: verdict {'PASS' if self.ok else 'FAIL'}:")
+        for c in self.checks:
+            print(f"  {'PASS' if c['passed'] else 'FAIL'}  {c['check']}: {c['detail']}")
+
+
+def _judge_image_rate(args: argparse.Namespace, img: dict, verdict: Verdict) -> None:
+    need = args.min_rate * args.fps
+    rtf = img.get("realtime_factor", float("nan"))
+    sim = args.timing == "sim_time"
+    lat = "latency" if not sim else "latency (the sim clock's lag removed)"
+    print(f"\nsim_flight: camera -> flight_monitor: received {img['frames']} frames, {img['stream_rate_hz']:.2f} per "
+          f"second of stream time, {img['rate_hz']:.2f} per wall second ({img['steady_rate_hz']:.2f} after the first "
+          f"second; requested {args.fps:g}), real-time factor {rtf:.2f}, missing {img['missing']}, {lat} median "
+          f"{img['latency_median_ms']:.1f} ms / p95 {img['latency_p95_ms']:.1f} ms")
+    if sim:
+        verdict.judge("image rate", img["stream_rate_hz"] >= need,
+                      f"{img['stream_rate_hz']:.2f} frames per simulated second >= {need:.2f} (min-rate "
+                      f"{args.min_rate:g} x {args.fps:g}); the simulation ran at {rtf:.2f}x real time (not judged)")
+    else:
+        verdict.judge("image rate", img["steady_rate_hz"] >= need,
+                      f"{img['steady_rate_hz']:.2f} fps on the wall clock after the first second >= {need:.2f} "
+                      f"(min-rate {args.min_rate:g} x {args.fps:g})")
 
 
 def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
@@ -175,7 +242,7 @@ def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
     print(f"sim_flight: the chain was not ready after {timeout_s:g} s; starting the camera anyway", flush=True)
 
 
-def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
+def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: Verdict) -> None:
     from rpa_vision_bringup import analysis as an
     from rpa_vision_bringup.recording import read_bag
 
@@ -213,7 +280,16 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict) -> bool:
     else:
         print("sim_flight: autopilot: received no VISION_POSITION_ESTIMATE")
     print(f"sim_flight: bag: {bag}  (analyse again: ./rpa run rpa_vision_bringup analyze_flight {bag})")
-    return bool(ap.get("vision_position_estimates")) and bool(est)
+    trk = summary.get("vps_track")
+    if trk:
+        verdict.judge("VPS", trk["processed_frames"] > 0 and trk["detection_rate"] >= MIN_DETECTION_RATE,
+                      f"a pose on {100 * trk['detection_rate']:.1f} % of the {trk['processed_frames']} frames it "
+                      f"processed >= {100 * MIN_DETECTION_RATE:.0f} %")
+    else:
+        verdict.judge("VPS", False, "no vps/status recorded")
+    n = ap.get("vision_position_estimates", 0)
+    verdict.judge("autopilot", bool(n) and bool(est),
+                  f"{n} VISION_POSITION_ESTIMATE received ({len(est)} VPS poses recorded)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

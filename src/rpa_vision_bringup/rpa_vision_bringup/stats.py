@@ -19,6 +19,7 @@ class StreamStats:
     count: int = 0
     first_rx: float = math.nan
     last_rx: float = math.nan
+    first_stamp: float = math.nan
     last_stamp: float = math.nan
     missing: int = 0
     latencies_s: list[float] = field(default_factory=list)
@@ -26,9 +27,11 @@ class StreamStats:
     warmup_s: float = 1.0
     _steady_first: tuple[int, float] | None = None  # (count, rx) of the first arrival after the warm-up
 
-    def add(self, stamp_s: float, rx_s: float) -> None:
+    def add(self, stamp_s: float, rx_s: float, latency_s: float | None = None) -> None:
+        """One arrival; ``latency_s`` overrides ``rx_s - stamp_s`` (e.g. with a sim clock's lag removed)."""
         if self.count == 0:
             self.first_rx = rx_s
+            self.first_stamp = stamp_s
         elif self.expected_period_s and stamp_s > self.last_stamp:
             gap = stamp_s - self.last_stamp
             if gap > 1.5 * self.expected_period_s:
@@ -40,7 +43,7 @@ class StreamStats:
             self._steady_first = (self.count, rx_s)
         self.last_rx = rx_s
         self.last_stamp = max(stamp_s, self.last_stamp) if self.count > 1 else stamp_s
-        self.latencies_s.append(rx_s - stamp_s)
+        self.latencies_s.append(rx_s - stamp_s if latency_s is None else latency_s)
 
     @property
     def rate_hz(self) -> float:
@@ -59,6 +62,23 @@ class StreamStats:
             return 0.0
         return (self.count - n0) / (self.last_rx - t0)
 
+    @property
+    def stream_rate_hz(self) -> float:
+        """Frames per second of *stream* time (header stamps): on simulated time, the rate the
+        flight had in its own clock; on wall time, it also counts frames the source dropped."""
+        span = self.last_stamp - self.first_stamp
+        if self.count < 2 or not span > 0:
+            return 0.0
+        return (self.count - 1) / span
+
+    @property
+    def realtime_factor(self) -> float:
+        """Stream time elapsed per wall second between the first and the last arrival (1 = real time)."""
+        rx = self.last_rx - self.first_rx
+        if self.count < 2 or not rx > 0:
+            return math.nan
+        return (self.last_stamp - self.first_stamp) / rx
+
     def latency_percentile_ms(self, q: float) -> float:
         if not self.latencies_s:
             return math.nan
@@ -72,6 +92,8 @@ class StreamStats:
             "frames": self.count,
             "rate_hz": round(self.rate_hz, 3),
             "steady_rate_hz": round(self.steady_rate_hz, 3),
+            "stream_rate_hz": round(self.stream_rate_hz, 3),
+            "realtime_factor": round(self.realtime_factor, 3),
             "missing": self.missing,
             "out_of_order": self.out_of_order,
             "latency_median_ms": round(self.latency_percentile_ms(50), 3),
