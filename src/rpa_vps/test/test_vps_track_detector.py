@@ -73,7 +73,7 @@ def test_empty_frame_is_rejected_without_running_the_classic_detector():
         assert set(det.last_timing_ms) == {"saddle"}  # no findChessboardCorners call at all
 
 
-def test_full_resolution_search_is_rationed_on_a_corner_rich_frame_without_the_board():
+def test_corner_rich_frame_without_the_board_never_gets_an_unbounded_search():
     # a 12 x 12 checkerboard is full of saddle points but is not a 7 x 5 board
     tile = np.kron((np.indices((13, 13)).sum(axis=0) % 2) * 180 + 40, np.ones((30, 30))).astype(np.uint8)
     img = np.full((450, 800), 110, np.uint8)
@@ -81,11 +81,10 @@ def test_full_resolution_search_is_rationed_on_a_corner_rich_frame_without_the_b
     img = cv2.GaussianBlur(img, (0, 0), 0.7)
     assert len(saddle_points(img, 400.0)) > THESIS.n_corners
     det = ChessboardDetector(THESIS)
-    full_runs = 0
-    for _ in range(12):
+    for _ in range(3):
         assert det.detect(img) is None
-        full_runs += "full" in det.last_timing_ms
-    assert 1 <= full_runs <= 12 // det.config.full_every
+        assert "full" not in det.last_timing_ms
+        assert det.last_windows <= det.config.max_windows
 
 
 def test_roi_search_follows_a_prediction_and_upsamples_a_far_board():

@@ -1,24 +1,35 @@
-"""Chessboard corner detection with tracking, bounded in cost when the target is absent.
+"""Chessboard corner detection with tracking, bounded in cost on every frame.
 
-Search order for one frame (the first that finds the board wins):
+``findChessboardCorners`` cannot be interrupted and its cost grows with the texture it
+is given: on a 1080p frame of random noise it runs for tens of seconds, on 640 x 360 of
+dense texture still 100-400 ms. So the budget comes from bounding its input: it only
+ever sees windows of at most ``max_window_px`` pixels, or the whole frame downscaled to
+``search_width_px`` when that frame is nearly free of clutter, and no new window is
+started once ``budget_ms`` is spent. Search order for one frame (the first that finds
+the board wins):
 
 1. ``roi``: a window around where the track predicts the corners, resampled so a square
    spans about ``target_square_px`` pixels (shrunk when the board is near and large,
    enlarged up to 2x when it is far and small), with the full classic detector.
 2. Fast rejection on the frame downscaled to ``search_width_px``: a chessboard's inner
    corners are strong *saddle points* of the intensity (``Ixy^2 - Ixx Iyy`` large), and a
-   frame with fewer such points than the board has corners cannot hold it. That costs
-   about a millisecond, also on a cluttered frame where ``CALIB_CB_FAST_CHECK`` alone
-   lets the classic detector run for tens of milliseconds.
-3. ``guided``: when the saddle points are compact (no strong clutter elsewhere), the
-   classic detector runs only on their bounding box, resampled like the ROI.
-4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the downscaled frame.
-5. ``full``: the classic detector at full resolution, for boards too small or blurred for
-   the downscaled searches, when the frame still has at least half as many saddle points
-   as the board has corners (``CALIB_CB_FAST_CHECK`` misses boards of about 10 px squares,
-   so it is not used here). Its cost has no upper bound on a cluttered frame, so it runs
-   at most every ``full_every`` frames and is rationed so that its cost averages below
-   ``full_budget_ms`` per frame.
+   frame with fewer such points than the board has corners cannot hold it (about a
+   millisecond).
+3. ``guided``: the saddle points are grouped into clusters (linked at a few distances,
+   so boards of any size group); each cluster with about as many points as the board
+   has corners (``n`` to ``max_cluster_factor * n``) is a candidate, and the classic
+   detector (``CALIB_CB_FAST_CHECK``) runs on the full-resolution window around it,
+   resampled like the ROI, best candidates first, while the budget lasts. Noise and
+   dense texture form one huge cluster or only tiny ones, so they cost the saddle step
+   alone; a board on clutter still forms its own cluster at the link distance of its
+   corner spacing.
+4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the whole frame:
+   on a clean frame (at most ``whole_max_peaks_factor * n`` saddle points) at the search
+   width, after the guided windows; on a cluttered one downscaled to ``max_window_px``
+   pixels (cheap; it finds large boards), before them.
+
+There is no unbounded full-resolution pass any more: small, far boards are found by the
+``guided`` windows, which are cut from the full-resolution frame (and upsampled up to 2x).
 
 The saddle threshold is lowered for dim, low-contrast frames (it scales with the square
 of the frame's max - min range below 200 DN), because the saddle strength does.
@@ -56,7 +67,7 @@ _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 @dataclass(frozen=True)
 class DetectorConfig:
     search_width_px: int = 640
-    """Width of the downscaled whole-frame search (0 disables it)."""
+    """Width of the downscaled whole-frame saddle search (0: the full resolution)."""
     target_square_px: float = 16.0
     """The ROI is resampled so one square spans about this many pixels."""
     roi_margin: float = 0.5
@@ -64,10 +75,16 @@ class DetectorConfig:
     roi_min_margin_px: float = 32.0
     saddle_threshold: float = 400.0
     """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
-    full_every: int = 3
-    """While the board is not found otherwise, the full-resolution search runs on every n-th frame."""
-    full_budget_ms: float = 3.0
-    """... and no more often than keeps its average cost per frame below this."""
+    budget_ms: float = 60.0
+    """No new classic-detector window is started once the frame has cost this much."""
+    max_window_px: int = 60_000
+    """Largest window (after resampling) the classic detector is given, pixels."""
+    max_windows: int = 3
+    """At most this many guided windows per frame."""
+    max_cluster_factor: float = 3.0
+    """A cluster of more than this many times the board's corners is clutter, not a board."""
+    whole_max_peaks_factor: float = 6.0
+    """The whole frame is searched at the search width only with at most this many times n saddle points."""
     subpix: bool = True
     subpix_max_half_win: int = 8
 
@@ -77,31 +94,38 @@ class Detection:
     corners: np.ndarray
     """(N, 2) float64 corner pixels in the full-resolution (distorted) image, target order."""
     path: str
-    """"roi", "downscaled" or "full"."""
+    """"roi", "guided" or "downscaled"."""
     square_px: float
 
 
+_LINK_RADII_PX = (2, 4, 8, 16, 32)
+"""Saddle points closer than twice one of these (search-scale pixels) are linked into a cluster."""
+
+
 class ChessboardDetector:
-    """Stateful detector (it rations the expensive full-frame search); one per image stream."""
+    """Detector for one image stream (it keeps the last timing and candidate counts)."""
 
     def __init__(self, target: ChessboardTarget, config: DetectorConfig = DetectorConfig()) -> None:
         self.target = target
         self.config = config
-        self._since_full = 10**9
-        self._full_wait = 0
         self.last_timing_ms: dict[str, float] = {}
         self.last_candidates = 0
+        self.last_windows = 0
+        self.last_over_budget = False
 
     def detect(self, gray: np.ndarray, predicted: np.ndarray | None = None) -> Detection | None:
         """Find the board in the 8-bit ``gray`` image; ``predicted`` (N, 2): where the track expects it."""
         cfg = self.config
         self.last_timing_ms = timing = {}
+        self.last_windows = 0
+        self.last_over_budget = False
+        t_start = time.perf_counter()
         h, w = gray.shape[:2]
+        n = self.target.n_corners
         if predicted is not None:
-            t0 = time.perf_counter()
             p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
             det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), square_size_px(p, self.target), "roi")
-            timing["roi"] = (time.perf_counter() - t0) * 1e3
+            timing["roi"] = (time.perf_counter() - t_start) * 1e3
             if det is not None:
                 return det
         t0 = time.perf_counter()
@@ -110,43 +134,56 @@ class ChessboardDetector:
             if scale < 1.0 else gray
         lo_dn, hi_dn, _, _ = cv2.minMaxLoc(small)
         threshold = cfg.saddle_threshold * float(np.clip(((hi_dn - lo_dn) / 200.0) ** 2, 0.05, 1.0))  # dim frames
-        peaks = saddle_points(small, threshold)
+        peaks, strength = saddle_peaks(small, threshold)
         timing["saddle"] = (time.perf_counter() - t0) * 1e3
         self.last_candidates = len(peaks)
-        if len(peaks) >= self.target.n_corners:
-            t0 = time.perf_counter()
-            full = (peaks + 0.5) / scale - 0.5
-            lo, hi = full.min(axis=0), full.max(axis=0)
-            box_area = float(np.prod(hi - lo + 1.0))
-            det = None
-            if box_area < 0.25 * w * h:
-                cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
-                det = self._detect_window(gray, lo, hi, math.sqrt(box_area / cells), "guided")
-            timing["guided"] = (time.perf_counter() - t0) * 1e3
+        if len(peaks) < n:
+            return None
+        clean = len(peaks) <= cfg.whole_max_peaks_factor * n and small.size <= 4 * cfg.max_window_px
+        if not clean:  # large boards in clutter: the whole frame, small enough to be cheap, first
+            det = self._whole(gray, scale, clean)
             if det is not None:
                 return det
+        t0 = time.perf_counter()
+        boxes = saddle_clusters(peaks, strength, small.shape, n, cfg.max_cluster_factor)
+        timing["clusters"] = (time.perf_counter() - t0) * 1e3
+        cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
+        for lo, hi in boxes[:cfg.max_windows]:
+            if self._spent(t_start):
+                break
             t0 = time.perf_counter()
-            ok, c = cv2.findChessboardCorners(small, self.target.pattern_size, flags=_FLAGS | cv2.CALIB_CB_FAST_CHECK)
-            timing["downscaled"] = (time.perf_counter() - t0) * 1e3
-            if ok:
-                det = self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / scale - 0.5, "downscaled")
-                if det is not None:
-                    return det
-        self._since_full += 1
-        if len(peaks) >= self.target.n_corners // 2 and self._since_full >= max(cfg.full_every, self._full_wait):
-            t0 = time.perf_counter()
-            ok, c = cv2.findChessboardCorners(gray, self.target.pattern_size, flags=_FLAGS)
-            dt = (time.perf_counter() - t0) * 1e3
-            timing["full"] = dt
-            self._since_full = 0
-            self._full_wait = math.ceil(dt / cfg.full_budget_ms) if cfg.full_budget_ms > 0 else 0
-            if ok:
-                return self._finish(gray, c.reshape(-1, 2).astype(np.float64), "full")
+            lo_f, hi_f = (lo + 0.5) / scale - 0.5, (hi + 0.5) / scale - 0.5
+            sq = math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
+            self.last_windows += 1
+            det = self._detect_window(gray, lo_f, hi_f, sq, "guided", fast_check=False)
+            timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3
+            if det is not None:
+                return det
+        if clean and not self._spent(t_start):
+            return self._whole(gray, scale, clean)
         return None
 
     # ---- internals ------------------------------------------------------------------------------
+    def _whole(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
+        """The classic detector on the whole frame: at the search width when clean, else at max_window_px."""
+        h, w = gray.shape[:2]
+        s = scale if clean else min(scale, math.sqrt(self.config.max_window_px / (w * h)))
+        whole = cv2.resize(gray, (round(w * s), max(1, round(h * s))), interpolation=cv2.INTER_AREA) \
+            if s < 1.0 else gray
+        t0 = time.perf_counter()
+        ok, c = cv2.findChessboardCorners(whole, self.target.pattern_size, flags=_FLAGS | cv2.CALIB_CB_FAST_CHECK)
+        self.last_timing_ms["downscaled"] = (time.perf_counter() - t0) * 1e3
+        if not ok:
+            return None
+        return self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5, "downscaled")
+
+    def _spent(self, t_start: float) -> bool:
+        spent = (time.perf_counter() - t_start) * 1e3 >= self.config.budget_ms
+        self.last_over_budget |= spent
+        return spent
+
     def _detect_window(self, gray: np.ndarray, lo: np.ndarray, hi: np.ndarray, sq: float,
-                       path: str) -> Detection | None:
+                       path: str, fast_check: bool = False) -> Detection | None:
         """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled."""
         cfg = self.config
         h, w = gray.shape[:2]
@@ -158,11 +195,13 @@ class ChessboardDetector:
             return None
         crop = gray[y0:y1 + 1, x0:x1 + 1]
         a = float(np.clip(cfg.target_square_px / max(sq, 1e-3), 0.2, 2.0))
+        a = min(a, math.sqrt(cfg.max_window_px / crop.size))  # bounded input, bounded cost
         if abs(a - 1.0) > 0.1:
             crop_s = cv2.resize(crop, None, fx=a, fy=a, interpolation=cv2.INTER_AREA if a < 1 else cv2.INTER_CUBIC)
         else:
             crop_s, a = crop, 1.0
-        ok, c = cv2.findChessboardCorners(crop_s, self.target.pattern_size, flags=_FLAGS)
+        flags = _FLAGS | cv2.CALIB_CB_FAST_CHECK if fast_check else _FLAGS
+        ok, c = cv2.findChessboardCorners(crop_s, self.target.pattern_size, flags=flags)
         if not ok:
             return None
         c = c.reshape(-1, 2).astype(np.float64)
@@ -184,8 +223,70 @@ class ChessboardDetector:
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
 
 
+def saddle_clusters(peaks: np.ndarray, strength: np.ndarray, shape: tuple[int, ...], n: int,
+                    max_factor: float = 3.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Boxes (lo, hi) of clusters of strong saddle points that could be a board of ``n`` corners, best first.
+
+    A board's inner corners are among the strongest saddles of a frame, so only the
+    ``max_factor * n`` strongest points take part (which also bounds the cost). They are
+    linked when closer than twice a link radius, for each radius of ``_LINK_RADII_PX``
+    (single linkage); a cluster of ``0.6 n`` to ``2 n`` points is a candidate. First comes
+    the box of all of them when it is compact (a clean frame); then clusters ranked by how
+    alike their nearest-neighbour distances are (a grid) and how close their count is to
+    ``n``, duplicates (the same points at several radii) dropped. Random texture spreads
+    its strongest points over the whole frame.
+    """
+    h, w = shape[:2]
+    k = int(max_factor * n)
+    if len(peaks) > k:
+        peaks = peaks[np.argpartition(-strength, k)[:k]]
+    found: list[tuple[float, np.ndarray, np.ndarray]] = []
+    if len(peaks) >= n:
+        lo, hi = peaks.min(axis=0), peaks.max(axis=0)
+        if np.prod(hi - lo + 1.0) < 0.25 * w * h:
+            found.append((-1.0, lo, hi))
+    d = np.linalg.norm(peaks[:, None, :] - peaks[None, :, :], axis=2)
+    for r in _LINK_RADII_PX:
+        for idx in _components(d <= 2 * r):
+            if not 0.6 * n <= len(idx) <= 2 * n:
+                continue
+            pts = peaks[idx]
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            if any(np.abs(lo - l2).max() <= r and np.abs(hi - h2).max() <= r for _, l2, h2 in found):
+                continue
+            # a grid's nearest-neighbour distances are alike; random points' are not (Rayleigh)
+            dd = d[np.ix_(idx, idx)] + np.diag(np.full(len(idx), np.inf))
+            nn = dd.min(axis=1)
+            regular = float(np.mean(np.abs(nn / max(float(np.median(nn)), 1e-9) - 1.0) < 0.35))
+            found.append(((1.0 - regular) + 0.5 * abs(len(idx) / n - 1.0), lo, hi))
+    found.sort(key=lambda f: f[0])
+    return [(lo, hi) for _, lo, hi in found]
+
+
+def _components(adj: np.ndarray) -> list[np.ndarray]:
+    """Connected components of a small boolean adjacency matrix (index arrays)."""
+    left = np.ones(len(adj), bool)
+    out = []
+    while left.any():
+        member = np.zeros(len(adj), bool)
+        member[np.argmax(left)] = True
+        while True:
+            grown = adj[member].any(axis=0) & left
+            if (grown & ~member).sum() == 0:
+                break
+            member |= grown
+        left &= ~member
+        out.append(np.nonzero(member)[0])
+    return out
+
+
 def saddle_points(gray: np.ndarray, threshold: float) -> np.ndarray:
-    """(K, 2) pixel positions of the local maxima of the saddle strength above ``threshold``.
+    """(K, 2) pixel positions of the local maxima of the saddle strength above ``threshold``."""
+    return saddle_peaks(gray, threshold)[0]
+
+
+def saddle_peaks(gray: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (K, 2) and strengths (K,) of the local maxima of the saddle strength above ``threshold``.
 
     ``Ixy^2 - Ixx Iyy`` (second derivatives of the image blurred with sigma 1) is large and
     positive at the X-shaped junction of four squares and small on smooth clutter, edges
@@ -198,7 +299,7 @@ def saddle_points(gray: np.ndarray, threshold: float) -> np.ndarray:
     s = ixy * ixy - ixx * iyy
     peaks = (s > threshold) & (s >= cv2.dilate(s, _NMS_KERNEL))
     ys, xs = np.nonzero(peaks)
-    return np.column_stack([xs, ys]).astype(np.float64)
+    return np.column_stack([xs, ys]).astype(np.float64), s[ys, xs].astype(np.float64)
 
 
 _NMS_KERNEL = np.ones((5, 5), np.uint8)
