@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from collections import deque
 
 import numpy as np
@@ -32,6 +31,7 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
+from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import declare
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
@@ -66,10 +66,13 @@ PARAMETERS_HELP = """parameters (see src/rpa_vps/docs/vps.md and config/vps_node
   gate_max_reprojection_px, gate_max_jump_m, gate_max_speed_mps, gate_max_jump_deg,
   gate_max_rate_dps, gate_reinit_after, track_timeout_s                      outlier gates, track
   cov_sigma_floor_px, cov_inflation, cov_focal_sigma_rel, cov_principal_sigma_px   covariance model
-  detector_search_width_px, detector_full_every, detector_full_budget_ms            detector cost
+  detector_search_width_px, detector_budget_ms, detector_max_window_px             detector cost
+  health_no_pose_warn_s, health_no_frames_error_s                                   health
   publish_target, publish_vehicle, publish_covariance                               what to publish"""
 
 LATENCY_WINDOW = 300
+OUTCOME_WINDOW = 30
+"""Frames whose outcome (pose / no board / refused) the health status summarises."""
 
 
 class VpsNode(Node):
@@ -112,10 +115,10 @@ class VpsNode(Node):
         det = DetectorConfig(
             search_width_px=d("detector_search_width_px", 640, "width of the downscaled whole-frame search; "
                               "0 = off", 0, 100000),
-            full_every=d("detector_full_every", 3, "full-resolution search at most every n-th frame while "
-                         "the board is not found otherwise", 1, 10000),
-            full_budget_ms=d("detector_full_budget_ms", 3.0, "average per-frame cost allowed for the "
-                             "full-resolution search (ms)", 0.0, 1e5))
+            budget_ms=d("detector_budget_ms", 60.0, "no new search window is started once a frame has "
+                        "cost this much (ms)", 0.0, 1e5),
+            max_window_px=d("detector_max_window_px", 60000, "largest image the classic chessboard detector "
+                            "is given (pixels): bounds the cost of one search", 1000, 10**8))
         timeout = d("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)",
                     0.0, 3600.0)
         self.publish_target = bool(d("publish_target", True, "publish vps/target/pose(_cov)"))
@@ -126,7 +129,15 @@ class VpsNode(Node):
         self.pipeline = VpsPipeline(self.target, frames, PipelineConfig(
             detector=det, gates=gates, covariance=cov, track_timeout_s=timeout))
 
+        self.log = SafeLog(self.get_logger)
+        self.no_pose_warn_s = d("health_no_pose_warn_s", 2.0, "WARN when frames arrive but no pose was "
+                                "published for this long (s)", 0.01, 3600.0)
+        self.no_frames_error_s = d("health_no_frames_error_s", 3.0, "ERROR when no image arrived for this "
+                                   "long (s)", 0.01, 3600.0)
         self.diag = Diagnostics(self, "vps")
+        self.diag.expect_flow("frames_received", self.no_frames_error_s, "images", level=ERROR)
+        self.diag.expect_flow("poses_published", self.no_pose_warn_s, "poses", level=WARN)
+        self._outcomes: deque[str] = deque(maxlen=OUTCOME_WINDOW)
         self.pub_target = self.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
         self.pub_target_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/target/pose_cov", RELIABLE_QOS)
         self.pub_vehicle = self.create_publisher(PoseStamped, "vps/vehicle/pose", RELIABLE_QOS)
@@ -141,17 +152,16 @@ class VpsNode(Node):
         self._running = True
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
-        self._last_warn: dict[str, float] = {}
         self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
         self.create_timer(1.0, self._update_diagnostics)
         self._worker = threading.Thread(target=self._work, name="vps_worker", daemon=True)
         self._worker.start()
         self.diag.status(WARN, "waiting for camera_info and images")
-        self.get_logger().info(
+        self.log.info(
             f"vps_node: board {cols}x{rows} inner corners, {square * 1000:.1f} mm squares; "
             f"camera in base_link xyz={cam_xyz} rpy_deg={cam_rpy}; board in {self.map_frame} "
-            f"xyz={board_xyz} rpy_deg={board_rpy}")
+            f"xyz={board_xyz} rpy_deg={board_rpy}", throttle=False)
 
     # ---- parameters ---------------------------------------------------------------------------
     def _declare(self, name, default, description, lo=None, hi=None):
@@ -176,11 +186,11 @@ class VpsNode(Node):
             return
         self._info_key = key
         self.camera = model
-        self.get_logger().info(f"camera_info: {model.width}x{model.height} fx={model.fx:.1f} fy={model.fy:.1f} "
-                               f"{model.distortion_model} D={np.round(model.D, 4).tolist()}")
+        self.log.info(f"camera_info: {model.width}x{model.height} fx={model.fx:.1f} fy={model.fy:.1f} "
+                      f"{model.distortion_model} D={np.round(model.D, 4).tolist()}", throttle=False)
 
     def _on_image(self, msg: Image) -> None:
-        now = time.monotonic()
+        now = self._now_s()
         with self._lock:
             if self._pending is not None:
                 self.diag.count("frames_dropped_stale")
@@ -202,44 +212,57 @@ class VpsNode(Node):
                 self._process(msg, t_recv)
             except Exception as exc:  # a bug must not kill the worker; count and say it
                 self.diag.error("internal_error", f"{type(exc).__name__}: {exc}")
-                self.get_logger().error(f"frame processing failed: {type(exc).__name__}: {exc}",
-                                        throttle_duration_sec=2.0)
+                self._outcomes.append("refused")
+                self.log.error(f"frame processing failed: {type(exc).__name__}: {exc}", key="internal_error")
 
     def _process(self, msg: Image, t_recv: float) -> None:
         camera = self.camera
         if camera is None:
-            self._refuse("no_camera_info", "no valid camera_info received yet; frame skipped")
+            self._refuse("no_camera_info", "no valid camera_info received yet; frame skipped", msg, t_recv)
             return
         try:
             gray = to_gray(image_to_array(msg), msg.encoding)
         except VpsError as exc:
-            self._refuse("bad_image", f"image refused: {exc}")
+            self._refuse("bad_image", f"image refused: {exc}", msg, t_recv)
             return
         if gray.shape != (camera.height, camera.width):
             self._refuse("size_mismatch", f"image is {gray.shape[1]}x{gray.shape[0]} but camera_info is "
-                                          f"{camera.width}x{camera.height}; frame skipped")
+                                          f"{camera.width}x{camera.height}; frame skipped", msg, t_recv)
             return
         stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         res = self.pipeline.process(gray, camera, stamp_s)
-        latency = (time.monotonic() - t_recv) * 1e3
+        latency = (self._now_s() - t_recv) * 1e3
         self._latencies.append(latency)
         self._proc_ms.append(res.timing_ms.get("total", math.nan))
         self.diag.count("frames_processed")
         if res.detected:
             self.diag.count("poses_published")
+            self._outcomes.append("pose")
         elif res.rejected_reason:
             self.diag.count(f"rejected_{res.rejected_reason.split(':')[0]}")
+            self._outcomes.append("rejected")
+        else:
+            self._outcomes.append("no_board")
         # Status first: the bridge takes a pose's reset_counter from the status with its stamp.
         self._publish_status(msg, res, latency)
         self._publish(msg, res)
 
-    def _refuse(self, key: str, message: str) -> None:
-        """Count and log a refused input, throttled per kind (rclpy throttles per call site)."""
+    def _now_s(self) -> float:
+        """The node's clock (simulated time under use_sim_time), for latencies: image stamps are never
+        compared with it, so a camera on simulated time loses nothing to staleness."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _refuse(self, key: str, message: str, msg: Image | None = None, t_recv: float | None = None) -> None:
+        """Count and log (throttled per kind) a refused input; a refused image still gets its vps/status."""
         self.diag.error(key, message)
-        now = time.monotonic()
-        if now - self._last_warn.get(key, -math.inf) >= 2.0:
-            self._last_warn[key] = now
-            self.get_logger().warning(message)
+        self.log.warning(message, key=key)
+        if msg is None:
+            return
+        self._outcomes.append("refused")
+        res = VpsResult(stamp_s=0.0, track_state=self.pipeline.state, reset_counter=self.pipeline.reset_counter,
+                        rejected_reason=key)
+        latency = (self._now_s() - t_recv) * 1e3 if t_recv is not None else math.nan
+        self._publish_status(msg, res, latency)
 
     # ---- publishing ----------------------------------------------------------------------------
     def _publish(self, msg: Image, res: VpsResult) -> None:
@@ -279,12 +302,21 @@ class VpsNode(Node):
             d.set("latency_median_ms", float(np.median(lat)))
             d.set("latency_p95_ms", float(np.percentile(lat, 95)))
             d.set("processing_median_ms", float(np.nanmedian(np.asarray(self._proc_ms))))
+        recent = list(self._outcomes)
+        summary = ", ".join(f"{k} {recent.count(k)}" for k in ("pose", "no_board", "rejected", "refused")
+                            if recent.count(k))
+        d.set("recent_frames", summary or "none")
         if self.camera is None:
             d.status(ERROR if d.counters.get("frames_received", 0) else WARN, "no valid camera_info")
+        elif not recent:
+            d.status(WARN, "no frames processed yet")
+        elif "pose" not in recent:
+            why = f"; last refusal: {d.last_error}" if "refused" in recent and d.last_error else ""
+            d.status(WARN, f"no pose in the last {len(recent)} frames ({summary}){why}")
         elif self.pipeline.state == "acquired":
-            d.status(OK, "target tracked")
+            d.status(OK, f"target tracked ({summary} of the last {len(recent)} frames)")
         else:
-            d.status(WARN, "target lost")
+            d.status(WARN, f"target lost ({summary} of the last {len(recent)} frames)")
 
     def close(self) -> None:
         with self._lock:
