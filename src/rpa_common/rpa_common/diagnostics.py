@@ -90,7 +90,9 @@ class Diagnostics:
         return worst
 
     def set(self, key: str, value: object) -> None:
-        self.values[key] = value if isinstance(value, str) else _fmt(value)
+        text = value if isinstance(value, str) else _fmt(value)
+        with self._lock:
+            self.values[key] = text
 
     def status(self, level: int, message: str) -> None:
         self.level = level
@@ -118,7 +120,9 @@ class Diagnostics:
             message = f"{message}; {flow_message}"
         kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(counters.items())]
         kv += [KeyValue(key=f"{k} rate (1/s)", value=f"{r:.2f}") for k, r in sorted(self.rates.items())]
-        kv += [KeyValue(key=k, value=v) for k, v in sorted(self.values.items())]
+        with self._lock:
+            values = sorted(self.values.items())
+        kv += [KeyValue(key=k, value=v) for k, v in values]
         if self.last_error:
             kv.append(KeyValue(key="last error", value=self.last_error))
         return DiagnosticStatus(level=level, name=self.name, message=message,

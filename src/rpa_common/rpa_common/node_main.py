@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -64,7 +65,9 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
     rc = 0
     try:
         node = factory()
-        executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
+        # At least 2 threads, so a long callback never blocks the others even on a 1-CPU computer.
+        threads = max(2, os.cpu_count() or 1)
+        executor = MultiThreadedExecutor(num_threads=threads) if multithreaded else SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except UserError as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass, field
 
 
@@ -22,7 +23,7 @@ class StreamStats:
     first_stamp: float = math.nan
     last_stamp: float = math.nan
     missing: int = 0
-    latencies_s: list[float] = field(default_factory=list)
+    latencies_s: array = field(default_factory=lambda: array("d"))  # 8 bytes a frame: 1.7 MB a day at 30 fps
     out_of_order: int = 0
     warmup_s: float = 1.0
     _steady_first: tuple[int, float] | None = None  # (count, rx) of the first arrival after the warm-up
