@@ -167,7 +167,7 @@ def test_image_folder_natural_order_skips_unreadable(tmp_path: Path) -> None:
         frames, end = _drain(src)
     assert [f.name for f in frames] == ["img1.png", "img2.png", "IMG3.jpg", "img10.png"]
     assert [int(np.median(f.image)) for f in frames] == [10, 20, 30, 100]
-    assert "showed all 4 images (1 unreadable skipped)" in end
+    assert "showed all 4 images (1 unreadable skipped: img4.png)" in end
     s = src.snapshot()
     assert s.read_failures == 1 and "img4.png" in s.last_error and s.header_frames == 5
 

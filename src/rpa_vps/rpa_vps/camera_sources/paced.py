@@ -265,5 +265,8 @@ class ImageFolderSource(PacedSource):
 
     def _end_message(self, n: int) -> tuple[str, str]:
         skipped = len(self._files) - n
-        extra = f" ({skipped} unreadable skipped)" if skipped else ""
+        names = [p.name for p in self._files if p.name in self._reported]
+        listed = ", ".join(names[:10]) + (f" and {len(names) - 10} more" if len(names) > 10 else "")
+        extra = f" ({skipped} unreadable skipped: {listed})" if skipped and names else (
+            f" ({skipped} unreadable skipped)" if skipped else "")
         return "info", f"{self.description}: showed all {n} images{extra}"
