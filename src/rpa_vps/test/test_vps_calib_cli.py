@@ -130,12 +130,13 @@ def test_empty_and_missing_folders(tmp_path, capsys):
     assert "no such folder or video" in one_error_line(capsys)
 
 
-def test_unreadable_image(renders, tmp_path, capsys):
+def test_unreadable_image_is_skipped_and_named(renders, tmp_path, capsys):
     d = small_folder(tmp_path, renders, 4)
     (d / "broken.png").write_bytes(b"\x89PNG but not really")
-    assert main([str(d), *ARGS]) == 2
-    line = one_error_line(capsys)
-    assert "cannot decode image" in line and "broken.png" in line
+    assert main([str(d), *ARGS, "-q", "--no-plots", "-o", str(tmp_path / "cam.yaml")]) == 0
+    cap = capsys.readouterr()
+    assert "skipped broken.png: cannot decode image" in cap.err and "Traceback" not in cap.err
+    assert "calibrated 640x480 pinhole: 4 views" in cap.out
 
 
 def test_mixed_image_sizes(renders, tmp_path, capsys):

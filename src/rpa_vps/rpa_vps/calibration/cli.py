@@ -16,6 +16,7 @@ Exit codes: 0 calibrated, 1 calibrated but ``--strict`` and warnings, 2 bad inpu
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import sys
 import time
@@ -27,7 +28,7 @@ from rpa_common.cli import cli_main
 from rpa_vps.calibration.coverage import SampleSelector, format_progress
 from rpa_vps.calibration.detect import DETECTORS, DetectorConfig
 from rpa_vps.calibration.pipeline import CalibrationRun, FrameOutcome, ViewCollector, finish
-from rpa_vps.calibration.report import write_outputs
+from rpa_vps.calibration.report import output_paths, write_outputs
 from rpa_vps.calibration.solve import MODELS, CalibrationConfig
 from rpa_vps.calibration.sources import is_video, iter_folder, iter_video, video_frame_count
 from rpa_vps.errors import CalibrationError
@@ -154,6 +155,9 @@ def report(run: CalibrationRun, written: dict[str, Path]) -> None:
     print(f"  fx {c.fx:.2f}  fy {c.fy:.2f}  cx {c.cx:.2f}  cy {c.cy:.2f}  ({c.distortion_model}: "
           + ", ".join(f"{x:.5f}" for x in c.D) + ")")
     print(f"  worst view {r.worst_view.name}: {r.worst_view.error_px:.3f} px")
+    skipped = run.collector.skipped
+    if skipped:
+        print(f"skipped {len(skipped)} unreadable file(s): " + ", ".join(n for n, _ in skipped))
     for v in r.rejected_views:
         print(f"  {v.name}: {v.note}")
     if run.warnings:
@@ -182,22 +186,51 @@ def calibrate_offline(args: argparse.Namespace) -> CalibrationRun:
         frames = iter_video(src, args.every)
         print(f"{PROG}: video {src} ({total or '?'} frames), keeping views that add coverage", flush=True)
     else:
-        frames = iter_folder(src)
+        frames = iter_folder(src, skipped=collector.skipped)  # a corrupt file is left out, not fatal
         total = None
     progress = Progress(args.quiet, total)
     n = 0
+    reported = 0
     for name, image in frames:
+        reported = _report_skipped(collector, reported)
         outcome = collector.add(name, image)
         n += 1
         progress.frame(outcome, collector)
         if collector.full:
             print(f"{PROG}: {len(collector.views)} views kept (--max-views), stopping", flush=True)
             break
+    _report_skipped(collector, reported)
     if not collector.views:
         raise collector.no_board_error()
     if not args.quiet:
         print(f"{PROG}: calibrating from {len(collector.views)} views of {n} frames ...", flush=True)
     return finish(collector, config)
+
+
+def _report_skipped(collector: ViewCollector, reported: int) -> int:
+    """Print the input files skipped since the last call (one line each, on stderr)."""
+    for name, why in collector.skipped[reported:]:
+        print(f"{PROG}: warning: skipped {name}: {why}", file=sys.stderr, flush=True)
+    return len(collector.skipped)
+
+
+def check_output(yaml_path: str | Path) -> None:
+    """Refuse an output that cannot be written, before any work: a directory, a path under a
+    file, a folder without write permission. One :class:`CalibrationError` line."""
+    for key, path in output_paths(yaml_path).items():
+        if path.is_dir():
+            what = "-o" if key == "camera_info" else f"the {key.replace('_', ' ')} output"
+            raise CalibrationError(f"{what} {path} is a directory; give a file name, "
+                                   f"e.g. -o {path / 'camera_info.yaml'}")
+        if path.exists() and not os.access(path, os.W_OK):
+            raise CalibrationError(f"cannot write {path}: permission denied")
+    parent = Path(yaml_path).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise CalibrationError(f"cannot write {yaml_path}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise CalibrationError(f"cannot write {yaml_path}: no write permission in {parent}")
 
 
 def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
@@ -218,6 +251,7 @@ def main_impl(argv: Sequence[str] | None) -> int:
         raise CalibrationError("--ros-args is only for live mode (--topic)")
     if (args.source is None) == (args.topic is None):
         raise CalibrationError("give exactly one input: a folder or video file, or --topic NAME")
+    check_output(args.output)  # before calibrating: a bad -o must not cost the run
     if args.topic is not None:
         from rpa_vps.calibration.live import calibrate_live
 

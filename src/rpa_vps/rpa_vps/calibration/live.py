@@ -33,6 +33,7 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
                    config: CalibrationConfig) -> CalibrationRun:
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rpa_common.log import SafeLog
     from rpa_common.qos import SENSOR_QOS
     from sensor_msgs.msg import Image
 
@@ -41,6 +42,7 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
     state = {"done": False, "bad": 0, "error": None}
     rclpy.init(args=[NODE_NAME, *getattr(args, "ros_args", [])])
     node = rclpy.create_node(NODE_NAME)
+    log = SafeLog(node.get_logger)
     topic = args.topic
 
     def on_image(msg: Image) -> None:
@@ -52,13 +54,9 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
                 frame = frame[..., [2, 1, 0]]
             name = f"t{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}"
             outcome = collector.add(name, frame)
-        except ImageCodecError as exc:
+        except (ImageCodecError, CalibrationError) as exc:  # a bad frame, or the camera changed mode
             state["bad"] += 1
-            node.get_logger().warning(f"skipping a frame: {exc}", throttle_duration_sec=2.0)
-            return
-        except CalibrationError as exc:  # a frame of another size: the camera changed mode
-            state["bad"] += 1
-            node.get_logger().warning(f"skipping a frame: {exc}", throttle_duration_sec=2.0)
+            log.warning(f"skipping a frame ({state['bad']} so far): {exc}", key=type(exc).__name__)
             return
         if outcome.kept and not args.quiet:
             prog, good = collector.progress()

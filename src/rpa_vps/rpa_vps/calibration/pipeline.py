@@ -50,6 +50,8 @@ class ViewCollector:
     image_size: tuple[int, int] | None = None
     n_frames: int = 0
     n_found: int = 0
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    """(name, reason) of the input files that could not be read and were left out."""
     _first_name: str = ""
     _unfound: list[np.ndarray] = field(default_factory=list, repr=False)
 

@@ -81,6 +81,7 @@ def build_report(run: CalibrationRun, files: dict[str, Path] | None = None) -> d
                         "outlier_factor": r.config.outlier_factor, "outlier_min_px": r.config.outlier_min_px,
                         "alpha": r.config.alpha, "iterations": r.iterations},
         "frames": run.collector.n_frames,
+        "skipped_unreadable": [{"name": n, "reason": why} for n, why in run.collector.skipped],
         "boards_found": run.collector.n_found,
         "views_used": len(r.used_views),
         "views_rejected": [v.name for v in r.rejected_views],

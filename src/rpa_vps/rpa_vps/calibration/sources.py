@@ -1,7 +1,8 @@
 """Calibration input: a folder of images or a video file, as (name, image) frames.
 
 Errors are :class:`CalibrationError` with one clear line: a missing or empty folder,
-an image that cannot be decoded, images of mixed sizes, a video that cannot be opened.
+an image that cannot be decoded (unless the caller collects skipped images), images of
+mixed sizes, a video that cannot be opened.
 """
 
 from __future__ import annotations
@@ -36,17 +37,33 @@ def read_gray(path: str | Path) -> np.ndarray:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as exc:
         raise CalibrationError(f"cannot read image {path}: {exc.strerror or exc}") from None
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    try:
+        img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    except cv2.error:
+        img = None
     if img is None:
         raise CalibrationError(f"cannot decode image {path} (empty, truncated or not an image)")
     return img
 
 
-def iter_folder(folder: str | Path) -> Iterator[tuple[str, np.ndarray]]:
-    """Every image of ``folder`` in name order, as 8-bit gray; all must share one size."""
+def iter_folder(folder: str | Path, skipped: list[tuple[str, str]] | None = None) -> Iterator[tuple[str, np.ndarray]]:
+    """Every image of ``folder`` in name order, as 8-bit gray; all must share one size.
+
+    Without ``skipped`` an image that cannot be decoded raises :class:`CalibrationError`.
+    With a list, such an image is skipped and ``(name, reason)`` appended to it, so one
+    corrupt file does not cost the whole run; when no image at all is readable, the
+    error names the first failure.
+    """
     size = first = None
-    for path in list_images(folder):
-        img = read_gray(path)
+    files = list_images(folder)
+    for path in files:
+        try:
+            img = read_gray(path)
+        except CalibrationError as exc:
+            if skipped is None:
+                raise
+            skipped.append((path.name, str(exc)))
+            continue
         shape = (img.shape[1], img.shape[0])
         if size is None:
             size, first = shape, path.name
@@ -54,6 +71,9 @@ def iter_folder(folder: str | Path) -> Iterator[tuple[str, np.ndarray]]:
             raise CalibrationError(f"mixed image sizes: {path.name} is {shape[0]}x{shape[1]}, "
                                    f"{first} is {size[0]}x{size[1]} (calibrate one camera mode at a time)")
         yield path.name, img
+    if size is None and skipped:
+        raise CalibrationError(f"none of the {len(files)} image(s) in {folder} could be read "
+                               f"(first: {skipped[0][1]})")
 
 
 def open_video(path: str | Path) -> cv2.VideoCapture:
