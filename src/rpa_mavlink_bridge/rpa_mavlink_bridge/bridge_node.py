@@ -313,14 +313,22 @@ class BridgeNode(Node):
             self._publish_text(st)
         if self.p["status_topic"]:
             self._status_publishers = self.count_publishers(self.p["status_topic"])
-        self._mirror_counters()
+        self._mirror_counters(state)
 
-    def _mirror_counters(self) -> None:
-        """Copy the core's and the link's counters into the diagnostics (rates follow from them)."""
+    def _mirror_counters(self, state: LinkState) -> None:
+        """Copy the core's and the link's counters into the diagnostics (rates follow from them), and the health."""
         d = self.diag
         for k, v in self.bridge.counters.items():
             d.counters[k] = v
         st = self.link.stats()
+        if state in (LinkState.OPENING, LinkState.CLOSED) and st.open_failures:
+            d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
+        elif state == LinkState.LOST:
+            d.status(ERROR, "autopilot lost, reconnecting")
+        elif state != LinkState.CONNECTED:
+            d.status(WARN, "waiting for autopilot heartbeat")
+        else:
+            d.status(OK, "forwarding poses")  # the heartbeat and pose flows judge the rest
         for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "tx_errors",
                   "rx_messages", "rx_bad", "rx_bad_signature", "opens", "open_failures", "autopilot_losses",
                   "autopilot_heartbeats", "thread_restarts"):
@@ -386,7 +394,6 @@ class BridgeNode(Node):
     # ------------------------------------------------------------ diagnostics
     def _update_diagnostics(self) -> None:
         d = self.diag
-        st = self.link.stats()
         state = self.link.state
         d.set("link_state", str(state))
         d.set("autopilot_heartbeat_age_s", self.link.heartbeat_age_s())
@@ -408,14 +415,6 @@ class BridgeNode(Node):
             self._held_s.clear()
         if self.link.last_error:
             d.set("link_last_error", self.link.last_error)
-        if state in (LinkState.OPENING, LinkState.CLOSED) and st.open_failures:
-            d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
-        elif state == LinkState.LOST:
-            d.status(ERROR, "autopilot lost, reconnecting")
-        elif state != LinkState.CONNECTED:
-            d.status(WARN, "waiting for autopilot heartbeat")
-        else:
-            d.status(OK, "forwarding poses")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
