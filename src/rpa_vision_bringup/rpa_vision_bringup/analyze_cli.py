@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
 
 from rpa_vision_bringup import analysis as an
-from rpa_vision_bringup.recording import read_bag
+from rpa_vision_bringup.recording import bag_state, read_bag
 
 
 def _run(argv: Sequence[str] | None) -> int:
@@ -31,8 +32,15 @@ def _run(argv: Sequence[str] | None) -> int:
     args = p.parse_args(argv)
     if not args.bag.exists():
         raise UserError(f"bag not found: {args.bag}")
+    if not args.bag.is_dir():
+        raise UserError(f"{args.bag} is not a bag folder (a rosbag2 bag is a folder with metadata.yaml)")
     out = args.out or args.bag.with_name(args.bag.name + "_analysis")
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} exists and is not a folder")
+    unfinished = bag_state(args.bag)
+    if unfinished:
+        print(f"analyze_flight: note: {unfinished}; reading what is complete "
+              f"(repair it with: recorder --reindex {args.bag})", flush=True)
 
     msgs: list[tuple[str, int, object]] = []
     poses: dict[str, list] = {args.estimate: [], args.reference: []}
@@ -52,10 +60,14 @@ def _run(argv: Sequence[str] | None) -> int:
             status.append(m.msg)
     if n == 0:
         raise UserError(f"bag {args.bag} holds no messages")
+    out.mkdir(parents=True, exist_ok=True)
     report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}
     if status:
         report["vps_track"] = an.track_summary(status)
-    if poses[args.estimate] and poses[args.reference]:
+    missing = [f"no messages on {t}" for t in (args.estimate, args.reference) if not poses[t]]
+    if missing:
+        report["accuracy_skipped"] = "; ".join(missing)
+    else:
         rep = an.accuracy(an.PoseSeries.from_msgs(poses[args.estimate]),
                           an.PoseSeries.from_msgs(poses[args.reference]), args.tolerance_ms / 1000.0)
         report["accuracy"] = rep.summary()
@@ -65,6 +77,10 @@ def _run(argv: Sequence[str] | None) -> int:
         print(json.dumps(report, indent=2))
     else:
         _print(report)
+    if missing:
+        print(f"analyze_flight: accuracy skipped: {report['accuracy_skipped']} "
+              f"(set the topics with --estimate / --reference)", file=sys.stderr if args.json else sys.stdout,
+              flush=True)
     print(f"analyze_flight: wrote {out / 'report.json'}" + (" and accuracy.png" if "accuracy" in report else ""))
     return 0
 

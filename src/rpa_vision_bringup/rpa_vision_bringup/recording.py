@@ -29,7 +29,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from io import BytesIO, StringIO
 from pathlib import Path
 from typing import Any
@@ -392,6 +392,8 @@ def _finish_mcap(path: Path, scan: McapScan, serialized_metadata: str) -> None:
     last = scan.chunks[-1] if scan.chunks else None
     cut = last.start + last.length if last else scan.header_end
     out = BytesIO()
+    if scan.header_end <= 8:  # cut inside the header record: write it again
+        out.write(_record(_OP_HEADER, _str("ros2") + _str("rpa_vision_bringup reindex")))
     if last is not None:
         last.index_offsets = {}
         for cid, entries in sorted(last.index.items()):
@@ -436,16 +438,29 @@ def _finish_mcap(path: Path, scan: McapScan, serialized_metadata: str) -> None:
             out.write(_record(_OP_SUMMARY_OFFSET, bytes([op]) + _u64(a) + _u64(b - a)))
     out.write(_record(_OP_FOOTER, _u64(schema_start) + _u64(summary_offset_start) + _u32(0)))
     out.write(MCAP_MAGIC)
-    with open(path, "r+b") as f:
-        f.truncate(cut)
-        f.seek(cut)
+    data = out.getvalue()
+    fd = os.open(path, os.O_RDWR)
+    try:
+        saved = os.pread(fd, max(0, os.fstat(fd).st_size - cut), cut)
         try:
-            f.write(out.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
+            _pwrite_all(fd, data, cut)
+            os.ftruncate(fd, cut + len(data))
+            os.fsync(fd)
         except OSError:
-            f.truncate(cut)  # no room for the summary: leave it readable sequentially
+            # No room for the summary: put back what was there, so that nothing complete is lost.
+            with contextlib.suppress(OSError):
+                _pwrite_all(fd, saved, cut)
+                os.ftruncate(fd, cut + len(saved))
             raise
+    finally:
+        os.close(fd)
+
+
+def _pwrite_all(fd: int, data: bytes, offset: int) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.pwrite(fd, view, offset)
+        view, offset = view[n:], offset + n
 
 
 def _map(d: dict[str, str]) -> bytes:
@@ -505,6 +520,12 @@ def _mcap_topics(scan: McapScan, digests: dict[str, str]) -> list[_TopicInfo]:
     return out
 
 
+def _mcap_summary(scan: McapScan, digests: dict[str, str]) -> tuple[list[_TopicInfo], int, int]:
+    with_msgs = [c for c in scan.chunks if any(c.index.values())]
+    return (_mcap_topics(scan, digests), min((c.t0 for c in with_msgs), default=0),
+            max((c.t1 for c in with_msgs), default=0))
+
+
 def reindex(bag: str | Path) -> RepairReport:
     """Make a bag that was not closed (``kill -9``, a crash, a full disk) whole again, like ``ros2 bag reindex``.
 
@@ -519,20 +540,35 @@ def reindex(bag: str | Path) -> RepairReport:
     digests = _digests(bag)
     if storage == "mcap":
         scan = scan_mcap(file)
-        topics = _mcap_topics(scan, digests)
-        with_msgs = [c for c in scan.chunks if any(c.index.values())]
-        t0 = min((c.t0 for c in with_msgs), default=0)
-        t1 = max((c.t1 for c in with_msgs), default=0)
+        topics, t0, t1 = _mcap_summary(scan, digests)
         meta = _metadata("mcap", file.name, topics, t0, t1)
+        error: OSError | None = None
         repaired = not scan.finished
         note = ""
         if repaired:
             lost = scan.size - scan.complete_end
-            note = f"dropped {lost} bytes of an incomplete record" if lost > 0 else ""
-            try:
-                _finish_mcap(file, scan, _dump_yaml(meta["rosbag2_bagfile_information"]).strip())
-            except OSError as exc:
-                note = f"could not append the MCAP summary ({exc.strerror or exc}); it reads sequentially only"
+            notes = [f"dropped {lost} bytes of an incomplete record"] if lost > 0 else []
+            # On a full disk the summary may not fit after the last chunk: give up the last
+            # chunks (each at most one flush period) until it does, rather than leave a file
+            # that only a sequential reader opens.
+            for drop in range(min(len(scan.chunks), 8) + 1):
+                part = replace(scan, chunks=scan.chunks[:len(scan.chunks) - drop])
+                topics, t0, t1 = _mcap_summary(part, digests)
+                meta = _metadata("mcap", file.name, topics, t0, t1)
+                try:
+                    _finish_mcap(file, part, _dump_yaml(meta["rosbag2_bagfile_information"]).strip())
+                except OSError as exc:
+                    error = exc
+                    continue
+                if drop:
+                    notes.append(f"gave up the last {drop} chunks to make room for the index")
+                break
+            else:
+                topics, t0, t1 = _mcap_summary(scan, digests)
+                meta = _metadata("mcap", file.name, topics, t0, t1)
+                notes.append(f"no room for the MCAP index ({error.strerror or error}): "
+                             "it reads sequentially only")
+            note = "; ".join(notes)
     else:
         topics, t0, t1, repaired = _sqlite_topics(file, digests)
         meta = _metadata("sqlite3", file.name, topics, t0, t1)
@@ -850,7 +886,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
     except RecordingError:
         raise
     except Exception as exc:
-        raise RecordingError(f"cannot read bag {path}: {exc}") from None
+        first = next((x.strip() for x in str(exc).splitlines() if x.strip()), type(exc).__name__)
+        raise RecordingError(f"cannot read bag {path}: {first}") from None
 
 
 def _read_unfinished_mcap(file: Path, wanted: set[str] | None, store: Any) -> Iterator[BagMessage]:
