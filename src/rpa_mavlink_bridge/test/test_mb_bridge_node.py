@@ -54,9 +54,22 @@ class Graph:
     def now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds
 
-    def ready(self, proc) -> None:
+    def ready(self, proc, mode: str = "LOITER") -> AutopilotState:
+        """Wait (with a deadline) until the bridge listens and has published the connected state we need."""
         assert wait_for(lambda: self.pose_pub.get_subscription_count() > 0, 15), "\n".join(proc.output_lines)
-        assert wait_for(lambda: any(s.connected for s in self.got["state"]), 10), "\n".join(proc.output_lines)
+        assert wait_for(lambda: self.status_pub.get_subscription_count() > 0, 15), "\n".join(proc.output_lines)
+        assert wait_for(lambda: self.state_where(connected=True, mode=mode), 10), "\n".join(proc.output_lines)
+        return self.state_where(connected=True, mode=mode)
+
+    def state_where(self, since: int = 0, **fields) -> AutopilotState | None:
+        """The first AutopilotState (from index ``since``) whose fields have these values, else None."""
+        for st in self.got["state"][since:]:
+            if all(getattr(st, k) == v for k, v in fields.items()):
+                return st
+        return None
+
+    def text_where(self, text: str):
+        return next((t for t in self.got["text"] if t.text == text), None)
 
     def pose(self, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0, 0.0, 1.0), cov=None, frame="map"):
         m = self.pose_pub.msg_type()
@@ -88,9 +101,9 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
     with AutopilotPeer() as peer, node_process("rpa_mavlink_bridge", "bridge_node", params={
             "url": f"udpout:127.0.0.1:{peer.port}"}) as proc, ros_context("mb_test") as node:
         g = Graph(node)
-        g.ready(proc)
-        state = [s for s in g.got["state"] if s.connected][-1]
+        state = g.ready(proc)
         assert (state.mode, state.armed, state.system_id, state.link_state) == ("LOITER", False, 1, "connected")
+        assert all(s.mode == "LOITER" and s.system_id == 1 for s in g.got["state"] if s.connected)
         # the bridge asks for the telemetry it republishes (MAV_CMD_SET_MESSAGE_INTERVAL)
         requests = peer.wait_for("COMMAND_LONG", count=2, where=lambda c: c.command == 511)
         assert {int(c.param1) for c in requests} == {mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -100,9 +113,7 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         cov = np.diag([1.0, 4.0, 9.0, 0.01, 0.02, 0.03])
         cov[0, 2] = cov[2, 0] = 0.5
         s1 = g.now_ns()
-        g.status(s1, 7)
-        assert wait_for(lambda: g.diag.get("reset_counter") == "7", 5)  # the status is in before its pose
-        s1 = g.now_ns()
+        g.status(s1, 7)  # the frame's status, then its pose (vps_node's order): paired by stamp
         g.pose(s1, cov=cov)
         m = vpe_with(peer, s1 // 1000)
         assert (m.x, m.y, m.z) == (2.0, 1.0, -3.0)
@@ -115,33 +126,32 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 197)
 
         # the VPS resets: the counter follows
+        assert wait_for(lambda: g.now_ns() > s1 + S // 20, 2)  # the next frame, under the 30 Hz cap
         s2 = g.now_ns()
+        g.pose(s2, cov=cov)  # this time the pose arrives first: it waits for its status
         g.status(s2, 8)
-        assert wait_for(lambda: g.diag.get("reset_counter") == "8", 5)
-        s2 = g.now_ns()
-        g.pose(s2, cov=cov)
         assert vpe_with(peer, s2 // 1000).reset_counter == 8
 
         # NaN, inf and stale poses are dropped and counted, never sent
         g.pose(g.now_ns(), position=(math.nan, 0.0, 0.0), cov=cov)
         g.pose(g.now_ns(), q=(0.0, 0.0, math.inf, 1.0), cov=cov)
         g.pose(g.now_ns() - S, cov=cov)
-        time.sleep(0.1)
+        assert wait_for(lambda: g.counter("dropped_not_finite") == 2 and g.counter("dropped_stale") == 1, 4)
         s3 = g.now_ns()
         g.pose(s3, cov=cov)
         vpe_with(peer, s3 // 1000)
         usecs = [v.usec for v in peer.messages("VISION_POSITION_ESTIMATE")]
         assert usecs == [s1 // 1000, s2 // 1000, s3 // 1000]
-        assert wait_for(lambda: g.counter("dropped_not_finite") == 2 and g.counter("dropped_stale") == 1, 4)
 
         # ~100 Hz for about a second: the 30 Hz cap holds over whatever time the poses arrived in
         peer.clear()
+        assert wait_for(lambda: g.counter("received") == 6, 4)
         t0 = time.monotonic()
         for _ in range(100):
             g.pose(g.now_ns(), cov=cov)
-            time.sleep(0.01)
-        time.sleep(0.3)
-        window_s = time.monotonic() - t0  # every pose arrived at the node within this window
+            time.sleep(0.01)  # paces the input (100 Hz); not a wait
+        assert wait_for(lambda: g.counter("received") == 106, 5), g.diag
+        window_s = time.monotonic() - t0  # every pose was decided within this window
         n = len(peer.messages("VISION_POSITION_ESTIMATE"))
         assert 5 <= n <= 1.5 + 30.0 * window_s, (n, window_s)
         assert wait_for(lambda: g.counter("dropped_rate_cap") >= 100 - n, 4)
@@ -151,8 +161,8 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         peer.send(mavlink2.MAVLink_ekf_status_report_message(mavlink2.EKF_ATTITUDE | mavlink2.EKF_POS_HORIZ_REL,
                                                              0.1, 0.2, 0.3, 0.4, 0.5))
         peer.send(mavlink2.MAVLink_local_position_ned_message(5000, 2.0, 1.0, -3.0, 0.5, -1.0, 0.2))
-        assert wait_for(lambda: g.got["text"] and g.got["ekf"] and g.got["local"], 5)
-        assert (g.got["text"][0].text, g.got["text"][0].severity_name) == ("EKF3 IMU0 is using ExtNav", "WARNING")
+        assert wait_for(lambda: g.text_where("EKF3 IMU0 is using ExtNav") and g.got["ekf"] and g.got["local"], 5)
+        assert g.text_where("EKF3 IMU0 is using ExtNav").severity_name == "WARNING"
         assert list(g.got["ekf"][0].flags_set) == ["EKF_ATTITUDE", "EKF_POS_HORIZ_REL"]
         lp = g.got["local"][0]
         assert (lp.position_m.x, lp.position_m.y, lp.position_m.z) == (1.0, 2.0, 3.0)  # back in ENU
@@ -182,7 +192,8 @@ def test_pose_input_configured_noise_origin_and_link_loss():
             peer.confirm_origin = True       # the autopilot answers GPS_GLOBAL_ORIGIN: no more repeats
             assert wait_for(lambda: g.diag.get("origin") == "confirmed", 5)
             n = len(peer.messages("SET_GPS_GLOBAL_ORIGIN"))
-            time.sleep(1.0)
+            hb = len(peer.messages("HEARTBEAT"))  # five more of the bridge's 5 Hz heartbeats: 3 retry periods
+            assert len(peer.wait_for("HEARTBEAT", count=hb + 5, timeout_s=5)) >= hb + 5
             assert len(peer.messages("SET_GPS_GLOBAL_ORIGIN")) == n
 
             # PoseStamped has no covariance: the configured noise goes out, never zeros
@@ -195,11 +206,12 @@ def test_pose_input_configured_noise_origin_and_link_loss():
 
             # the autopilot goes silent: state "lost", poses held back and counted, then it comes back
             peer.heartbeats_enabled = False
-            assert wait_for(lambda: any(s.link_state == "lost" and not s.connected for s in g.got["state"]), 5)
+            assert wait_for(lambda: g.state_where(link_state="lost", connected=False), 5)
+            n = len(g.got["state"])
             g.pose(g.now_ns())
             assert wait_for(lambda: g.counter("dropped_link_down") >= 1, 4)
             peer.heartbeats_enabled = True
-            assert wait_for(lambda: g.got["state"][-1].connected, 5)
+            assert wait_for(lambda: g.state_where(since=n, connected=True, mode="LOITER"), 5)
             s2 = g.now_ns()
             g.pose(s2)
             vpe_with(peer, s2 // 1000)
@@ -233,7 +245,7 @@ def test_signed_node_talks_to_a_signed_autopilot(tmp_path):
 def test_bad_parameters_end_in_one_line_and_exit_2(params, message):
     with node_process("rpa_mavlink_bridge", "bridge_node", params=params) as proc:
         assert proc.wait(30) == 2
-    time.sleep(0.1)
+        assert wait_for(lambda: any("error" in line for line in proc.output_lines), 5), proc.output_lines
     errors = [line for line in proc.output_lines if "error" in line]
     assert len(errors) == 1 and message in errors[0], proc.output_lines
     assert not any("Traceback" in line for line in proc.output_lines)

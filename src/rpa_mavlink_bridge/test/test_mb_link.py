@@ -77,7 +77,6 @@ def test_a_gcs_heartbeat_is_not_an_autopilot():
         assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None  # it learns our address
         for _ in range(5):
             gcs.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            time.sleep(0.05)
         assert wait_for(lambda: link.stats().rx_messages >= 5, 3)
         assert link.state == LinkState.WAITING and link.autopilot is None
     finally:
@@ -105,7 +104,8 @@ def test_peer_with_a_key_refuses_unsigned_or_wrongly_signed_packets(link_key):
         try:
             assert wait_for(lambda: len(peer.bad_data) >= 3, 5)
             link.send(vpe(5))
-            time.sleep(0.3)
+            n = len(peer.bad_data)  # three more (10 Hz heartbeats) and the VPE, sent before them, was judged too
+            assert wait_for(lambda: len(peer.bad_data) >= n + 3, 5)
             assert all("signature" in str(m.reason).lower() for m in peer.bad_data)
             assert peer.messages("VISION_POSITION_ESTIMATE") == []
             assert peer.messages("HEARTBEAT") == []
