@@ -23,6 +23,13 @@ Update rate and "frames processed" come from replaying each pipeline's measured 
 processing time against a 30 fps arrival schedule with the node's policy (a worker takes the
 newest frame when it is free; older ones are dropped). Latency = processing time per frame.
 
+Adversarial frames (issue 9): frames without a board that are expensive to search (uniform
+noise, dense random checkers, gravel, real cluttered photos from the shared OpenCV data; see
+:mod:`rpa_vps.vps.adversarial`) at 720p, 1080p and 1440p, each through a fresh pipeline (no
+track: every search path may run), max and p95 ms per resolution against the goal of 100 ms;
+beside it the plain OpenCV path (``findChessboardCorners`` on the full frame, as the thesis
+did), in a child process per frame that is stopped after ``--adversarial-timeout-s``.
+
 Writes bench_results/vps.json and bench_results/vps.png. ``--quick``: runs 3x faster, fewer
 calibration views (about a quarter of the time). The machine is shared: timings are noisy.
 """
@@ -451,12 +458,92 @@ def plot(recs: list[Rec], rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+# ---- adversarial frames (bounded search cost) --------------------------------------------------------
+ADVERSARIAL_GOAL_MS = 100.0
+
+
+def _baseline_child(res: str, kind: str) -> None:
+    """Child process: the plain OpenCV search on one adversarial frame; prints its ms."""
+    from rpa_vps.vps import adversarial
+    cv2.setNumThreads(1)
+    w, h = adversarial.RESOLUTIONS[res]
+    img = dict(adversarial.frames(w, h))[kind]
+    t0 = time.perf_counter()
+    cv2.findChessboardCorners(img, BOARD.pattern_size)
+    print((time.perf_counter() - t0) * 1e3, flush=True)
+
+
+def adversarial_latency(timeout_s: float, reps: int, progress: bool) -> dict:
+    from rpa_vps.vps import adversarial
+    out: dict = {"goal_ms": ADVERSARIAL_GOAL_MS, "baseline_timeout_s": timeout_s, "resolutions": {}}
+    photos = adversarial.photo_sets()
+    for res, (w, h) in adversarial.RESOLUTIONS.items():
+        cam = CameraModel.from_fov(w, h, 70.0)
+        ours, base, frames = [], [], {}
+        for kind, img in adversarial.frames(w, h, photos):
+            ms = []
+            for _ in range(reps):
+                pipe = VpsPipeline(BOARD, FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), (0, 0, 0))))
+                t0 = time.perf_counter()
+                r = pipe.process(img, cam, 0.0)
+                ms.append((time.perf_counter() - t0) * 1e3)
+            try:
+                p = subprocess.run([sys.executable, __file__, "--baseline-frame", res, kind], capture_output=True,
+                                   text=True, timeout=timeout_s)
+                b = float(p.stdout.strip().splitlines()[-1])
+            except (subprocess.TimeoutExpired, ValueError, IndexError):
+                b = math.inf  # still searching when stopped
+            ours.append(max(ms))
+            base.append(b)
+            frames[kind] = {"ours_max_ms": max(ms), "ours_detected": bool(r.detected), "baseline_ms": b}
+            if progress:
+                print(f"  {res:5s} {kind:24s} ours {max(ms):6.1f} ms   baseline "
+                      f"{b:8.1f} ms" if math.isfinite(b) else f"  {res:5s} {kind:24s} ours {max(ms):6.1f} ms   "
+                      f"baseline > {timeout_s * 1e3:.0f} ms (stopped)", flush=True)
+        o, b = np.array(ours), np.array(base)
+        out["resolutions"][res] = {
+            "frames": len(ours), "ours_max_ms": float(o.max()), "ours_p95_ms": float(np.percentile(o, 95)),
+            "ours_over_goal": int((o > ADVERSARIAL_GOAL_MS).sum()),
+            "ours_false_detections": sum(f["ours_detected"] for f in frames.values()),
+            "baseline_max_ms": float(b.max()), "baseline_p95_ms": float(np.percentile(b, 95)),
+            "baseline_stopped": int(np.isinf(b).sum()), "per_frame": frames}
+    return out
+
+
+def print_adversarial(a: dict) -> None:
+    t = a["baseline_timeout_s"] * 1e3
+    print(f"\nAdversarial frames, no board (fresh pipeline per frame; goal: every frame <= {a['goal_ms']:.0f} ms)")
+    print("  res   | frames |  ours max / p95 ms | over goal | false det |  plain OpenCV max / p95 ms (stopped)")
+
+    def f(x: float) -> str:
+        return f"{x:8.1f}" if math.isfinite(x) else f"> {t:6.0f}"
+    for res, r in a["resolutions"].items():
+        print(f"  {res:5s} | {r['frames']:6d} | {r['ours_max_ms']:7.1f} / {r['ours_p95_ms']:6.1f}  | "
+              f"{r['ours_over_goal']:9d} | {r['ours_false_detections']:9d} | "
+              f"{f(r['baseline_max_ms'])} / {f(r['baseline_p95_ms'])} ({r['baseline_stopped']})")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_vps", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="runs 3x faster, 15 calibration views")
     p.add_argument("--out", type=Path, default=ROOT / "bench_results")
+    p.add_argument("--adversarial-timeout-s", type=float, default=None,
+                   help="stop the plain OpenCV search on an adversarial frame after this long (default 2, quick 1)")
+    p.add_argument("--adversarial-only", action="store_true", help="only the adversarial-frame latency case")
+    p.add_argument("--baseline-frame", nargs=2, metavar=("RES", "KIND"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.baseline_frame:
+        _baseline_child(*args.baseline_frame)
+        return 0
+    timeout_s = args.adversarial_timeout_s or (1.0 if args.quick else 2.0)
+    if args.adversarial_only:
+        args.out.mkdir(parents=True, exist_ok=True)
+        print("adversarial frames ...", flush=True)
+        a = adversarial_latency(timeout_s, 1 if args.quick else 3, progress=True)
+        print_adversarial(a)
+        (args.out / "vps_adversarial.json").write_text(json.dumps(a, indent=1, default=float))
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="bench_vps_") as tmp:
@@ -470,13 +557,16 @@ def main(argv: list[str] | None = None) -> int:
     for run in make_runs(3.0 if args.quick else 1.0):
         print(f"run {run.name} ({run.duration_s:.1f} s at {FPS:.0f} fps)", flush=True)
         recs += evaluate(run, sim, camera, progress=True)
+    print("adversarial frames ...", flush=True)
+    adv = adversarial_latency(timeout_s, 1 if args.quick else 3, progress=True)
     rows = bin_table(recs)
     s = summary(recs)
     print_tables(rows, s, calib)
+    print_adversarial(adv)
     result = {"bench": "vps", "quick": args.quick, "fps": FPS, "frames": len(recs),
               "camera_true": TRUE_CAMERA.to_dict(), "calibration": calib, "bins": rows, "summary": s,
               "thesis": {"table_6_8_pct": THESIS_TABLE_6_8, "mean_cm_table_6_9": 18, "update_hz": [1, 12, 42]},
-              "wall_s": round(time.monotonic() - t0, 1),
+              "adversarial": adv, "wall_s": round(time.monotonic() - t0, 1),
               "note": "shared 2-core machine, timings noisy; errors deterministic for the seeds"}
     (args.out / "vps.json").write_text(json.dumps(result, indent=1, default=float))
     plot(recs, rows, args.out / "vps.png")

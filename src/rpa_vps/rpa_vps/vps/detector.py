@@ -25,7 +25,7 @@ the board wins):
    corner spacing.
 4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the whole frame:
    on a clean frame (at most ``whole_max_peaks_factor * n`` saddle points) at the search
-   width, after the guided windows; on a cluttered one downscaled to ``max_window_px``
+   width, after the guided windows; on a cluttered one downscaled to 1.5 ``max_window_px``
    pixels (cheap; it finds large boards), before them.
 
 There is no unbounded full-resolution pass any more: small, far boards are found by the
@@ -75,9 +75,9 @@ class DetectorConfig:
     roi_min_margin_px: float = 32.0
     saddle_threshold: float = 400.0
     """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
-    budget_ms: float = 60.0
+    budget_ms: float = 40.0
     """No new classic-detector window is started once the frame has cost this much."""
-    max_window_px: int = 60_000
+    max_window_px: int = 40_000
     """Largest window (after resampling) the classic detector is given, pixels."""
     max_windows: int = 3
     """At most this many guided windows per frame."""
@@ -167,7 +167,7 @@ class ChessboardDetector:
     def _whole(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
         """The classic detector on the whole frame: at the search width when clean, else at max_window_px."""
         h, w = gray.shape[:2]
-        s = scale if clean else min(scale, math.sqrt(self.config.max_window_px / (w * h)))
+        s = scale if clean else min(scale, math.sqrt(1.5 * self.config.max_window_px / (w * h)))
         whole = cv2.resize(gray, (round(w * s), max(1, round(h * s))), interpolation=cv2.INTER_AREA) \
             if s < 1.0 else gray
         t0 = time.perf_counter()
