@@ -4,9 +4,10 @@ A :class:`Worker` runs ``target(stop_event)`` in a daemon thread. When ``target`
 returns, the worker is done. When it raises, the exception is reported once through
 ``on_error(exc, restarts)`` (log it, count it in diagnostics) and the target is started
 again after a back-off that doubles from ``backoff_s`` up to ``max_backoff_s`` and resets
-after ``healthy_s`` of running without an error. ``max_restarts`` bounds that: past it the
-worker gives up and calls ``on_give_up(exc)``, whose job is to make the process exit
-non-zero so that a supervisor (systemd, the bring-up runner) respawns it.
+after ``healthy_s`` of running without an error. ``max_restarts`` bounds the restarts in a
+row (a run of ``healthy_s`` without an error starts the count again): past it the worker
+gives up and calls ``on_give_up(exc)``, whose job is to make the process exit non-zero so
+that a supervisor (systemd, the bring-up runner) respawns it.
 
 Everything here is pure Python (no rclpy): the nodes pass callbacks that log and count.
 """
@@ -34,7 +35,8 @@ class Worker:
         self.healthy_s = healthy_s
         self.max_restarts = max_restarts
         self.stop_event = stop if stop is not None else threading.Event()
-        self.restarts = 0
+        self.restarts = 0  # over the worker's life
+        self.consecutive = 0  # restarts since the last healthy run
         self.errors = 0
         self.last_error = ""
         self.last_traceback = ""
@@ -71,7 +73,8 @@ class Worker:
                 self.last_traceback = traceback.format_exc()
                 if time.monotonic() - started >= self.healthy_s:
                     delay = self.backoff_s
-                if self.max_restarts is not None and self.restarts >= self.max_restarts:
+                    self.consecutive = 0
+                if self.max_restarts is not None and self.consecutive >= self.max_restarts:
                     self.gave_up = True
                     _call(self._on_error, exc, self.restarts)
                     _call(self._on_give_up, exc)
@@ -81,6 +84,7 @@ class Worker:
                     return
                 delay = min(delay * 2.0, self.max_backoff_s)
                 self.restarts += 1
+                self.consecutive += 1
 
 
 def _call(fn: Callable | None, *args: object) -> None:

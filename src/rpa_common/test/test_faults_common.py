@@ -5,6 +5,7 @@ import io
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 from rpa_common.log import SafeLog, Throttle, message_kind
@@ -126,6 +127,24 @@ def test_worker_gives_up_after_max_restarts_and_calls_on_give_up():
     assert wait_for(lambda: bool(gave_up), 10)
     assert w.gave_up and w.restarts == 2 and isinstance(gave_up[0], ZeroDivisionError)
     assert wait_for(lambda: not w.alive, 5)
+
+
+def test_worker_restart_budget_starts_again_after_a_healthy_run():
+    runs, gave_up = [], []
+
+    def target(stop):
+        runs.append(1)
+        if len(runs) % 2 == 0:
+            time.sleep(0.05)  # a healthy stretch (healthy_s below) before the next failure
+        raise OSError(f"glitch {len(runs)}")
+
+    w = Worker("t", target, on_give_up=gave_up.append, backoff_s=0.001, max_backoff_s=0.001,
+               healthy_s=0.04, max_restarts=2).start()
+    try:
+        assert wait_for(lambda: len(runs) >= 12, 10), runs
+        assert not gave_up and w.restarts >= 11 and w.consecutive <= 2
+    finally:
+        w.stop()
 
 
 def test_worker_whose_reporter_raises_still_restarts():
