@@ -5,12 +5,15 @@ mavlink_bridge:
   ros__parameters:
     input_type: pose_cov              # vps/vehicle/pose_cov, PoseWithCovarianceStamped
     status_topic: vps/status          # reset_counter source
+    status_wait_s: 0.1                # a pose waits at most this long for the status of its frame
     url: /dev/ttyAMA0                 # Pi GPIO14/15 (PL011, with dtoverlay=disable-bt)
     baud: 921600                      # = ArduPilot SERIAL2_BAUD 921
     system_id: 1                      # the vehicle's own system id
     component_id: 197                 # MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
     heartbeat_rate_hz: 1.0
     autopilot_timeout_s: 3.0
+    reconnect_period_s: 1.0           # first wait before re-opening after a link error, then doubling
+    reconnect_max_period_s: 5.0       # up to this
     signing_key_file: ""              # e.g. /etc/rpa/mavlink.key (chmod 600); "" = unsigned
     rate_cap_hz: 30.0                 # ArduPilot needs >= 4 Hz and fuses at most one every 20 ms
     pose_timeout_s: 0.3               # ArduPilot calls the sensor unhealthy after 300 ms
