@@ -280,8 +280,8 @@ def repair_covariance(c: np.ndarray, floor: float = CORRELATION_FLOOR) -> tuple[
 
 
 def _beyond_float32(values: object) -> bool:
-    a = np.abs(np.asarray(values, dtype=float))
-    return bool(np.any(a[np.isfinite(a)] > FLOAT32_MAX))
+    """Any value a MAVLink float cannot carry (an overflow to inf included; NaN is MAVLink's "unknown")."""
+    return any(abs(float(v)) > FLOAT32_MAX for v in values)
 
 
 @dataclass
