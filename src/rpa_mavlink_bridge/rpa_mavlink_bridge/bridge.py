@@ -260,7 +260,8 @@ def repair_covariance(c: np.ndarray, floor: float = CORRELATION_FLOOR) -> tuple[
     cross terms are impossible, the correlation matrix ``R = D^-1/2 C D^-1/2`` has a negative
     eigenvalue: those eigenvalues are clipped to ``floor``, ``R`` is rescaled to a unit diagonal
     (still positive definite) and ``C' = D^1/2 R' D^1/2``. A non-symmetric matrix is replaced by
-    its symmetric part first. Returns ``(c, "")`` for a valid covariance.
+    its symmetric part first. Returns ``(c, "")`` for a valid covariance; raises ``ValueError``
+    when the correlations cannot be computed (variances so small that they underflow).
     """
     c = np.asarray(c, dtype=float)
     problems = []
@@ -268,7 +269,10 @@ def repair_covariance(c: np.ndarray, floor: float = CORRELATION_FLOOR) -> tuple[
     d = np.sqrt(np.diag(sym))
     if np.max(np.abs(c - c.T)) > 1e-9 * float(np.max(np.diag(sym))):
         problems.append("not symmetric")
-    r = sym / np.outer(d, d)
+    with np.errstate(all="ignore"):
+        r = sym / np.outer(d, d)
+    if not np.all(np.isfinite(r)):
+        raise ValueError("correlations not computable")
     w, v = np.linalg.eigh(r)
     if w.min() < -1e-9:
         problems.append(f"not positive semi-definite (correlation eigenvalue {w.min():.3g})")
@@ -389,11 +393,15 @@ class VisionBridge:
             elif not np.all(np.diag(c.reshape(6, 6)) > 0):
                 problem = "a zero or negative variance"
             else:
-                fixed, what = repair_covariance(c.reshape(6, 6))
-                if what:
-                    self.counters["covariance_repaired"] += 1
-                    note = f"message covariance {what}: repaired (variances kept)"
-                return frames.pose_covariance_enu_to_ned(fixed, rpy), "message", note
+                try:
+                    fixed, what = repair_covariance(c.reshape(6, 6))
+                except (ValueError, np.linalg.LinAlgError) as exc:
+                    problem = str(exc)
+                else:
+                    if what:
+                        self.counters["covariance_repaired"] += 1
+                        note = f"message covariance {what}: repaired (variances kept)"
+                    return frames.pose_covariance_enu_to_ned(fixed, rpy), "message", note
             self.counters["covariance_fallback"] += 1
             note = f"message covariance has {problem}: configured noise used instead"
         return self.config.configured_covariance(), "configured", note

@@ -115,6 +115,7 @@ def test_fault2_an_unexpected_error_in_the_link_thread_restarts_it():
 @pytest.mark.parametrize(("cov", "why"), [
     (np.diag([0.0, 1.0, 1.0, 0.01, 0.01, 0.01]), "zero or negative variance"),
     (np.full((6, 6), math.nan), "non-finite"),
+    (np.diag([1e-320] * 6) + np.eye(6, k=1), "not computable"),  # variances that underflow: no correlation
 ])
 def test_fault4_a_covariance_fallback_is_counted_and_explained(cov, why):
     b = VisionBridge(BridgeConfig())
