@@ -4,8 +4,8 @@
 is given: on a 1080p frame of random noise it runs for tens of seconds, on 640 x 360 of
 dense texture still 100-400 ms. So the budget comes from bounding its input: it only
 ever sees windows of at most ``max_window_px`` pixels, or the whole frame downscaled to
-``search_width_px`` when that frame is nearly free of clutter, and no new window is
-started once ``budget_ms`` is spent. Search order for one frame (the first that finds
+``search_width_px`` when that frame is nearly free of clutter, and no window after the
+best candidate is started once ``budget_ms`` is spent. Search order for one frame (the first that finds
 the board wins):
 
 1. ``roi``: a window around where the track predicts the corners, resampled so a square
@@ -139,7 +139,7 @@ class ChessboardDetector:
         self.last_candidates = len(peaks)
         if len(peaks) < n:
             return None
-        clean = len(peaks) <= cfg.whole_max_peaks_factor * n and small.size <= 4 * cfg.max_window_px
+        clean = len(peaks) <= cfg.whole_max_peaks_factor * n  # few corners: the classic detector is cheap
         if not clean:  # large boards in clutter: the whole frame, small enough to be cheap, first
             det = self._whole(gray, scale, clean)
             if det is not None:
@@ -148,8 +148,8 @@ class ChessboardDetector:
         boxes = saddle_clusters(peaks, strength, small.shape, n, cfg.max_cluster_factor)
         timing["clusters"] = (time.perf_counter() - t0) * 1e3
         cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
-        for lo, hi in boxes[:cfg.max_windows]:
-            if self._spent(t_start):
+        for i, (lo, hi) in enumerate(boxes[:cfg.max_windows]):
+            if i > 0 and self._spent(t_start):  # the best candidate always gets its (bounded) try
                 break
             t0 = time.perf_counter()
             lo_f, hi_f = (lo + 0.5) / scale - 0.5, (hi + 0.5) / scale - 0.5
