@@ -40,8 +40,8 @@ vps_node:
 
     # Detector cost controls.
     detector_search_width_px: 640
-    detector_full_every: 3
-    detector_full_budget_ms: 3.0
+    detector_budget_ms: 40.0       # no new search window starts after this (bounds a frame's cost)
+    detector_max_window_px: 40000  # the most pixels the chessboard detector is ever given at once
 
     # What to publish.
     publish_target: true
