@@ -57,7 +57,11 @@ class Diagnostics:
         self._lock = threading.Lock()
         self.publish_failures = 0
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
-        self._timer = node.create_timer(period_s, self.publish)
+        # On the steady clock: under use_sim_time a node timer stops whenever /clock pauses,
+        # and that is exactly when health must still be published.
+        from rclpy.clock import Clock, ClockType
+
+        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def count(self, key: str, n: int = 1) -> None:
         with self._lock:

@@ -197,6 +197,41 @@ def test_diagnostics_turn_error_when_a_flow_stops_and_ok_when_it_resumes():
         rclpy.shutdown(context=ctx)
 
 
+@pytest.mark.ros
+def test_diagnostics_keep_publishing_under_use_sim_time_when_clock_stops():
+    """Health must still go out when /clock pauses (the sim died): the timer is on the steady clock."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+    from rpa_common.diagnostics import ERROR, Diagnostics
+    from rpa_common.qos import RELIABLE_QOS
+    from rpa_common.testing import ros_context
+
+    with ros_context("diag_sim_listener") as listener:
+        got = []
+        listener.create_subscription(DiagnosticArray, "/diagnostics", got.append, RELIABLE_QOS)
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        node = rclpy.create_node("diag_sim", context=ctx, parameter_overrides=[Parameter("use_sim_time", value=True)])
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        t = threading.Thread(target=ex.spin, daemon=True)
+        t.start()
+        try:
+            diag = Diagnostics(node, "sim", period_s=0.2)
+            diag.expect_flow("frames", 0.3, "frames")
+            # No /clock is ever published: a ROS-clock timer would never fire.
+            assert wait_for(lambda: any(s.name == "diag_sim: sim" and s.level == ERROR
+                                        for m in got for s in m.status), 15)
+        finally:
+            ex.shutdown()
+            node.destroy_node()
+            rclpy.shutdown(context=ctx)
+            t.join(5)
+
+
 # ---- a bad ROS argument is one line, exit 2 -------------------------------------------------------
 @pytest.mark.ros
 def test_empty_parameter_value_is_one_line_and_exit_2():
