@@ -60,6 +60,7 @@ def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
     # The default runs on simulated time: every node followed /clock, and the verdict says what it judged.
     assert s["timing"] == "sim_time" and s["image"]["clock"] == "sim_time"
     assert s["image"]["stream_rate_hz"] >= 0.95 * 15
+    assert 0 < trk["latency_median_ms"] < 1000, trk  # processing latency on a steady clock, not /clock ticks
     assert [c["check"] for c in s["verdict"]] == ["processes", "image rate", "VPS", "autopilot"]
     assert all(c["passed"] for c in s["verdict"]), s["verdict"]
 

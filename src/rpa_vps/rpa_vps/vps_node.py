@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 
 import numpy as np
@@ -248,9 +249,10 @@ class VpsNode(Node):
         self._publish(msg, res)
 
     def _now_s(self) -> float:
-        """The node's clock (simulated time under use_sim_time), for latencies: image stamps are never
-        compared with it, so a camera on simulated time loses nothing to staleness."""
-        return self.get_clock().now().nanoseconds * 1e-9
+        """A steady clock, for latencies (receipt to publication): on simulated time the node's clock
+        moves in /clock ticks and would read 0 ms. Image stamps are never compared with any clock,
+        so a camera on simulated time loses nothing to staleness."""
+        return time.monotonic()
 
     def _refuse(self, key: str, message: str, msg: Image | None = None, t_recv: float | None = None) -> None:
         """Count and log (throttled per kind) a refused input; a refused image still gets its vps/status."""
