@@ -21,6 +21,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "cnn_node = rpa_cnn.cnn_node:main",
         ],
     },
 )
