@@ -1,0 +1,381 @@
+"""``cnn_node``: the CNN classifier as a ROS 2 service and a topic node.
+
+A thin shell around :class:`rpa_cnn.infer.Classifier` (crop, preprocessing, model).
+
+Service (always on): ``~/classify`` (rpa_interfaces/Classify; default name
+``/cnn_node/classify``): an Image, an optional region of interest (width or height 0 =
+the whole image) and top_k in; labels, class ids, scores, the inference latency,
+``success`` and ``message`` out. A bad request answers success=false with a message.
+
+Topic mode (``topic_mode``, default on), after ros_deep_learning's ``imagenet`` node:
+
+- subscribes ``image_in`` (sensor_msgs/Image, sensor-data QoS);
+- publishes ``classification`` (vision_msgs/Classification, reliable; header = the image's
+  header; results = the top_k hypotheses, class_id = the label, score = the probability);
+- publishes ``vision_info`` (vision_msgs/VisionInfo, transient local, once per loaded model:
+  method = architecture and backend, database_location = the metadata JSON's path,
+  database_version = how many models this node has loaded);
+- publishes ``overlay`` (sensor_msgs/Image bgr8, the input with the top label drawn) only
+  while it has subscribers.
+
+Newest-frame policy: the image callback only stores the newest image; a worker thread
+classifies it, at most ``rate_hz`` times a second. A frame that arrives while another is
+pending replaces it and is counted as dropped, so frames never queue up.
+
+A missing or unloadable model does not stop the node: it keeps serving, answers
+success=false "no model loaded: ...", reports ERROR on /diagnostics, and loads the model
+when ``model_path`` (or ``backend``, ``threads``, ``class_labels_path``) is set again.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
+from rpa_common.errors import UserError
+from rpa_common.log import SafeLog
+from rpa_common.node_main import run_node
+from rpa_common.params import check, declare
+from rpa_common.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from rpa_common.workers import Worker
+from sensor_msgs.msg import Image
+from vision_msgs.msg import Classification, ObjectHypothesis, VisionInfo
+
+from rpa_interfaces.srv import Classify
+from rpa_vps.image_codec import image_to_array, to_bgr, to_gray, to_msg
+
+DESCRIPTION = ("CNN image classifier: the ~/classify service (an image and an optional region in, labels "
+               "with scores out) and a topic mode image_in -> classification (vision_msgs/Classification), "
+               "vision_info and overlay.")
+
+PARAMETERS_HELP = """parameters (see src/rpa_cnn/README.md and config/cnn_node.yaml):
+  model_path          .onnx or .ts exported by `train`; the metadata JSON (model.json) beside it
+  backend             onnxruntime (default) or torch
+  threads             inference threads (default 1)
+  top_k               classes per result, best first (default 1; a request's top_k > 0 overrides)
+  class_labels_path   optional text file, one label per line, replacing the metadata's class names
+  topic_mode          subscribe image_in and publish classification/vision_info/overlay (default true)
+  rate_hz             topic mode: at most this many classifications per second (0 = no cap; default 30)
+  health_no_frames_s  topic mode: ERROR when no image arrived for this long (default 3 s)"""
+
+BACKENDS = ("onnxruntime", "torch")
+LATENCY_WINDOW = 300
+RELOAD_PARAMS = ("model_path", "backend", "threads", "class_labels_path")
+
+
+class CnnNode(Node):
+    def __init__(self) -> None:
+        super().__init__("cnn_node")
+        self.log = SafeLog(self.get_logger)
+        self.model_path = str(declare(self, "model_path", "", "the model: .onnx or .ts, with its metadata JSON "
+                                      "beside it (same stem + .json, or model.json in its folder)"))
+        self.backend = str(declare(self, "backend", "onnxruntime", "inference backend", choices=BACKENDS))
+        self.threads = int(declare(self, "threads", 1, "inference threads", 1, 64))
+        self.top_k = int(declare(self, "top_k", 1, "classes per result, best first", 1, 1000))
+        self.labels_path = str(declare(self, "class_labels_path", "", "optional text file, one label per line "
+                                       "(in class-id order), replacing the metadata's class names"))
+        self.topic_mode = bool(declare(self, "topic_mode", True, "subscribe image_in and publish "
+                                       "classification, vision_info and overlay", read_only=True))
+        self.rate_hz = float(declare(self, "rate_hz", 30.0, "topic mode: most classifications per second "
+                                     "(0 = no cap)", 0.0, 1e4))
+        no_frames_s = float(declare(self, "health_no_frames_s", 3.0, "topic mode: ERROR when no image arrived "
+                                    "for this long (s)", 0.01, 3600.0, read_only=True))
+
+        self.diag = Diagnostics(self, "cnn")
+        self.classifier: Any = None
+        self.labels: list[str] | None = None
+        self.model_error = "no model loaded: starting"
+        self.models_loaded = 0
+        self._model_lock = threading.Lock()
+        self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
+
+        self.pub_info = None
+        if self.topic_mode:
+            self.pub_class = self.create_publisher(Classification, "classification", RELIABLE_QOS)
+            self.pub_info = self.create_publisher(VisionInfo, "vision_info", LATCHED_QOS)
+            self.pub_overlay = self.create_publisher(Image, "overlay", SENSOR_QOS)
+            self.diag.expect_flow("frames_received", no_frames_s, "images", level=ERROR)
+        self._load_model()
+        self.add_on_set_parameters_callback(self._check_params)
+        self.add_post_set_parameters_callback(self._params_set)
+        self.create_service(Classify, "~/classify", self._on_classify)
+
+        self._cond = threading.Condition()
+        self._pending: Image | None = None
+        self._worker: Worker | None = None
+        if self.topic_mode:
+            self.create_subscription(Image, "image_in", self._on_image, SENSOR_QOS)
+            self._worker = Worker("cnn_worker", self._work, on_error=self._worker_error).start()
+        self.create_timer(1.0, self._update_diagnostics)
+        self._update_diagnostics()
+        cap = f"{self.rate_hz:g} Hz cap" if self.rate_hz else "no rate cap"
+        mode = f"topic mode on ({cap})" if self.topic_mode else "topic mode off"
+        self.log.info(f"cnn_node: service {self.resolve_service_name('~/classify')}, {mode}; "
+                      f"{self._model_summary()}", throttle=False)
+
+    # ---- the model --------------------------------------------------------------------------
+    def _load_model(self) -> None:
+        """Load ``model_path``; on failure keep serving without a model and say why."""
+        if not self.model_path:
+            self._set_model(None, None, "no model loaded: parameter model_path is empty")
+            return
+        try:
+            from rpa_cnn.infer import Classifier
+
+            clf = Classifier.load(self.model_path, backend=self.backend, threads=self.threads)
+            labels = read_labels(self.labels_path, len(clf.classes)) if self.labels_path else None
+        except UserError as exc:
+            self._set_model(None, None, f"no model loaded: {exc}")
+            return
+        except Exception as exc:  # an unreadable file can raise anything from the backends
+            self._set_model(None, None, f"no model loaded: {self.model_path}: {type(exc).__name__}: {exc}")
+            return
+        self._set_model(clf, labels, "")
+
+    def _set_model(self, clf: Any, labels: list[str] | None, error: str) -> None:
+        with self._model_lock:
+            self.classifier, self.labels, self.model_error = clf, labels, error
+            if clf is not None:
+                self.models_loaded += 1
+        if clf is None:
+            self.diag.error("model_load_failed", error)
+            self.log.error(error, key="model_load")
+            return
+        self.log.info(f"model loaded: {self._model_summary()}", throttle=False)
+        self._publish_vision_info()
+
+    def _model_summary(self) -> str:
+        clf = self.classifier
+        if clf is None:
+            return self.model_error
+        h, w = clf.input_size
+        return (f"{self.model_path} ({self.backend}, {self.threads} thread(s)), {len(self._classes(clf))} classes, "
+                f"input {w}x{h}")
+
+    def _classes(self, clf: Any) -> list[str]:
+        return self.labels if self.labels is not None else list(clf.classes)
+
+    def _check_params(self, params: list) -> SetParametersResult:
+        try:
+            for p in params:
+                if p.name == "backend":
+                    check("backend", p.value, choices=BACKENDS)
+                elif p.name == "threads":
+                    check("threads", p.value, 1, 64)
+                elif p.name == "top_k":
+                    check("top_k", p.value, 1, 1000)
+                elif p.name == "rate_hz":
+                    check("rate_hz", float(p.value), 0.0, 1e4)
+        except UserError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _params_set(self, params: list) -> None:
+        reload = False
+        for p in params:
+            if p.name == "model_path":
+                self.model_path = str(p.value)
+            elif p.name == "backend":
+                self.backend = str(p.value)
+            elif p.name == "threads":
+                self.threads = int(p.value)
+            elif p.name == "class_labels_path":
+                self.labels_path = str(p.value)
+            elif p.name == "top_k":
+                self.top_k = int(p.value)
+            elif p.name == "rate_hz":
+                self.rate_hz = float(p.value)
+            reload = reload or p.name in RELOAD_PARAMS
+        if reload:
+            self._load_model()
+
+    def _metadata_path(self, clf: Any) -> str:
+        for attr in ("metadata_path", "meta_path"):
+            p = getattr(clf, attr, None)
+            if p:
+                return str(p)
+        model = Path(self.model_path)
+        for cand in (model.with_suffix(".json"), model.parent / "model.json"):
+            if cand.is_file():
+                return str(cand.resolve())
+        return ""
+
+    def _publish_vision_info(self) -> None:
+        clf = self.classifier
+        if self.pub_info is None or clf is None:
+            return
+        meta = getattr(clf, "metadata", {}) or {}
+        info = VisionInfo()
+        info.header.stamp = self.get_clock().now().to_msg()
+        info.method = f"rpa_cnn {meta.get('architecture', 'cnn')} ({self.backend})"
+        info.database_location = self.labels_path or self._metadata_path(clf)
+        info.database_version = int(self.models_loaded)
+        self.pub_info.publish(info)
+
+    # ---- classification (shared by the service and the topic mode) ---------------------------
+    def classify_msg(self, image: Image, roi: tuple[int, int, int, int] | None, top_k: int
+                     ) -> tuple[list[tuple[int, str, float]], float, np.ndarray]:
+        """Decode, check and classify; return (results, latency_ms, BGR-or-mono array).
+
+        Raises UserError (CnnError / ImageCodecError) with a readable message for bad input or no model.
+        """
+        with self._model_lock:
+            clf, labels, error = self.classifier, self.labels, self.model_error
+        if clf is None:
+            raise UserError(error)
+        arr = image_to_array(image)
+        enc = image.encoding
+        pixels = to_gray(arr, enc) if enc in ("mono8", "mono16") else to_bgr(arr, enc)
+        if roi is not None:
+            x, y, w, h = roi
+            ih, iw = pixels.shape[:2]
+            if x + w > iw or y + h > ih:
+                raise UserError(f"roi x={x} y={y} {w}x{h} is outside the {iw}x{ih} image")
+        k = max(1, min(int(top_k), len(clf.classes)))
+        t0 = time.perf_counter()
+        results = clf.classify(pixels, roi=roi, top_k=k)
+        latency_ms = (time.perf_counter() - t0) * 1e3
+        if labels is not None:
+            results = [(int(i), labels[int(i)], float(p)) for i, _, p in results]
+        return results, latency_ms, pixels
+
+    def _on_classify(self, req: Classify.Request, resp: Classify.Response) -> Classify.Response:
+        self.diag.count("requests")
+        roi = None
+        if req.roi.width > 0 and req.roi.height > 0:
+            roi = (int(req.roi.x_offset), int(req.roi.y_offset), int(req.roi.width), int(req.roi.height))
+        try:
+            results, latency_ms, _ = self.classify_msg(req.image, roi, req.top_k or self.top_k)
+        except UserError as exc:
+            resp.success, resp.message = False, str(exc)
+            self.diag.count("requests_failed")
+            self.log.warning(f"classify refused: {exc}", key="classify_refused")
+            return resp
+        except Exception as exc:  # a bug must not take the service down; answer and say it
+            resp.success, resp.message = False, f"internal error: {type(exc).__name__}: {exc}"
+            self.diag.error("internal_error", resp.message)
+            self.log.error(f"classify failed: {resp.message}", key="internal_error")
+            return resp
+        self._latencies.append(latency_ms)
+        resp.success = True
+        resp.labels = [r[1] for r in results]
+        resp.class_ids = [int(r[0]) for r in results]
+        resp.scores = [float(r[2]) for r in results]
+        resp.latency_ms = float(latency_ms)
+        best = results[0]
+        resp.message = f"{best[1]} {best[2]:.3f} in {latency_ms:.2f} ms"
+        return resp
+
+    # ---- topic mode -----------------------------------------------------------------------------
+    def _on_image(self, msg: Image) -> None:
+        with self._cond:
+            if self._pending is not None:
+                self.diag.count("frames_dropped")
+            self._pending = msg
+            self._cond.notify()
+        self.diag.count("frames_received")
+
+    def _work(self, stop: threading.Event) -> None:
+        next_t = 0.0
+        while not stop.is_set():
+            with self._cond:
+                while not stop.is_set() and (self._pending is None or time.monotonic() < next_t):
+                    wait = 0.5 if self._pending is None else max(0.0, next_t - time.monotonic())
+                    self._cond.wait(min(wait, 0.5))
+                if stop.is_set():
+                    return
+                msg, self._pending = self._pending, None
+            if self.rate_hz > 0:  # the cap: classifications start at least 1 / rate_hz apart
+                next_t = time.monotonic() + 1.0 / self.rate_hz
+            self._process(msg)
+
+    def _process(self, msg: Image) -> None:
+        try:
+            results, latency_ms, pixels = self.classify_msg(msg, None, self.top_k)
+        except UserError as exc:
+            key = "no_model" if self.classifier is None else "bad_image"
+            self.diag.error(key, str(exc))
+            self.log.warning(f"frame refused: {exc}", key=key)
+            return
+        self._latencies.append(latency_ms)
+        out = Classification()
+        out.header = msg.header
+        out.results = [ObjectHypothesis(class_id=label, score=float(p)) for _, label, p in results]
+        self.pub_class.publish(out)
+        self.diag.count("classifications")
+        if self.pub_overlay.get_subscription_count() > 0:
+            self.pub_overlay.publish(overlay_msg(pixels, results[0], msg))
+            self.diag.count("overlays")
+
+    def _worker_error(self, exc: BaseException, restarts: int) -> None:
+        text = f"{type(exc).__name__}: {exc}"
+        self.diag.error("internal_error", text)
+        self.log.error(f"classification worker failed (restart {restarts + 1}): {text}", key="worker_error")
+
+    # ---- health ---------------------------------------------------------------------------------
+    def _update_diagnostics(self) -> None:
+        d = self.diag
+        if self._latencies:
+            lat = np.asarray(self._latencies)
+            d.set("inference_median_ms", float(np.median(lat)))
+            d.set("inference_p95_ms", float(np.percentile(lat, 95)))
+        d.set("model", self._model_summary())
+        if self.topic_mode:
+            d.set("classification_rate_hz", float(d.rates.get("classifications", 0.0)))
+        if self.classifier is None:
+            d.status(ERROR, self.model_error)
+        elif self.topic_mode and not d.counters.get("classifications", 0):
+            d.status(WARN, "model loaded; no frame classified yet")
+        else:
+            d.status(OK, f"{len(self._classes(self.classifier))} classes, {self.backend}")
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.stop_event.set()
+            with self._cond:
+                self._cond.notify_all()
+            self._worker.stop()
+
+
+# ---- helpers ----------------------------------------------------------------------------------------
+def read_labels(path: str, num_classes: int) -> list[str]:
+    """Labels from a text file, one per line (blank lines and '#' comments skipped)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"class_labels_path {path}: {exc.strerror or exc}") from None
+    labels = [s.strip() for s in text.splitlines() if s.strip() and not s.lstrip().startswith("#")]
+    if len(labels) != num_classes:
+        raise UserError(f"class_labels_path {path} has {len(labels)} labels; the model has {num_classes} classes")
+    return labels
+
+
+def overlay_msg(pixels: np.ndarray, best: tuple[int, str, float], src: Image) -> Image:
+    """The input (as bgr8) with the top label and its score drawn in the top-left corner."""
+    import cv2
+
+    img = cv2.cvtColor(pixels, cv2.COLOR_GRAY2BGR) if pixels.ndim == 2 else pixels.copy()
+    text = f"{best[1]} {best[2] * 100:.0f}%"
+    scale = max(0.4, min(img.shape[1], img.shape[0]) / 400.0)
+    thick = max(1, round(scale * 2))
+    (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+    cv2.rectangle(img, (0, 0), (tw + 8, th + base + 8), (0, 0, 0), -1)
+    cv2.putText(img, text, (4, th + 4), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
+    out = to_msg(img, "bgr8")
+    out.header = src.header
+    return out
+
+
+def main(argv=None) -> int:
+    return run_node(CnnNode, DESCRIPTION, argv, PARAMETERS_HELP)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
