@@ -22,6 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "cnn_node = rpa_cnn.cnn_node:main",
+            "sweep = rpa_cnn.sweep:main",
         ],
     },
 )
