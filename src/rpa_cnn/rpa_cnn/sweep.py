@@ -190,7 +190,8 @@ def parse_config(raw: dict | None) -> SweepConfig:
                            f"{', '.join(sorted(allowed))}")
         return dict(d)
 
-    baseline = check("baseline", raw.get("baseline", DEFAULT_CONFIG["baseline"]))
+    # the baseline section changes Table 5.5's knobs (the rest stay); a variants section replaces Table 5.6
+    baseline = dict(DEFAULT_CONFIG["baseline"], **check("baseline", raw.get("baseline") or {}))
     for k in RESERVED:
         baseline.pop(k, None)
     vraw = raw.get("variants", DEFAULT_CONFIG["variants"])
