@@ -135,8 +135,12 @@ def _class_dirs(root: Path) -> dict[str, list[str]]:
         subs = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith("."))
         loose = [p for p in root.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
         if len(subs) == 1 and not loose:
-            root = subs[0]
-            continue
+            inner = subs[0]
+            inner_subs = [p for p in inner.iterdir() if p.is_dir() and not p.name.startswith(".")]
+            inner_loose = [p for p in inner.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
+            if inner_subs and not inner_loose:  # a wrapper such as PetImages/
+                root = inner
+                continue
         break
     classes = {p.name: _list_images(p) for p in subs}
     return {k: v for k, v in classes.items() if v} or classes
