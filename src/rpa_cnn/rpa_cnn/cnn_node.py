@@ -197,15 +197,13 @@ class CnnNode(Node):
             self._load_model()
 
     def _metadata_path(self, clf: Any) -> str:
-        for attr in ("metadata_path", "meta_path"):
-            p = getattr(clf, attr, None)
-            if p:
-                return str(p)
-        model = Path(self.model_path)
-        for cand in (model.with_suffix(".json"), model.parent / "model.json"):
-            if cand.is_file():
-                return str(cand.resolve())
-        return ""
+        """The metadata JSON beside the loaded model (what vision_info names as its database)."""
+        try:
+            from rpa_cnn.infer import find_metadata
+
+            return str(Path(find_metadata(Path(clf.model_path))).resolve())
+        except Exception:  # the path is informative only
+            return ""
 
     def _publish_vision_info(self) -> None:
         clf = self.classifier
