@@ -391,7 +391,9 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    net = TransferNet(len(classes), cfg.input_size, pretrained=True, dropout=cfg.dropout, weights=weights)
+    # eval mode throughout: batch-norm statistics are never updated (the ImageNet ones are kept), also
+    # not by the no-grad passes that derive pooled features from the cached cut activations
+    net = TransferNet(len(classes), cfg.input_size, pretrained=True, dropout=cfg.dropout, weights=weights).eval()
     for p in net.parameters():
         p.requires_grad_(False)
     yt = torch.as_tensor(np.asarray(train_labels, dtype=np.int64))
@@ -457,3 +459,133 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
 
 def history_rows(history: Sequence[TransferEpoch]) -> list[dict[str, Any]]:
     return [asdict(h) for h in history]
+
+
+# ----------------------------------------------------------------------------------------------
+# on a DatasetSplit, with the run folder and the export (``train --backbone efficientnet_lite0``)
+# ----------------------------------------------------------------------------------------------
+
+def _as_epoch_metrics(history: Sequence[TransferEpoch]) -> list:
+    from rpa_cnn.train import EpochMetrics
+
+    return [EpochMetrics(h.epoch, h.train_acc, h.train_loss, h.val_acc, h.val_loss,
+                         None if math.isnan(h.gain) else h.gain, h.seconds) for h in history]
+
+
+def metrics(res: TransferResult) -> dict:
+    """The summary stored in model.json (same keys as the thesis CNN's, plus the transfer figures)."""
+    f = res.history[-1]
+    best = max(res.history, key=lambda h: h.val_acc)
+    return {"epochs": len(res.history), "val_acc": f.val_acc, "val_loss": f.val_loss, "train_acc": f.train_acc,
+            "train_loss": f.train_loss, "best_val_acc": best.val_acc, "best_epoch": best.epoch,
+            "stopped_early": False, "accuracy_means": "validation accuracy",
+            "phases": sorted({h.phase for h in res.history}), "feature_seconds": res.feature_seconds,
+            "feature_images_per_s": res.images_per_s}
+
+
+def train_split(split: Any, cfg: TransferConfig, out_dir: str | Path | None = None, progress: bool = True,
+                export_model: bool = True, weights: str | Path | dict | None = None,
+                log: Callable[[str], None] | None = print) -> tuple[TransferResult, dict[str, Path]]:
+    """Transfer-train on a :class:`rpa_cnn.data.DatasetSplit`; with ``out_dir``, write history.* and
+    config.json, and export (``model.pt/.onnx/.ts/.json``, architecture ``efficientnet_lite0``)."""
+    cfg.validate()
+    xtr, ytr = split.arrays("train", cfg.input_size, 3, threads=cfg.threads, progress=progress)
+    xva, yva = split.arrays("val", cfg.input_size, 3, threads=cfg.threads, progress=progress)
+    split.check_usable(ytr, yva)
+    if split.skipped and log:
+        log(f"transfer: skipped {len(split.skipped)} unreadable file(s), e.g. {split.skipped[0].path} "
+            f"({split.skipped[0].reason})")
+
+    def on_epoch(h: TransferEpoch) -> None:
+        if log:
+            g = "" if math.isnan(h.gain) else f", gain {h.gain:+.4f}"
+            log(f"{h.phase} epoch {h.epoch}: train acc {h.train_acc:.4f} loss {h.train_loss:.4f}, "
+                f"val acc {h.val_acc:.4f} loss {h.val_loss:.4f}{g}, {h.seconds:.2f} s")
+
+    res = train_transfer(cfg, xtr, ytr, xva, yva, split.classes, weights=weights, progress=progress,
+                         on_epoch=on_epoch)
+    if log:
+        log(f"transfer: backbone pass {res.feature_seconds:.1f} s ({res.images_per_s:.1f} img/s at "
+            f"{cfg.input_size} px, {cfg.threads} thread(s))")
+    paths: dict[str, Path] = {}
+    if out_dir is not None:
+        import json
+
+        from rpa_cnn.train import write_history
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        write_history(_as_epoch_metrics(res.history), out)
+        (out / "transfer_history.json").write_text(json.dumps(history_rows(res.history), indent=1) + "\n")
+        (out / "config.json").write_text(json.dumps({"transfer": cfg.to_dict(), "model": res.model.config(),
+                                                     "data": {"path": str(getattr(split, "root", ""))}},
+                                                    indent=1) + "\n")
+        if export_model:
+            from rpa_cnn.export import export
+
+            m = metrics(res)
+            m.update(skipped_files=len(split.skipped), counts=split.counts())
+            paths = export(res.model, res.classes, res.model.config(), out, metrics=m,
+                           normalisation={"mean": list(IMAGENET_MEAN_BGR), "std": list(IMAGENET_STD_BGR)},
+                           architecture=ARCHITECTURE, input_size=cfg.input_size, channels=3,
+                           extra={"normalisation_source": normalisation()["source"], "transfer": cfg.to_dict()})
+    return res, paths
+
+
+def load_checkpoint(path: str | Path) -> TransferNet:
+    """A ``model.pt`` written by the export of a transfer run, rebuilt and loaded strictly."""
+    p = Path(path)
+    if not p.is_file():
+        raise CnnError(f"transfer checkpoint {p} does not exist")
+    try:
+        ck = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CnnError(f"transfer checkpoint {p}: cannot read it ({type(exc).__name__}: {exc})") from None
+    if not isinstance(ck, dict) or ck.get("architecture") != ARCHITECTURE or "state_dict" not in ck:
+        raise CnnError(f"{p} is not an {ARCHITECTURE} checkpoint (architecture {ck.get('architecture')!r})"
+                       if isinstance(ck, dict) else f"{p} is not a checkpoint")
+    return TransferNet.from_config(ck["config"], ck["state_dict"])
+
+
+THESIS_ONLY = ("filter_size", "filters", "pool_size", "depth", "dense", "batch_norm")
+TRAIN_KEYS = ("epochs", "batch_size", "lr", "seed", "threads", "weight_decay")
+
+
+def run_cli(args: Any, model_d: dict, train_d: dict, data_d: dict) -> int:
+    """``train --backbone efficientnet_lite0 [--fine-tune [K]]``: the hook called by :mod:`rpa_cnn.cli`."""
+    import sys
+
+    from rpa_cnn.data import find_dataset
+
+    if args.backbone != ARCHITECTURE:
+        raise CnnError(f"unknown backbone {args.backbone!r}; available: {ARCHITECTURE}")
+    bad = sorted(k for k in model_d if k in THESIS_ONLY)
+    if bad:
+        raise CnnError(f"--backbone {ARCHITECTURE}: thesis-CNN option(s) {', '.join(bad)} do not apply")
+    if getattr(args, "resume", None):
+        raise CnnError("--resume does not apply to --backbone (a transfer run takes minutes; run it again)")
+    kw: dict[str, Any] = {k: train_d[k] for k in TRAIN_KEYS if train_d.get(k) is not None}
+    if model_d.get("input_size") is not None:
+        kw["input_size"] = int(model_d["input_size"])
+    if model_d.get("dropout") is not None:
+        kw["dropout"] = float(model_d["dropout"])
+    for k in ("fine_tune_blocks", "fine_tune_epochs", "fine_tune_lr"):
+        if getattr(args, k, None) is not None:
+            kw[k] = getattr(args, k)
+    cfg = TransferConfig.from_dict(kw).validate()
+    out = Path(args.out or f"runs/transfer_{time.strftime('%Y%m%d-%H%M%S')}")
+    split = find_dataset(args.data, val_dir=data_d.get("val_dir"), val_fraction=data_d.get("val_fraction", 0.2),
+                         seed=cfg.seed, max_per_class=data_d.get("max_per_class"))
+    print(f"train: {split.report()}", file=sys.stderr)
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
+    res, paths = train_split(split, cfg, out, progress=not args.no_progress,
+                             export_model=not getattr(args, "no_export", False), log=log)
+    f = res.history[-1]
+    mode = f"fine-tuned last {cfg.fine_tune_blocks} blocks" if cfg.fine_tune_blocks else "frozen features"
+    print(f"train: {ARCHITECTURE} ({mode}, {cfg.input_size} px): validation accuracy {100 * f.val_acc:.1f} % "
+          f"after {len(res.history)} epoch(s); run folder {out}"
+          + (f"; model {paths['onnx']}" if "onnx" in paths else ""))
+    return 0
