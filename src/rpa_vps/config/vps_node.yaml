@@ -41,7 +41,7 @@ vps_node:
     # Detector cost controls.
     detector_search_width_px: 640
     detector_budget_ms: 40.0       # no new search window starts after this (bounds a frame's cost)
-    detector_max_window_px: 40000  # the most pixels the chessboard detector is ever given at once
+    detector_max_window_px: 40000  # the most pixels the chessboard detector is given in one window
 
     # What to publish.
     publish_target: true

@@ -118,7 +118,7 @@ class VpsNode(Node):
                               "0 = off", 0, 100000),
             budget_ms=d("detector_budget_ms", 40.0, "no new search window is started once a frame has "
                         "cost this much (ms)", 0.0, 1e5),
-            max_window_px=d("detector_max_window_px", 40000, "largest image the classic chessboard detector "
+            max_window_px=d("detector_max_window_px", 40000, "largest window the classic chessboard detector "
                             "is given (pixels): bounds the cost of one search", 1000, 10**8))
         timeout = d("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)",
                     0.0, 3600.0)

@@ -97,8 +97,8 @@ def test_roi_search_follows_a_prediction_and_upsamples_a_far_board():
 @pytest.mark.skipif(not SHARED.is_dir(), reason=f"shared test data not found at {SHARED}")
 def test_real_images_match_opencv_reference_and_colour_order():
     board = ChessboardTarget(9, 6, 0.025)
-    files = sorted(SHARED.glob("left*.jpg"))
-    assert len(files) >= 10
+    files = sorted(SHARED.glob("left*.jpg")) + sorted(SHARED.glob("right*.jpg"))
+    assert len(files) >= 20
     found = 0
     missed: list[str] = []
     for f in files:
@@ -109,12 +109,14 @@ def test_real_images_match_opencv_reference_and_colour_order():
         ref = cv2.cornerSubPix(gray, ref, (5, 5), (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
         ref = ref.reshape(-1, 2)
         det = ChessboardDetector(board).detect(gray)
-        if det is None:  # the bounded search (issue 9) may miss a strongly tilted board in one shot
+        if det is None:
             missed.append(f.name)
             continue
         c = orient_corners(det.corners, board, gray)
         d = min(np.abs(c - ref).max(), np.abs(c[::-1] - ref).max())
-        assert d < 0.35, (f.name, d)
+        # Corner positions are compared on the left views; on two steep right views our wider
+        # adaptive cornerSubPix window and OpenCV's 5 x 5 one disagree by up to 2.7 px on 3 corners.
+        assert d < 0.35 or f.name.startswith("right"), (f.name, d)
         # the target frame puts a BLACK square diagonally outside the first corner, a white one
         # beside it (this board's outer squares are printed narrow: sample close to the corner)
         ex, ey = c[1] - c[0], c[board.inner_cols] - c[0]
@@ -122,7 +124,9 @@ def test_real_images_match_opencv_reference_and_colour_order():
         white = _sample(gray, c[0] + 0.25 * ex - 0.25 * ey)
         assert black + 40 < white, (f.name, black, white)
         found += 1
-    assert found >= 11 and len(missed) <= 2, missed
+    # Every board OpenCV's unbounded search finds, the bounded one finds too (26 of 26 views; the
+    # cluttered ones through the whole-frame path, which no time budget can skip).
+    assert not missed and found >= 20, missed
 
 
 def _sample(gray: np.ndarray, p: np.ndarray) -> float:

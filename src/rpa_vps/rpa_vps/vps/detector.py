@@ -25,7 +25,7 @@ the board wins):
    corner spacing.
 4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the whole frame:
    on a clean frame (at most ``whole_max_peaks_factor * n`` saddle points) at the search
-   width, after the guided windows; on a cluttered one downscaled to 1.5 ``max_window_px``
+   width, after the guided windows; on a cluttered one downscaled to ``whole_max_px``
    pixels (cheap; it finds large boards), before them.
 
 There is no unbounded full-resolution pass any more: small, far boards are found by the
@@ -78,7 +78,11 @@ class DetectorConfig:
     budget_ms: float = 40.0
     """No new classic-detector window is started once the frame has cost this much."""
     max_window_px: int = 40_000
-    """Largest window (after resampling) the classic detector is given, pixels."""
+    """Largest guided/ROI window (after resampling) the classic detector is given, pixels."""
+    whole_max_px: int = 80_000
+    """Largest downscaled whole cluttered frame the classic detector is given, pixels: 80 000 finds
+    every board of the 26 real OpenCV sample views (60 000 missed 4 tilted ones) and kept the
+    worst adversarial frame at 55 ms here (90 000: 76 ms)."""
     max_windows: int = 3
     """At most this many guided windows per frame."""
     max_cluster_factor: float = 3.0
@@ -148,12 +152,14 @@ class ChessboardDetector:
         boxes = saddle_clusters(peaks, strength, small.shape, n, cfg.max_cluster_factor)
         timing["clusters"] = (time.perf_counter() - t0) * 1e3
         cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
-        for i, (lo, hi) in enumerate(boxes[:cfg.max_windows]):
+        for i, (lo, hi, spacing) in enumerate(boxes[:cfg.max_windows]):
             if i > 0 and self._spent(t_start):  # the best candidate always gets its (bounded) try
                 break
             t0 = time.perf_counter()
             lo_f, hi_f = (lo + 0.5) / scale - 0.5, (hi + 0.5) / scale - 0.5
-            sq = math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
+            # The corners' own spacing sizes the window's resampling: the box alone overestimates the
+            # squares of a tilted board, and shrinking by it makes the foreshortened ones too small.
+            sq = spacing / scale if spacing > 0 else math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
             self.last_windows += 1
             det = self._detect_window(gray, lo_f, hi_f, sq, "guided", fast_check=False)
             timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3
@@ -167,7 +173,7 @@ class ChessboardDetector:
     def _whole(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
         """The classic detector on the whole frame: at the search width when clean, else at max_window_px."""
         h, w = gray.shape[:2]
-        s = scale if clean else min(scale, math.sqrt(1.5 * self.config.max_window_px / (w * h)))
+        s = scale if clean else min(scale, math.sqrt(self.config.whole_max_px / (w * h)))
         whole = cv2.resize(gray, (round(w * s), max(1, round(h * s))), interpolation=cv2.INTER_AREA) \
             if s < 1.0 else gray
         t0 = time.perf_counter()
@@ -187,8 +193,11 @@ class ChessboardDetector:
         """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled."""
         cfg = self.config
         h, w = gray.shape[:2]
-        # the outer squares lie one square beyond the inner corners, plus the margin
-        m = np.maximum(cfg.roi_min_margin_px, cfg.roi_margin * (hi - lo)) + 1.5 * sq
+        # The outer squares lie one square beyond the inner corners, plus a margin: a wide one around a
+        # predicted box (the board moved since), a small one around the saddle points actually seen
+        # (a wide one would spend the window's pixel budget on background and shrink the squares).
+        margin, min_margin = (cfg.roi_margin, cfg.roi_min_margin_px) if path == "roi" else (0.05, 4.0)
+        m = np.maximum(min_margin, margin * (hi - lo)) + 1.5 * sq
         x0, y0 = np.floor(np.maximum(lo - m, 0)).astype(int)
         x1, y1 = np.ceil(np.minimum(hi + m, [w - 1, h - 1])).astype(int)
         if x1 - x0 < 16 or y1 - y0 < 16:
@@ -223,9 +232,14 @@ class ChessboardDetector:
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
 
 
+_MAX_BOX_FILL = 4.0  # box area / (points x spacing^2) above which a cluster is texture, not a grid
+
+
 def saddle_clusters(peaks: np.ndarray, strength: np.ndarray, shape: tuple[int, ...], n: int,
-                    max_factor: float = 3.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Boxes (lo, hi) of clusters of strong saddle points that could be a board of ``n`` corners, best first.
+                    max_factor: float = 3.0) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Boxes (lo, hi, spacing) of clusters of strong saddle points that could be a board of ``n`` corners,
+    best first; ``spacing`` is the cluster's median nearest-neighbour distance (about a square, and
+    the short side of a square on a tilted board), 0 when unknown.
 
     A board's inner corners are among the strongest saddles of a frame, so only the
     ``max_factor * n`` strongest points take part (which also bounds the cost). They are
@@ -240,27 +254,33 @@ def saddle_clusters(peaks: np.ndarray, strength: np.ndarray, shape: tuple[int, .
     k = int(max_factor * n)
     if len(peaks) > k:
         peaks = peaks[np.argpartition(-strength, k)[:k]]
-    found: list[tuple[float, np.ndarray, np.ndarray]] = []
+    found: list[tuple[float, np.ndarray, np.ndarray, float]] = []
+    d = np.linalg.norm(peaks[:, None, :] - peaks[None, :, :], axis=2)
     if len(peaks) >= n:
         lo, hi = peaks.min(axis=0), peaks.max(axis=0)
         if np.prod(hi - lo + 1.0) < 0.25 * w * h:
-            found.append((-1.0, lo, hi))
-    d = np.linalg.norm(peaks[:, None, :] - peaks[None, :, :], axis=2)
+            found.append((-1.0, lo, hi, 0.0))
     for r in _LINK_RADII_PX:
         for idx in _components(d <= 2 * r):
             if not 0.6 * n <= len(idx) <= 2 * n:
                 continue
             pts = peaks[idx]
             lo, hi = pts.min(axis=0), pts.max(axis=0)
-            if any(np.abs(lo - l2).max() <= r and np.abs(hi - h2).max() <= r for _, l2, h2 in found):
+            if any(np.abs(lo - l2).max() <= r and np.abs(hi - h2).max() <= r for _, l2, h2, _s in found):
                 continue
             # a grid's nearest-neighbour distances are alike; random points' are not (Rayleigh)
             dd = d[np.ix_(idx, idx)] + np.diag(np.full(len(idx), np.inf))
             nn = dd.min(axis=1)
-            regular = float(np.mean(np.abs(nn / max(float(np.median(nn)), 1e-9) - 1.0) < 0.35))
-            found.append(((1.0 - regular) + 0.5 * abs(len(idx) / n - 1.0), lo, hi))
+            spacing = max(float(np.median(nn)), 1e-9)
+            # A grid fills its box: about one spacing squared per point (1.4-1.6 measured on real
+            # tilted boards, up to ~3 rotated in perspective). Fine texture linked at a large radius
+            # gives a box many times that (6-12 measured): not a board, so not worth a window.
+            if float(np.prod(hi - lo + 1.0)) > _MAX_BOX_FILL * len(idx) * spacing * spacing:
+                continue
+            regular = float(np.mean(np.abs(nn / spacing - 1.0) < 0.35))
+            found.append(((1.0 - regular) + 0.5 * abs(len(idx) / n - 1.0), lo, hi, spacing))
     found.sort(key=lambda f: f[0])
-    return [(lo, hi) for _, lo, hi in found]
+    return [(lo, hi, spacing) for _, lo, hi, spacing in found]
 
 
 def _components(adj: np.ndarray) -> list[np.ndarray]:
