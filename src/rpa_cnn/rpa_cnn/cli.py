@@ -51,6 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("data")
     for k, t in DATA_FLAGS.items():
         g.add_argument("--" + k.replace("_", "-"), type=t, default=None)
+    g = p.add_argument_group("transfer learning (rpa_cnn.transfer)")
+    g.add_argument("--backbone", choices=("efficientnet_lite0",), default=None,
+                   help="ImageNet-pretrained EfficientNet-Lite0 (weights in its wheel): frozen features + a trained "
+                        "head; --input-size defaults to 224 here")
+    g.add_argument("--fine-tune", dest="fine_tune_blocks", type=int, nargs="?", const=2, default=None, metavar="K",
+                   help="then fine-tune the last K blocks (default 2 when given without K)")
+    g.add_argument("--fine-tune-epochs", type=int, default=None)
+    g.add_argument("--fine-tune-lr", type=float, default=None)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-export", action="store_true", help="skip ONNX/TorchScript export")
     p.add_argument("--json", action="store_true", help="print the final summary as JSON")
@@ -114,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
     from rpa_cnn.train import TrainConfig
 
     model_d, train_d, data_d = merged(args)
+    if args.backbone:
+        from rpa_cnn.transfer import run_cli
+
+        return run_cli(args, model_d, train_d, data_d)
     model_cfg = ModelConfig.from_dict(model_d)
     train_cfg = TrainConfig.from_dict(train_d)
     out = Path(args.out or f"runs/cnn_{time.strftime('%Y%m%d-%H%M%S')}")
