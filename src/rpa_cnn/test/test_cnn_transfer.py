@@ -153,3 +153,21 @@ def test_export_reload_agrees_onnx_torchscript_and_torch(trained, split):
     with torch.no_grad():
         assert torch.allclose(torch.softmax(again(to_tensor(x, meta["mean"], meta["std"])), 1),
                               torch.from_numpy(ref), atol=1e-6)
+
+
+# ---------------------------------------------------------------- the train CLI hook
+
+def test_train_cli_backbone(split, tmp_path, capsys):
+    from rpa_cnn import cli
+
+    out = tmp_path / "run"
+    assert cli.main([split.root, "--out", str(out), "--backbone", "efficientnet_lite0", "--input-size", str(SIZE),
+                     "--epochs", "3", "--no-progress", "--no-export"]) == 0
+    assert "efficientnet_lite0 (frozen features, 96 px)" in capsys.readouterr().out
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["transfer"]["epochs"] == 3 and cfg["model"]["architecture"] == "efficientnet_lite0"
+    assert len(json.loads((out / "history.json").read_text())["history"]) == 3
+    # thesis-CNN knobs do not apply to the backbone: one line, exit 2
+    assert cli.main([split.root, "--out", str(out), "--backbone", "efficientnet_lite0", "--filters", "64"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "filters" in err[0]
