@@ -355,6 +355,24 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
             assert res.results[0].successful, res.results[0].reason
             _assert_matches(_call(client, _request(img, top_k=2)), reference.classify(img, top_k=2))
             assert wait_for(lambda: diag.latest is not None and diag.latest.level == OK, 10.0)  # loaded now
+            # the other backend: TorchScript beside it, set together with backend in one call
+            req.parameters = [
+                Parameter(name="backend", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                               string_value="torch")),
+                Parameter(name="model_path", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                                  string_value=str(model_dir / "model.ts")))]
+            res = _call(setp, req, timeout_s=30.0)
+            assert all(r.successful for r in res.results)
+            resp = _call(client, _request(img, top_k=2))
+            assert resp.success, resp.message
+            expected = reference.classify(img, top_k=2)
+            assert list(resp.class_ids) == [e[0] for e in expected]
+            np.testing.assert_allclose(list(resp.scores), [e[2] for e in expected], atol=1e-4)
+            bad = [Parameter(name="backend", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                                  string_value="tensorflow"))]
+            req.parameters = bad
+            res = _call(setp, req)
+            assert not res.results[0].successful and "backend" in res.results[0].reason
             ros.destroy_client(setp)
         finally:
             diag.close()
