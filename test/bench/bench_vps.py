@@ -500,14 +500,43 @@ def adversarial_latency(timeout_s: float, reps: int, progress: bool) -> dict:
                 print(f"  {res:5s} {kind:24s} ours {max(ms):6.1f} ms   baseline "
                       f"{b:8.1f} ms" if math.isfinite(b) else f"  {res:5s} {kind:24s} ours {max(ms):6.1f} ms   "
                       f"baseline > {timeout_s * 1e3:.0f} ms (stopped)", flush=True)
+        gap = interleaved_pose_gap(cam, frames_list := list(adversarial.frames(w, h, photos)))
         o, b = np.array(ours), np.array(base)
         out["resolutions"][res] = {
+            "pose_gap_max_ms": gap["max_gap_ms"], "pose_gap_board_frames": gap["board_frames"],
+            "pose_gap_poses": gap["poses"], "interleaved_adversarial_frames": len(frames_list),
             "frames": len(ours), "ours_max_ms": float(o.max()), "ours_p95_ms": float(np.percentile(o, 95)),
             "ours_over_goal": int((o > ADVERSARIAL_GOAL_MS).sum()),
             "ours_false_detections": sum(f["ours_detected"] for f in frames.values()),
             "baseline_max_ms": float(b.max()), "baseline_p95_ms": float(np.percentile(b, 95)),
             "baseline_stopped": int(np.isinf(b).sum()), "per_frame": frames}
     return out
+
+
+def interleaved_pose_gap(cam: CameraModel, adv: list) -> dict:
+    """A board frame, an adversarial frame, a board frame, ... through ONE pipeline (tracking on),
+    processed back to back: the longest wall time between two poses (goal: <= 200 ms)."""
+    sim = SimCamera(cam, BOARD, effects=Effects(noise_sigma_dn=1.0, seed=4), supersampling=1)
+    pipe = VpsPipeline(BOARD, FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), (0, 0, 0))))
+    t, last, max_gap, poses, boards = 0.0, None, 0.0, 0, 0
+    for k, (_kind, img) in enumerate(adv):
+        for frame in ("board", "adversarial"):
+            t += 1 / FPS
+            if frame == "board":
+                R = so3_exp([0.1 + 0.005 * k, -0.1, 0.01 * k])
+                truth = Pose(R, np.array([0.005 * k, 0.0, 1.0]) - R @ BOARD.center)
+                g = cv2.cvtColor(sim.frame_at_pose(truth, t).image, cv2.COLOR_BGR2GRAY)
+                boards += 1
+            else:
+                g = img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+            r = pipe.process(g, cam, t)
+            now = time.perf_counter()
+            if frame == "board" and r.detected:
+                poses += 1
+                if last is not None:
+                    max_gap = max(max_gap, (now - last) * 1e3)
+                last = now
+    return {"max_gap_ms": max_gap, "poses": poses, "board_frames": boards}
 
 
 def print_adversarial(a: dict) -> None:
@@ -521,6 +550,10 @@ def print_adversarial(a: dict) -> None:
         print(f"  {res:5s} | {r['frames']:6d} | {r['ours_max_ms']:7.1f} / {r['ours_p95_ms']:6.1f}  | "
               f"{r['ours_over_goal']:9d} | {r['ours_false_detections']:9d} | "
               f"{f(r['baseline_max_ms'])} / {f(r['baseline_p95_ms'])} ({r['baseline_stopped']})")
+    print("  board and adversarial frames alternating through one pipeline (goal: no gap between poses > 200 ms)")
+    for res, r in a["resolutions"].items():
+        print(f"  {res:5s} | poses on {r['pose_gap_poses']}/{r['pose_gap_board_frames']} board frames, "
+              f"longest gap between poses {r['pose_gap_max_ms']:.1f} ms")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -51,6 +51,8 @@ def test_board_frames_with_adversarial_frames_interleaved_keep_their_poses():
     board_frames = poses = 0
     worst = 0.0
     t = 0.0
+    last_pose = time.perf_counter()
+    max_gap = 0.0  # between poses, frames processed back to back
     for k in range(24):
         t += 1 / 30
         if k % 3 == 2:
@@ -65,7 +67,14 @@ def test_board_frames_with_adversarial_frames_interleaved_keep_their_poses():
         worst = max(worst, (time.perf_counter() - t0) * 1e3)
         if k % 3 != 2:
             poses += res.detected
+            now = time.perf_counter()
+            if res.detected:
+                max_gap = max(max_gap, (now - last_pose) * 1e3)
+                last_pose = now
         else:
             assert not res.detected
     assert poses == board_frames
     assert worst < BOUND_MS, f"worst frame {worst:.0f} ms"
+    # The goal is 200 ms (checked by the benchmark on a quiet machine); before issue 9 one noise
+    # frame here cost seconds, so a gap bound of twice the per-frame bound still catches it.
+    assert max_gap < 2 * BOUND_MS, f"longest gap between poses {max_gap:.0f} ms"
