@@ -19,49 +19,10 @@ def _call(client, request, timeout_s: float = 30.0):
     return future.result()
 
 
-def _clients(node, prefix: str = "/sensor_quality"):
-    from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint, SensorQualitySize
-
-    clients = {
-        "envelope": node.create_client(SensorQualityEnvelope, f"{prefix}/envelope"),
-        "point": node.create_client(SensorQualityPoint, f"{prefix}/point"),
-        "size": node.create_client(SensorQualitySize, f"{prefix}/size"),
-    }
-    for name, c in clients.items():
-        assert c.wait_for_service(timeout_sec=30.0), f"{prefix}/{name} never appeared"
-    return clients
-
-
-def _request(srv_name: str, defaults: dict, overrides: dict):
-    import rpa_interfaces.srv
-
-    req = getattr(rpa_interfaces.srv, srv_name).Request(**defaults)
-    for k, v in overrides.items():
-        setattr(req, k, v)
-    return req
-
-
-def envelope_request(**kw):
-    return _request("SensorQualityEnvelope", {
-        "camera_id": "dji_mavic_2_pro", "target_height_m": 0.078, "target_width_m": 0.031, "altitude_min_m": 1.0,
-        "altitude_max_m": 60.0, "altitude_steps": 30, "ground_range_min_m": 0.0, "ground_range_max_m": 40.0,
-        "ground_range_steps": 20, "required_probability": 0.5}, kw)
-
-
-def point_request(**kw):
-    return _request("SensorQualityPoint", {"camera_id": "dji_mavic_2_pro", "target_height_m": 0.078,
-                                           "target_width_m": 0.031, "altitude_m": 10.0, "ground_range_m": 5.0}, kw)
-
-
-def size_request(**kw):
-    return _request("SensorQualitySize", {"camera_id": "dji_mavic_2_pro", "altitude_m": 5.0, "bbox_width_px": 64.0,
-                                          "bbox_height_px": 23.0}, kw)
-
-
 @pytest.fixture(scope="module")
-def graph():
+def graph(sq_clients):
     with node_process("rpa_sensor_quality", "sensor_quality_node") as proc, ros_context("sq_fault_client") as node:
-        clients = _clients(node)
+        clients = sq_clients(node)
         yield proc, clients, node
         assert proc.poll() is None, "".join(proc.output_lines)
 
@@ -74,7 +35,7 @@ def _peak_rss_kb(pid: int) -> int:
     raise AssertionError("no VmHWM in /proc/<pid>/status")
 
 
-def test_huge_grid_is_refused_before_the_node_allocates_it(graph):
+def test_huge_grid_is_refused_before_the_node_allocates_it(graph, envelope_request):
     # Was: np.linspace over 100 million altitudes (800 MB in the node) before "exceeds the limit".
     proc, clients, _ = graph
     assert _call(clients["envelope"], envelope_request()).success  # warm: the normal working set is in VmHWM
@@ -93,7 +54,7 @@ TINY_FOV = {"camera_id": "", "image_width_px": 5472, "image_height_px": 3648, "h
 
 
 @pytest.mark.parametrize("service", ["envelope", "point", "size"])
-def test_hfov_1e_300_is_success_false_with_a_reason(graph, service):
+def test_hfov_1e_300_is_success_false_with_a_reason(graph, service, envelope_request, point_request, size_request):
     # Was: "internal error: ZeroDivisionError('float division by zero')".
     _, clients, _ = graph
     make = {"envelope": envelope_request, "point": point_request, "size": size_request}[service]
@@ -108,7 +69,8 @@ def test_hfov_1e_300_is_success_false_with_a_reason(graph, service):
     ("size", {"altitude_m": 1e300}),
     ("envelope", {"altitude_max_m": 1e300}),
 ], ids=["point-altitude", "point-ground-range", "size", "envelope"])
-def test_altitude_1e300_is_success_false_not_gsd_inf(graph, service, fields):
+def test_altitude_1e300_is_success_false_not_gsd_inf(graph, service, fields, envelope_request, point_request,
+                                                     size_request):
     # Was: success=true with gsd_avg_m inf.
     _, clients, _ = graph
     make = {"envelope": envelope_request, "point": point_request, "size": size_request}[service]
@@ -116,7 +78,7 @@ def test_altitude_1e300_is_success_false_not_gsd_inf(graph, service, fields):
     assert not res.success and "must be at most 1e+07 m" in res.message, res.message
 
 
-def test_100000_tasks_are_refused_at_once_and_counted(graph):
+def test_100000_tasks_are_refused_at_once_and_counted(graph, envelope_request, point_request):
     # Was: accepted, and the node was blocked for 4 s computing them.
     from diagnostic_msgs.msg import DiagnosticArray
     from rpa_common.qos import RELIABLE_QOS
@@ -154,13 +116,13 @@ def test_100000_tasks_are_refused_at_once_and_counted(graph):
         node.destroy_subscription(sub)
 
 
-def test_a_point_call_answers_promptly_while_a_long_envelope_runs():
+def test_a_point_call_answers_promptly_while_a_long_envelope_runs(sq_clients, envelope_request, point_request):
     # Was: one single-threaded executor; a /point call waited 5.2 s behind a 100000-task /envelope.
     n = 50_000  # ~5 s of mostly pure-Python work per envelope (it holds the GIL, the worst case for threads)
     with node_process("rpa_sensor_quality", "sensor_quality_node", args=["--ros-args", "-r", "__ns:=/sq_busy"],
                       params={"max_tasks": n, "max_grid_points": 4 * n}) as proc, \
             ros_context("sq_concurrency_client") as node:
-        clients = _clients(node, "/sq_busy/sensor_quality")  # apart from the module's node with the defaults
+        clients = sq_clients(node, "/sq_busy/sensor_quality")  # apart from the module's node with the defaults
         assert _call(clients["point"], point_request()).success
         big = envelope_request(tasks=[f"t{i}" for i in range(n)], n50_cycles=[1.0 + 1e-5 * i for i in range(n)],
                                altitude_min_m=1.0, altitude_max_m=2.0, altitude_steps=2,

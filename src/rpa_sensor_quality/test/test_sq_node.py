@@ -26,54 +26,15 @@ def _call(client, request, timeout_s: float = 15.0):
     return future.result()
 
 
-def _clients(node, prefix: str = "/sensor_quality"):
-    from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint, SensorQualitySize
-
-    clients = {
-        "envelope": node.create_client(SensorQualityEnvelope, f"{prefix}/envelope"),
-        "point": node.create_client(SensorQualityPoint, f"{prefix}/point"),
-        "size": node.create_client(SensorQualitySize, f"{prefix}/size"),
-    }
-    for name, c in clients.items():
-        assert c.wait_for_service(timeout_sec=30.0), f"{prefix}/{name} never appeared"
-    return clients
-
-
 @pytest.fixture(scope="module")
-def graph():
+def graph(sq_clients):
     with node_process("rpa_sensor_quality", "sensor_quality_node") as proc, ros_context("sq_client") as node:
-        clients = _clients(node)
+        clients = sq_clients(node)
         yield proc, clients
         assert proc.poll() is None, "".join(proc.output_lines)
 
 
-def _request(srv_name: str, defaults: dict, overrides: dict):
-    import rpa_interfaces.srv
-
-    req = getattr(rpa_interfaces.srv, srv_name).Request(**defaults)
-    for k, v in overrides.items():
-        setattr(req, k, v)
-    return req
-
-
-def envelope_request(**kw):
-    return _request("SensorQualityEnvelope", {
-        "camera_id": "dji_mavic_2_pro", "target_height_m": 0.078, "target_width_m": 0.031, "altitude_min_m": 1.0,
-        "altitude_max_m": 60.0, "altitude_steps": 30, "ground_range_min_m": 0.0, "ground_range_max_m": 40.0,
-        "ground_range_steps": 20, "required_probability": 0.5}, kw)
-
-
-def point_request(**kw):
-    return _request("SensorQualityPoint", {"camera_id": "dji_mavic_2_pro", "target_height_m": 0.078,
-                                           "target_width_m": 0.031, "altitude_m": 10.0, "ground_range_m": 5.0}, kw)
-
-
-def size_request(**kw):
-    return _request("SensorQualitySize", {"camera_id": "dji_mavic_2_pro", "altitude_m": 5.0, "bbox_width_px": 64.0,
-                                          "bbox_height_px": 23.0}, kw)
-
-
-def test_envelope_round_trip_matches_the_library(graph):
+def test_envelope_round_trip_matches_the_library(graph, envelope_request):
     _, clients = graph
     res = _call(clients["envelope"], envelope_request())
     assert res.success, res.message
@@ -93,7 +54,7 @@ def test_envelope_round_trip_matches_the_library(graph):
     assert res.target_critical_dimension_m == pytest.approx(BIRD.critical_dimension_m)
 
 
-def test_envelope_explicit_specs_dori_fixed_look(graph):
+def test_envelope_explicit_specs_dori_fixed_look(graph, envelope_request):
     _, clients = graph
     res = _call(clients["envelope"], envelope_request(
         camera_id="", image_width_px=2592, image_height_px=1944, hfov_deg=53.5, criteria="dori",
@@ -105,7 +66,7 @@ def test_envelope_explicit_specs_dori_fixed_look(graph):
     np.testing.assert_array_equal(np.asarray(res.probability).reshape(1, 30, 20), ref.probability)
 
 
-def test_point_round_trip(graph):
+def test_point_round_trip(graph, point_request):
     _, clients = graph
     res = _call(clients["point"], point_request(criteria="johnson"))
     assert res.success, res.message
@@ -118,7 +79,7 @@ def test_point_round_trip(graph):
     assert res.footprint_area_m2 == pytest.approx(ref.footprint.area_m2)
 
 
-def test_size_round_trip(graph):
+def test_size_round_trip(graph, size_request):
     _, clients = graph
     res = _call(clients["size"], size_request())
     assert res.success, res.message
@@ -158,7 +119,7 @@ BAD_ENVELOPES = [
 
 
 @pytest.mark.parametrize(("fields", "match"), BAD_ENVELOPES, ids=[m for _, m in BAD_ENVELOPES])
-def test_bad_envelope_requests_fail_cleanly(graph, fields, match):
+def test_bad_envelope_requests_fail_cleanly(graph, fields, match, envelope_request):
     proc, clients = graph
     res = _call(clients["envelope"], envelope_request(**fields))
     assert not res.success and match in res.message, res.message
@@ -178,14 +139,14 @@ BAD_OTHERS = [
 
 
 @pytest.mark.parametrize(("service", "fields", "match"), BAD_OTHERS, ids=[f"{s}-{m}" for s, _, m in BAD_OTHERS])
-def test_bad_point_and_size_requests_fail_cleanly(graph, service, fields, match):
+def test_bad_point_and_size_requests_fail_cleanly(graph, service, fields, match, point_request, size_request):
     _, clients = graph
     make = point_request if service == "point" else size_request
     res = _call(clients[service], make(**fields))
     assert not res.success and match in res.message, res.message
 
 
-def test_node_keeps_serving_after_bad_requests(graph):
+def test_node_keeps_serving_after_bad_requests(graph, envelope_request):
     proc, clients = graph
     for fields, _ in BAD_ENVELOPES[:5]:
         assert not _call(clients["envelope"], envelope_request(**fields)).success
@@ -194,7 +155,7 @@ def test_node_keeps_serving_after_bad_requests(graph):
     assert any("rejected" in line for line in proc.output_lines)
 
 
-def test_namespace_and_user_camera_database(tmp_path):
+def test_namespace_and_user_camera_database(tmp_path, sq_clients, point_request):
     db = tmp_path / "cams.yaml"
     db.write_text(textwrap.dedent("""\
         cameras:
@@ -205,7 +166,7 @@ def test_namespace_and_user_camera_database(tmp_path):
         """))
     with node_process("rpa_sensor_quality", "sensor_quality_node", args=["--ros-args", "-r", "__ns:=/uav1"],
                       params={"camera_db_file": str(db)}) as proc, ros_context("sq_ns_client") as node:
-        clients = _clients(node, "/uav1/sensor_quality")
+        clients = sq_clients(node, "/uav1/sensor_quality")
         res = _call(clients["point"], point_request(camera_id="test_cam"))
         assert res.success, res.message + "".join(proc.output_lines)
         assert res.hfov_deg == 60.0 and res.camera_id == "test_cam"
