@@ -8,9 +8,9 @@ variant (Table 5.6: ONE knob changed each) ``repeats`` times with seeds ``seed, 
   against the baseline, like Fig. 5.9;
 * ``effects.json`` / ``effects.csv`` / ``effects.md`` and the printed table: each variant's final
   validation accuracy (mean +- spread, min, max) and its effect against the baseline (Table 5.7);
-* ``runs/<variant>/seed<k>/``: each training run's own history, plot and checkpoint (train.train),
-  plus ``run.json``; a run whose ``run.json`` matches its config is reused, so an interrupted
-  sweep resumes where it stopped.
+* ``runs/<variant>/seed<k>/``: each training run's history.csv/json and ``run.json`` (with
+  ``--run-checkpoints`` also train's per-epoch checkpoint.pt and history.png); a run whose
+  ``run.json`` matches its config is reused, so an interrupted sweep resumes where it stopped.
 
 The effect rule (:func:`classify_effect`): with ``d = mean(variant) - mean(baseline)`` and
 ``noise = max(spread(variant), spread(baseline))``, the effect is "within noise" when
@@ -332,7 +332,7 @@ class RunRecord:
 
 
 def _run_one(name: str, knobs: dict[str, Any], seed: int, split: Any, out_dir: Path | None, trainer: Trainer,
-             channels: int | None) -> RunRecord:
+             channels: int | None, checkpoints: bool = False) -> RunRecord:
     knobs = dict(knobs, seed=seed)
     run_dir = out_dir / "runs" / name / f"seed{seed}" if out_dir is not None else None
     sig = json.loads(json.dumps(knobs, sort_keys=True, default=str))
@@ -347,8 +347,18 @@ def _run_one(name: str, knobs: dict[str, Any], seed: int, split: Any, out_dir: P
             pass
     mcfg, tcfg = split_knobs(knobs, len(split.classes), channels)
     t0 = time.perf_counter()
-    result = trainer(mcfg, tcfg, split, out_dir=run_dir, progress=False, log=None)
+    # train.train with an out_dir writes a checkpoint and a plot after EVERY epoch (resume within a run);
+    # the sweep resumes per run, so by default it writes only the final history (csv/json) of each run
+    result = trainer(mcfg, tcfg, split, out_dir=run_dir if checkpoints else None, progress=False, log=None)
     secs = time.perf_counter() - t0
+    if run_dir is not None and not checkpoints and hasattr(result, "history"):
+        try:
+            from rpa_cnn.train import write_history
+
+            run_dir.mkdir(parents=True, exist_ok=True)
+            write_history(result.history, run_dir, plot=False)
+        except (TypeError, AttributeError):  # a stand-in trainer's history (tests)
+            pass
     rec = RunRecord(name, seed, sig, _history_rows(result), secs, bool(getattr(result, "stopped_early", False)))
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -389,7 +399,8 @@ class SweepResult:
 
 def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, progress: bool = True,
               trainer: Trainer | None = None, variants: Sequence[str] | None = None,
-              overrides: dict[str, Any] | None = None, channels: int | None = None) -> SweepResult:
+              overrides: dict[str, Any] | None = None, channels: int | None = None,
+              checkpoints: bool = False) -> SweepResult:
     """Baseline + variants x repeats on ``split``; writes the table, JSON/CSV/MD and curves.png."""
     trainer = trainer or _train_fn()
     out = Path(out_dir) if out_dir is not None else None
@@ -416,7 +427,7 @@ def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, p
         for name, knobs, _ in plan:
             for s in seeds:
                 bar.start(f"{name} seed {s}")
-                rec = _run_one(name, knobs, s, split, out, trainer, channels)
+                rec = _run_one(name, knobs, s, split, out, trainer, channels, checkpoints)
                 runs.append(rec)
                 bar.done(rec)
     finally:
@@ -564,7 +575,8 @@ def effective_sizes(sizes: Sequence[int], available: int) -> tuple[list[int], li
 
 def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, progress: bool = True,
                   trainer: Trainer | None = None, sizes: Sequence[int] | None = None,
-                  overrides: dict[str, Any] | None = None, channels: int | None = None) -> dict[str, Any]:
+                  overrides: dict[str, Any] | None = None, channels: int | None = None,
+                  checkpoints: bool = False) -> dict[str, Any]:
     """Baseline accuracy against training images per class (validation fixed); writes datasize.*."""
     trainer = trainer or _train_fn()
     out = Path(out_dir) if out_dir is not None else None
@@ -582,7 +594,7 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
             sub = split.limit(n, seed=cfg.seed) if n < per_class else split
             for s in seeds:
                 bar.start(f"n={n} seed {s}")
-                rec = _run_one(f"n{n}", knobs, s, sub, out, trainer, channels)
+                rec = _run_one(f"n{n}", knobs, s, sub, out, trainer, channels, checkpoints)
                 runs.append(rec)
                 bar.done(rec)
     finally:
@@ -699,6 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-seed", type=int, default=0, help="seed of the train/validation split (default 0)")
     p.add_argument("--max-per-class", type=int, help="cap the training images per class (all runs)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--run-checkpoints", action="store_true",
+                   help="let every run write train's per-epoch checkpoint.pt and history.png (slower; default: "
+                        "only each run's history.csv/json)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -744,14 +759,16 @@ def _main(argv: Sequence[str] | None = None) -> int:
     progress = not args.no_progress
     if args.data_size:
         sizes = parse_sizes(args.sizes) if args.sizes else cfg.sizes
-        res = run_data_size(cfg, split, args.out, progress=progress, sizes=sizes, overrides=overrides)
+        res = run_data_size(cfg, split, args.out, progress=progress, sizes=sizes, overrides=overrides,
+                            checkpoints=args.run_checkpoints)
         print(format_data_size(res["rows"]))
         if res["dropped_sizes"]:
             print(f"sweep: sizes {res['dropped_sizes']} exceed the {res['available_per_class']} training images per "
                   f"class available; ran 'all' instead", file=sys.stderr)
         print(f"sweep: {len(res['runs'])} runs in {res['seconds']:.0f} s; wrote {', '.join(res['paths'].values())}")
         return 0
-    res = run_sweep(cfg, split, args.out, progress=progress, variants=variants, overrides=overrides)
+    res = run_sweep(cfg, split, args.out, progress=progress, variants=variants, overrides=overrides,
+                    checkpoints=args.run_checkpoints)
     print(format_table(res.rows))
     reused = sum(r.reused for r in res.runs)
     print(f"sweep: {len(res.runs)} runs ({reused} reused from an earlier sweep) in {res.seconds:.0f} s; "

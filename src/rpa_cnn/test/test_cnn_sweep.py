@@ -176,6 +176,7 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
         assert row["effect"] == sweep.classify_effect(v.mean - b.mean, max(v.spread, b.spread))
     assert (out / "curves.png").read_bytes()[:8] == PNG_MAGIC
     assert (out / "runs" / "pool_4x4" / "seed1" / "history.csv").is_file()
+    assert not (out / "runs" / "pool_4x4" / "seed1" / "checkpoint.pt").exists()   # only with --run-checkpoints
     # the same sweep again reuses every finished run
     assert sweep.main(args) == 0
     assert "6 runs (6 reused" in capsys.readouterr().out
