@@ -234,6 +234,12 @@ def train(model_cfg: ModelConfig, train_cfg: TrainConfig, split: DatasetSplit, o
     rng = np.random.default_rng(train_cfg.seed)
     if model is None:
         model = build_model(model_cfg)
+    model.eval()
+    with torch.no_grad():
+        probe = model(torch.zeros(2, ch, size, size))
+    if tuple(probe.shape) != (2, len(split.classes)):
+        raise CnnError(f"train: the model gives outputs of shape {tuple(probe.shape[1:])} but the dataset has "
+                       f"{len(split.classes)} classes")
     model = model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = _optimizer(params, train_cfg)

@@ -110,3 +110,12 @@ def test_cli_user_errors_are_one_line_and_exit_2(tmp_path, capsys):
         last = err.strip().splitlines()[-1]
         assert last.startswith("train: error:") and msg in last, err
         assert "Traceback" not in err
+
+
+def test_a_given_model_with_the_wrong_class_count_is_a_clear_error(ds):
+    from rpa_cnn.model import build_model
+
+    split = find_dataset(ds, max_per_class=10)
+    with pytest.raises(CnnError, match="2 classes"):
+        train(ModelConfig(), TrainConfig(epochs=1), split, model=build_model(ModelConfig(num_classes=3)),
+              progress=False, log=None)
