@@ -5,77 +5,14 @@ health must follow the frames: 0 fps with ``connected True`` is ERROR, not OK.""
 
 from __future__ import annotations
 
-import http.server
-import socketserver
-import threading
 import time
 
 import cv2
-import numpy as np
 import pytest
 from rpa_common.testing import wait_for
 
 from rpa_vps.camera_sources import OutputFormat, StreamSource
 from rpa_vps.errors import CameraSourceError
-
-
-class MjpegServer:
-    """multipart/x-mixed-replace JPEG stream on 127.0.0.1, as Wi-Fi drone cameras serve.
-    ``silent`` holds the connection open but sends nothing (a stalled camera)."""
-
-    def __init__(self, port: int = 0, fps: float = 50.0) -> None:
-        self.port = port
-        self.fps = fps
-        self.sent = 0
-        self.silent = threading.Event()
-        self._stopping = threading.Event()
-        self._server: socketserver.TCPServer | None = None
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/stream.mjpg"
-
-    def start(self) -> MjpegServer:
-        owner = self
-        stopping = self._stopping = threading.Event()
-
-        class Handler(http.server.BaseHTTPRequestHandler):
-            def do_GET(self) -> None:
-                self.send_response(200)
-                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-                self.end_headers()
-                try:
-                    while not stopping.is_set():
-                        if owner.silent.is_set():
-                            stopping.wait(0.05)
-                            continue
-                        img = np.full((48, 64, 3), (owner.sent % 50) * 5, np.uint8)
-                        jpg = cv2.imencode(".jpg", img)[1].tobytes()
-                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
-                                         + str(len(jpg)).encode() + b"\r\n\r\n" + jpg + b"\r\n")
-                        owner.sent += 1
-                        stopping.wait(1.0 / owner.fps)
-                except OSError:
-                    pass
-
-            def log_message(self, *args: object) -> None:
-                pass
-
-        class Server(socketserver.ThreadingMixIn, http.server.HTTPServer):
-            daemon_threads = True
-            allow_reuse_address = True
-
-        self._server = Server(("127.0.0.1", self.port), Handler)
-        self.port = self._server.server_address[1]
-        threading.Thread(target=self._server.serve_forever, daemon=True).start()
-        return self
-
-    def stop(self) -> None:
-        self._stopping.set()  # ends the streaming handlers: clients see the stream end
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-            self._server = None
 
 
 class RclpyLikeSink:
@@ -115,8 +52,8 @@ def _stream(url: str, sink) -> StreamSource:
 
 
 # ---- the source alone ----------------------------------------------------------------------------------
-def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink() -> None:
-    server = MjpegServer().start()
+def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server) -> None:
+    server = mjpeg_server().start()
     sink = RclpyLikeSink()
     src = _stream(server.url, sink)
     try:
@@ -152,8 +89,8 @@ class _FailingCapture:
         self.cap.release()
 
 
-def test_stream_reader_thread_restarts_after_an_exception_and_says_why() -> None:
-    server = MjpegServer().start()
+def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server) -> None:
+    server = mjpeg_server().start()
     sink = RclpyLikeSink()
     src = _stream(server.url, sink)
     try:
@@ -170,8 +107,8 @@ def test_stream_reader_thread_restarts_after_an_exception_and_says_why() -> None
         server.stop()
 
 
-def test_stream_reader_that_keeps_failing_fails_the_source() -> None:
-    server = MjpegServer().start()
+def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server) -> None:
+    server = mjpeg_server().start()
     src = _stream(server.url, RclpyLikeSink())
     src.MAX_THREAD_RESTARTS = 0
     try:
@@ -194,13 +131,13 @@ def test_stream_reader_that_keeps_failing_fails_the_source() -> None:
 
 # ---- through camera_node -------------------------------------------------------------------------------
 @pytest.mark.ros
-def test_camera_node_stream_silent_is_error_and_recovers_after_a_reconnect() -> None:
+def test_camera_node_stream_silent_is_error_and_recovers_after_a_reconnect(mjpeg_server) -> None:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
     from rpa_common.testing import node_process, ros_context
     from sensor_msgs.msg import Image
 
-    server = MjpegServer(fps=30).start()
+    server = mjpeg_server(fps=30).start()
     params = {"source": server.url, "fps": 0.0, "encoding": "mono8", "reconnect_initial_s": 0.1,
               "reconnect_max_s": 0.5, "stream_timeout_s": 4.0, "stall_timeout_s": 1.0}
     images: list[Image] = []

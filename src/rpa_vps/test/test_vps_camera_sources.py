@@ -3,9 +3,6 @@ a live MJPEG-over-HTTP stream that goes away and comes back, missing devices, th
 
 from __future__ import annotations
 
-import http.server
-import socketserver
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -194,61 +191,6 @@ def test_empty_or_missing_folder(tmp_path: Path) -> None:
 
 
 # ---- a stream that disappears and comes back ---------------------------------------------------------
-class MjpegServer:
-    """multipart/x-mixed-replace JPEG stream on 127.0.0.1, as Wi-Fi cameras serve. Each frame's
-    grey level encodes its number (mod 50, times 5), so a client can tell frames apart."""
-
-    def __init__(self, port: int = 0, fps: float = 100.0) -> None:
-        self.port = port
-        self.fps = fps
-        self.sent = 0
-        self._server: socketserver.ThreadingTCPServer | None = None
-        self._stopping = threading.Event()
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/stream.mjpg"
-
-    def start(self) -> MjpegServer:
-        owner = self
-
-        class Handler(http.server.BaseHTTPRequestHandler):
-            def do_GET(self) -> None:
-                self.send_response(200)
-                self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-                self.end_headers()
-                try:
-                    while not owner._stopping.is_set():
-                        img = np.full((48, 64, 3), (owner.sent % 50) * 5, np.uint8)
-                        jpg = cv2.imencode(".jpg", img)[1].tobytes()
-                        self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
-                                         + str(len(jpg)).encode() + b"\r\n\r\n" + jpg + b"\r\n")
-                        owner.sent += 1
-                        time.sleep(1.0 / owner.fps)
-                except OSError:
-                    pass
-
-            def log_message(self, *args: object) -> None:
-                pass
-
-        class Server(socketserver.ThreadingMixIn, http.server.HTTPServer):
-            daemon_threads = True
-            allow_reuse_address = True
-
-        self._stopping.clear()
-        self._server = Server(("127.0.0.1", self.port), Handler)
-        self.port = self._server.server_address[1]
-        threading.Thread(target=self._server.serve_forever, daemon=True).start()
-        return self
-
-    def stop(self) -> None:
-        self._stopping.set()  # ends the streaming handler: the client sees the stream end
-        if self._server is not None:
-            self._server.shutdown()
-            self._server.server_close()
-            self._server = None
-
-
 def _wait(pred: Callable[[], bool], timeout_s: float = 10.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -268,8 +210,8 @@ def _frames(src: CameraSource, n: int, timeout_s: float = 10.0) -> list:
     return got
 
 
-def test_stream_drops_and_reconnects_with_backoff() -> None:
-    server = MjpegServer().start()
+def test_stream_drops_and_reconnects_with_backoff(mjpeg_server) -> None:
+    server = mjpeg_server(fps=100.0).start()
     ev = Events()
     src = StreamSource(server.url, fps=0, output=OutputFormat(encoding="mono8"), on_event=ev,
                        reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
@@ -298,8 +240,8 @@ def test_stream_drops_and_reconnects_with_backoff() -> None:
         server.stop()
 
 
-def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer() -> None:
-    server = MjpegServer(fps=200).start()
+def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer(mjpeg_server) -> None:
+    server = mjpeg_server(fps=200).start()
     src = StreamSource(server.url, timeout_s=2.0)
     try:
         src.open()
@@ -318,8 +260,8 @@ def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer() -> None:
         server.stop()
 
 
-def test_stream_not_up_at_start_is_retried_in_the_background() -> None:
-    server = MjpegServer()
+def test_stream_not_up_at_start_is_retried_in_the_background(mjpeg_server) -> None:
+    server = mjpeg_server(fps=100.0)
     server.start()
     port = server.port
     server.stop()
@@ -328,7 +270,7 @@ def test_stream_not_up_at_start_is_retried_in_the_background() -> None:
     try:
         src.open()  # does not raise: a drone's camera may come up later
         assert _wait(lambda: src.snapshot().reconnect_attempts >= 1)
-        MjpegServer(port=port).start()
+        mjpeg_server(port=port, fps=100.0).start()
         assert len(_frames(src, 3)) == 3
         assert src.snapshot().reconnects == 0  # the first connection is not a re-connection
     finally:
