@@ -592,15 +592,20 @@ class MavlinkLink:
         message = self._record_error(exc, "link thread")
         self._close_transport()
         with self._lock:
-            sh = self._shared
-            sh.stats.thread_restarts += 1
-            sh.last_error = f"{self.endpoint}: {message}"
-            if sh.autopilot is not None:
-                sh.stats.autopilot_losses += 1
-                sh.state = LinkState.LOST
-            elif sh.state != LinkState.LOST:
-                sh.state = LinkState.OPENING
-            sh.autopilot = None
+            self._shared.stats.thread_restarts += 1
+            self._link_down_locked(message)
+
+    def _link_down_locked(self, why: object) -> None:
+        """The transport is gone (caller holds ``_lock``): an autopilot we had is lost (counted, LOST);
+        without one we are back to OPENING, unless already LOST."""
+        sh = self._shared
+        if sh.autopilot is not None:
+            sh.stats.autopilot_losses += 1
+            sh.state = LinkState.LOST
+        elif sh.state != LinkState.LOST:
+            sh.state = LinkState.OPENING
+        sh.autopilot = None
+        sh.last_error = f"{self.endpoint}: {why}"
 
     def _backoff_s(self) -> float:
         """The wait before the next open: doubles with each consecutive failure, up to the maximum."""
@@ -738,14 +743,7 @@ class MavlinkLink:
                 self._close_transport()
                 transport = None
                 with self._lock:
-                    sh = self._shared
-                    if sh.autopilot is not None:
-                        sh.stats.autopilot_losses += 1
-                        sh.state = LinkState.LOST
-                    elif sh.state != LinkState.LOST:
-                        sh.state = LinkState.OPENING
-                    sh.autopilot = None
-                    sh.last_error = f"{self.endpoint}: {exc}"
+                    self._link_down_locked(exc)
                 # After a silent autopilot re-open at once; after a transport error back off.
                 next_open = self._clock() + (0.0 if timed_out else self._backoff_s())
         self._close_transport()
