@@ -5,6 +5,8 @@ bound to a free loopback port), speaks MAVLink 2 (optionally signed), sends
 ArduCopter-like HEARTBEATs and records every message it decodes, with its arrival
 time on the monotonic clock. It never imports the bridge's own code, so what it
 decodes is an independent check of what the bridge sends.
+
+:func:`pose_message` and :func:`vps_status_message` build the bridge's ROS inputs, as vps_node publishes them.
 """
 
 from __future__ import annotations
@@ -33,6 +35,32 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def pose_message(msg_type, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0, 0.0, 1.0), cov=None,
+                 frame: str = "map"):
+    """A ``PoseWithCovarianceStamped`` or ``PoseStamped`` (``msg_type``) stamped ``stamp_ns``; ``cov``
+    (6 x 6, row-major) fills the covariance when given."""
+    m = msg_type()
+    m.header.frame_id = frame
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    p = m.pose.pose if hasattr(m.pose, "pose") else m.pose
+    p.position.x, p.position.y, p.position.z = position
+    p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
+    if cov is not None:
+        import numpy as np
+
+        m.pose.covariance = [float(c) for c in np.asarray(cov).ravel()]
+    return m
+
+
+def vps_status_message(stamp_ns: int, reset_counter: int):
+    """A VpsStatus of a detected, acquired board, stamped ``stamp_ns``."""
+    from rpa_interfaces.msg import VpsStatus
+
+    m = VpsStatus(detected=True, track_state="acquired", reset_counter=reset_counter)
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    return m
 
 
 class AutopilotPeer:

@@ -18,7 +18,7 @@ from rpa_common.testing import node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import AutopilotState, VpsStatus
 from rpa_mavlink_bridge import frames
-from rpa_mavlink_bridge.testing import AutopilotPeer
+from rpa_mavlink_bridge.testing import AutopilotPeer, pose_message, vps_status_message
 
 pytestmark = pytest.mark.ros
 S = 1_000_000_000
@@ -67,19 +67,10 @@ class Graph:
         assert wait_for(lambda: any(s.connected and s.mode == mode for s in self.states), 10), self.out()
 
     def pose(self, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0, 0.0, 1.0), cov=COV, frame="map"):
-        m = PoseWithCovarianceStamped()
-        m.header.frame_id = frame
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
-        p = m.pose.pose
-        p.position.x, p.position.y, p.position.z = position
-        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
-        m.pose.covariance = [float(c) for c in np.asarray(cov).ravel()]
-        self.pose_pub.publish(m)
+        self.pose_pub.publish(pose_message(PoseWithCovarianceStamped, stamp_ns, position, q, cov, frame))
 
     def status(self, stamp_ns: int, reset_counter: int) -> None:
-        m = VpsStatus(detected=True, track_state="acquired", reset_counter=reset_counter)
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
-        self.status_pub.publish(m)
+        self.status_pub.publish(vps_status_message(stamp_ns, reset_counter))
 
 
 def vpe_with(peer: AutopilotPeer, usec: int, timeout_s: float = 5.0):

@@ -22,7 +22,7 @@ from rpa_interfaces.msg import (
     AutopilotStatusText,
     VpsStatus,
 )
-from rpa_mavlink_bridge.testing import AutopilotPeer
+from rpa_mavlink_bridge.testing import AutopilotPeer, pose_message, vps_status_message
 
 pytestmark = pytest.mark.ros
 S = 1_000_000_000
@@ -72,20 +72,10 @@ class Graph:
         return next((t for t in self.got["text"] if t.text == text), None)
 
     def pose(self, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0, 0.0, 1.0), cov=None, frame="map"):
-        m = self.pose_pub.msg_type()
-        m.header.frame_id = frame
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
-        p = m.pose.pose if isinstance(m, PoseWithCovarianceStamped) else m.pose
-        p.position.x, p.position.y, p.position.z = position
-        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
-        if cov is not None:
-            m.pose.covariance = [float(c) for c in np.asarray(cov).ravel()]
-        self.pose_pub.publish(m)
+        self.pose_pub.publish(pose_message(self.pose_pub.msg_type, stamp_ns, position, q, cov, frame))
 
     def status(self, stamp_ns: int, reset_counter: int) -> None:
-        m = VpsStatus(detected=True, track_state="acquired", reset_counter=reset_counter)
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, S)
-        self.status_pub.publish(m)
+        self.status_pub.publish(vps_status_message(stamp_ns, reset_counter))
 
     def counter(self, key: str) -> int:
         return int(self.diag.get(key, "0"))
