@@ -239,9 +239,10 @@ def extract(net: TransferNet, images: np.ndarray | Sequence[np.ndarray], cut: in
     was = net.training
     net.eval()
     chunks = []
+    dev = next(net.parameters()).device
     try:
         for i in range(0, len(images), batch_size):
-            x = to_tensor(images[i:i + batch_size], net.input_size)
+            x = to_tensor(images[i:i + batch_size], net.input_size).to(dev)
             chunks.append(net.features(x) if cut is None else net.prefix(x, cut))
             if progress is not None:
                 progress(len(x))
@@ -270,6 +271,7 @@ class TransferConfig:
     seed: int = 0
     threads: int = 1
     feature_batch: int = 32
+    device: str = "auto"        # "auto" (cuda when present), "cpu", "cuda"; the returned model is on the CPU
 
     def validate(self) -> TransferConfig:
         if self.input_size < 32:
@@ -286,7 +288,16 @@ class TransferConfig:
             raise CnnError("learning rates must be > 0")
         if not 0.0 <= self.dropout < 1.0:
             raise CnnError(f"dropout must be in [0, 1) (got {self.dropout})")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise CnnError(f"device must be auto, cpu or cuda (got {self.device!r})")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise CnnError("device cuda requested but no CUDA device is available")
         return self
+
+    def torch_device(self) -> torch.device:
+        if self.device == "auto":
+            return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        return torch.device(self.device)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -350,7 +361,7 @@ def _fit(params: list[nn.Parameter], fwd: Callable[[torch.Tensor], torch.Tensor]
         order = torch.randperm(len(yt), generator=gen)
         loss_sum, correct = 0.0, 0
         for i in range(0, len(order), batch):
-            idx = order[i:i + batch]
+            idx = order[i:i + batch].to(yt.device)
             logits = fwd(xt[idx])
             loss = nn.functional.cross_entropy(logits, yt[idx])
             opt.zero_grad(set_to_none=True)
@@ -393,13 +404,16 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     gen = torch.Generator().manual_seed(cfg.seed)
     # eval mode throughout: batch-norm statistics are never updated (the ImageNet ones are kept), also
     # not by the no-grad passes that derive pooled features from the cached cut activations
+    dev = cfg.torch_device()
     net = TransferNet(len(classes), cfg.input_size, pretrained=True, dropout=cfg.dropout, weights=weights).eval()
+    net.to(dev)
     for p in net.parameters():
         p.requires_grad_(False)
     yt = torch.as_tensor(np.asarray(train_labels, dtype=np.int64))
     yv = torch.as_tensor(np.asarray(val_labels, dtype=np.int64))
     if int(yt.min()) < 0 or int(yt.max()) >= len(classes) or (len(yv) and int(yv.max()) >= len(classes)):
         raise CnnError("labels out of range of the class list")
+    yt, yv = yt.to(dev), yv.to(dev)
 
     bar = None
     if progress:
@@ -452,7 +466,7 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
                         cfg.weight_decay, cfg.batch_size, gen, "fine_tune", len(history),
                         history[-1].val_acc if history else float("nan"), on_epoch)
     net.requires_grad_(False)
-    net.eval()
+    net = net.cpu().eval()
     return TransferResult(model=net, classes=classes, history=history, feature_seconds=feat_s,
                           images_per_s=n_img / feat_s if feat_s > 0 else float("nan"))
 
@@ -548,7 +562,7 @@ def load_checkpoint(path: str | Path) -> TransferNet:
 
 
 THESIS_ONLY = ("filter_size", "filters", "pool_size", "depth", "dense", "batch_norm")
-TRAIN_KEYS = ("epochs", "batch_size", "lr", "seed", "threads", "weight_decay")
+TRAIN_KEYS = ("epochs", "batch_size", "lr", "seed", "threads", "weight_decay", "device")
 
 
 def run_cli(args: Any, model_d: dict, train_d: dict, data_d: dict) -> int:
