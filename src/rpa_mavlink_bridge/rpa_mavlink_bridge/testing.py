@@ -14,6 +14,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -68,7 +69,10 @@ class AutopilotPeer:
 
     def __init__(self, url: str = "udpin:127.0.0.1:0", system_id: int = 1, component_id: int = 1,
                  heartbeat_rate_hz: float = 2.0, signing_key: bytes | None = None,
-                 mode: str = "LOITER", armed: bool = False, confirm_origin: bool = False) -> None:
+                 mode: str = "LOITER", armed: bool = False, confirm_origin: bool = False,
+                 keep: int | None = None, on_message: Callable[[float, object], None] | None = None) -> None:
+        """``keep``: remember only the newest ``keep`` messages (None: all, as tests want; a long-running
+        stand-in bounds its memory); ``on_message(t_mono, msg)`` is called for each one as it arrives."""
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
@@ -78,7 +82,8 @@ class AutopilotPeer:
         self.armed = armed
         self.confirm_origin = confirm_origin
         self.heartbeats_enabled = True
-        self.received: list[Received] = []
+        self.received: list[Received] | deque[Received] = [] if keep is None else deque(maxlen=keep)
+        self.on_message = on_message
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -168,6 +173,8 @@ class AutopilotPeer:
             t = time.monotonic()
             with self._lock:
                 self.received.append(Received(t, m))
+            if self.on_message is not None:
+                self.on_message(t, m)
             if self.confirm_origin and m.get_type() == "SET_GPS_GLOBAL_ORIGIN":
                 self.send(mavlink2.MAVLink_gps_global_origin_message(
                     latitude=m.latitude, longitude=m.longitude, altitude=m.altitude, time_usec=m.time_usec))

@@ -27,6 +27,55 @@ from rpa_common.errors import UserError
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
 
 
+class VpeStats:
+    """The same statistics as :func:`summarize`, accumulated one message at a time (constant memory:
+    a stand-in left running for hours must not grow)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.t_first = self.t_last = math.nan
+        self.max_gap = 0.0
+        self.gaps_over = 0
+        self.resets = 0
+        self.unknown = 0
+        self.all_zero = 0
+        self.last: object | None = None
+
+    def add(self, t: float, m: object) -> None:
+        if self.n:
+            gap = t - self.t_last
+            self.max_gap = max(self.max_gap, gap)
+            self.gaps_over += gap > EKF_TIMEOUT_S
+            self.resets += (m.reset_counter - self.last.reset_counter) % 256 != 0
+        else:
+            self.t_first = t
+        self.n += 1
+        self.t_last = t
+        c = m.covariance
+        self.unknown += math.isnan(c[0])
+        self.all_zero += all(x == 0 for x in c)
+        self.last = m
+
+    def summary(self) -> dict:
+        out: dict = {"vision_position_estimates": self.n}
+        if not self.n:
+            return out
+        m = self.last
+        span = self.t_last - self.t_first
+        out.update({
+            "rate_hz": round((self.n - 1) / span, 2) if self.n > 1 and span > 0 else 0.0,
+            "max_gap_s": round(self.max_gap, 3),
+            "gaps_over_300ms": int(self.gaps_over),
+            "reset_counter_last": int(m.reset_counter),
+            "resets": int(self.resets),
+            "covariance_unknown": int(self.unknown),
+            "covariance_all_zero": int(self.all_zero),
+            "last_position_ned_m": [round(m.x, 3), round(m.y, 3), round(m.z, 3)],
+            "last_yaw_deg": round(math.degrees(m.yaw), 2),
+        })
+        return out
+
+
 def summarize(vpe: Sequence[tuple[float, object]]) -> dict:
     """Statistics of (arrival time, VISION_POSITION_ESTIMATE) pairs."""
     out: dict = {"vision_position_estimates": len(vpe)}
@@ -72,8 +121,19 @@ def _run(argv: Sequence[str] | None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    stats = VpeStats()
+    counts = {"HEARTBEAT": 0, "SET_GPS_GLOBAL_ORIGIN": 0}
+
+    def on_message(t: float, m: object) -> None:
+        mtype = m.get_type()
+        if mtype == "VISION_POSITION_ESTIMATE":
+            stats.add(t, m)
+        elif mtype in counts:
+            counts[mtype] += 1
+
     try:
-        peer = AutopilotPeer(args.url, heartbeat_rate_hz=1.0, mode=args.mode, armed=args.armed, confirm_origin=True)
+        peer = AutopilotPeer(args.url, heartbeat_rate_hz=1.0, mode=args.mode, armed=args.armed, confirm_origin=True,
+                             keep=100, on_message=on_message)
     except OSError as exc:
         raise UserError(f"cannot open {args.url}: {exc.strerror or exc}") from None
     print(f"sim_autopilot: ArduCopter stand-in on {args.url}, mode {args.mode}", flush=True)
@@ -85,16 +145,14 @@ def _run(argv: Sequence[str] | None) -> int:
             time.sleep(0.02)
             if time.monotonic() >= next_echo:
                 next_echo += 0.2
-                vpe = peer.messages("VISION_POSITION_ESTIMATE")
-                if vpe:
-                    m = vpe[-1]
+                m = stats.last
+                if m is not None:
                     peer.send(mavlink2.MAVLink_local_position_ned_message(
                         time_boot_ms=int((time.monotonic() - boot) * 1000) & 0xFFFFFFFF,
                         x=m.x, y=m.y, z=m.z, vx=0.0, vy=0.0, vz=0.0))
-        timed = [(r.t_mono, r.msg) for r in peer.timed("VISION_POSITION_ESTIMATE")]
-        summary = summarize(timed)
-        summary["bridge_heartbeats"] = len(peer.messages("HEARTBEAT"))
-        summary["origin_set"] = bool(peer.messages("SET_GPS_GLOBAL_ORIGIN"))
+    summary = stats.summary()
+    summary["bridge_heartbeats"] = counts["HEARTBEAT"]
+    summary["origin_set"] = bool(counts["SET_GPS_GLOBAL_ORIGIN"])
     print("sim_autopilot: " + json.dumps(summary), flush=True)
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
