@@ -543,7 +543,8 @@ def plot_curves(runs: Sequence[RunRecord], names: Sequence[str], path: Path, mod
             m, lo, hi = curves[n]
             ep = list(range(1, len(m) + 1))
             ax.plot(ep, [100 * x for x in m], color=colour, marker="o", ms=3, label=n)
-            ax.fill_between(ep, [100 * x for x in lo], [100 * x for x in hi], color=colour, alpha=0.2)
+            ax.fill_between(ep, [max(0.0, 100 * x) for x in lo], [min(100.0, 100 * x) for x in hi], color=colour,
+                            alpha=0.2)
         ax.set_title(name)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("epoch")
@@ -652,11 +653,14 @@ def write_data_size(out: Path, res: dict[str, Any], cfg: SweepConfig, split: Any
         lo = [100 * (r["mean"] - r["spread"]) for r in rows]
         hi = [100 * (r["mean"] + r["spread"]) for r in rows]
     ax.plot(x, m, marker="o")
-    ax.fill_between(x, lo, hi, alpha=0.25)
+    ax.fill_between(x, [max(0.0, v) for v in lo], [min(100.0, v) for v in hi], alpha=0.25)
     for r in res["runs"]:
         ax.scatter(int(r.config[1:]), 100 * r.final, s=8, color="k", alpha=0.4)
     if len(x) > 1:
+        from matplotlib.ticker import NullLocator
+
         ax.set_xscale("log")
+        ax.xaxis.set_minor_locator(NullLocator())
     ax.set_xticks(x)
     ax.set_xticklabels([str(v) for v in x])
     ax.set_xlabel("training images per class")
