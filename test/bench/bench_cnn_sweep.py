@@ -6,8 +6,9 @@ Measures, in one run on this machine, ONE torch thread:
    and checkpoint written, the effects table, curves.png) on a generated 4-class set; the
    table is printed with the seconds per training run. Baseline in the same run: the SAME
    trainings (same configs, seeds, split) as a plain loop of ``train.train`` calls, no out_dir,
-   no sweep machinery. The difference is the sweep's overhead; the final accuracies must be
-   identical (same seeds, one thread).
+   no sweep machinery, run before AND after the sweep (the faster pass is the baseline: the
+   machine's load drifts). The difference is the sweep's overhead; the final accuracies must
+   be identical (same seeds, one thread).
 2. transfer feature extraction per image at 224 px (``transfer.extract``: uint8 BGR ->
    normalised tensor -> EfficientNet-Lite0 -> pooled 1280-d features), against a plain torch
    forward (``extract_features`` + average pool) of the package's own model on a pre-made tensor.
@@ -47,27 +48,35 @@ def bench_sweep(quick: bool, tmp: Path) -> dict:
     print(f"  sweep: {len(names)} configurations x {repeats} repeats, {epochs} epochs, "
           f"{per_class} images/class x 4 classes", flush=True)
 
-    # the plain loop first (fresh split: it pays the decoding, as the sweep does)
-    split = find_dataset(data, seed=0)
-    plain_final: dict[tuple[str, int], float] = {}
-    plain_secs: dict[str, list[float]] = {n: [] for n in names}
-    t0 = time.perf_counter()
-    for name, knobs in plan:
-        for s in seeds:
-            mcfg, tcfg = sweep.split_knobs(dict(knobs, seed=s, threads=1), len(split.classes))
-            t1 = time.perf_counter()
-            res = train(mcfg, tcfg, split, out_dir=None, progress=False, log=None)
-            plain_secs[name].append(time.perf_counter() - t1)
-            plain_final[(name, s)] = res.history[-1].val_acc
-    plain_total = time.perf_counter() - t0
-    print(f"  plain loop of train.train: {plain_total:.1f} s", flush=True)
+    def plain_loop() -> tuple[float, dict, dict]:
+        split = find_dataset(data, seed=0)   # a fresh split: it pays the decoding, as the sweep does
+        finals: dict[tuple[str, int], float] = {}
+        secs: dict[str, list[float]] = {n: [] for n in names}
+        t0 = time.perf_counter()
+        for name, knobs in plan:
+            for s in seeds:
+                mcfg, tcfg = sweep.split_knobs(dict(knobs, seed=s, threads=1), len(split.classes))
+                t1 = time.perf_counter()
+                res = train(mcfg, tcfg, split, out_dir=None, progress=False, log=None)
+                secs[name].append(time.perf_counter() - t1)
+                finals[(name, s)] = res.history[-1].val_acc
+        return time.perf_counter() - t0, finals, secs
 
+    # plain, sweep, plain again (A-B-A): the machine's load drifts; the faster plain pass is the baseline
+    plain_a, plain_final, plain_secs = plain_loop()
+    print(f"  plain loop of train.train: {plain_a:.1f} s", flush=True)
     split2 = find_dataset(data, seed=0)
     t0 = time.perf_counter()
     res = sweep.run_sweep(cfg, split2, tmp / "sweep", progress=False, overrides={"threads": 1})
     sweep_total = time.perf_counter() - t0
     print(f"  sweep.run_sweep: {sweep_total:.1f} s", flush=True)
-    identical = all(abs(r.final - plain_final[(r.config, r.seed)]) < 1e-12 for r in res.runs)
+    plain_b, final_b, secs_b = plain_loop()
+    print(f"  plain loop again: {plain_b:.1f} s", flush=True)
+    if plain_b < plain_a:
+        plain_secs = secs_b
+    plain_total = min(plain_a, plain_b)
+    split = split2
+    identical = all(abs(r.final - plain_final[(r.config, r.seed)]) < 1e-12 for r in res.runs) and final_b == plain_final
     print("\n" + sweep.format_table(res.rows) + "\n")
     per_run = [{"variant": n, "sweep_s_per_run": statistics.fmean([r.seconds for r in res.runs if r.config == n]),
                 "plain_s_per_run": statistics.fmean(plain_secs[n])} for n in names]
