@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -114,3 +115,34 @@ def test_sim_flight_rejects_bad_options_in_one_line():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("sim_flight: error: --duration, --fps, --width and --height must be")
+
+
+def test_a_killed_runner_leaves_no_orphaned_nodes(tmp_path):
+    """kill -9 of a bring-up (sim_flight, bringup, a benchmark) must not leave its nodes running."""
+    script = tmp_path / "run.py"
+    script.write_text(
+        "import sys, time\n"
+        "from rpa_vision_bringup.runner import ProcessSpec, Runner\n"
+        "r = Runner()\n"
+        "p = r.start(ProcessSpec('ap', 'rpa_vision_bringup', 'sim_autopilot', args=['--url', 'udpin:127.0.0.1:0']))\n"
+        "print(p.pid, flush=True)\n"
+        "time.sleep(600)\n")
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    time.sleep(1.0)  # it must be running on its own before the runner is killed
+    assert Path(f"/proc/{child}").exists() and not gone_now(child), "the node did not start"
+    parent.kill()
+    parent.wait(10)
+
+    try:
+        assert wait_for(lambda: gone_now(child), 20), f"node {child} outlived its killed runner"
+    finally:
+        if not gone_now(child):
+            os.kill(child, signal.SIGKILL)
+
+
+def gone_now(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie waiting to be reaped
+    except OSError:
+        return True

@@ -67,6 +67,25 @@ def ros_value(v: Any) -> str:
     return str(v)
 
 
+def _libc_prctl():
+    try:
+        import ctypes
+
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _libc_prctl()  # looked up in the parent: the child between fork and exec only calls it
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM it when the runner dies (even by SIGKILL), so a killed bring-up
+    leaves no orphaned nodes behind (Linux prctl PR_SET_PDEATHSIG; a no-op elsewhere)."""
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
 class Runner:
     """Start processes, relay their output, stop them cleanly."""
 
@@ -80,7 +99,8 @@ class Runner:
 
     def start(self, spec: ProcessSpec) -> subprocess.Popen:
         proc = subprocess.Popen(spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}, start_new_session=True)
+                                env={**os.environ, "PYTHONUNBUFFERED": "1", **spec.env}, start_new_session=True,
+                                preexec_fn=_die_with_parent)  # noqa: PLW1509 - one C call, no Python locks
         self.procs.append((spec, proc))
         self.captured[spec.name] = []
         t = threading.Thread(target=self._relay, args=(spec.name, proc), daemon=True)
