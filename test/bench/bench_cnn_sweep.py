@@ -119,8 +119,10 @@ def bench_features(quick: bool) -> dict:
         return (time.perf_counter() - t) / n
 
     ours(), bare()  # warm-up
-    o = [ours() for _ in range(2 if quick else 3)]
-    b = [bare() for _ in range(2 if quick else 3)]
+    o, b = [], []
+    for _ in range(3 if quick else 4):  # interleaved, best of each: the machine's load drifts
+        o.append(ours())
+        b.append(bare())
     # the same features? (ours flips BGR -> RGB inside; the package gets RGB)
     with torch.no_grad():
         f_ours = transfer.extract(net, images[:4])
