@@ -10,7 +10,7 @@ variant (Table 5.6: ONE knob changed each) ``repeats`` times with seeds ``seed, 
   validation accuracy (mean +- spread, min, max) and its effect against the baseline (Table 5.7);
 * ``runs/<variant>/seed<k>/``: each training run's history.csv/json and ``run.json`` (with
   ``--run-checkpoints`` also train's per-epoch checkpoint.pt and history.png); a run whose
-  ``run.json`` matches its config is reused, so an interrupted sweep resumes where it stopped.
+  ``run.json`` matches its knobs and the exact split is reused, so an interrupted sweep resumes.
 
 The effect rule (:func:`classify_effect`): with ``d = mean(variant) - mean(baseline)`` and
 ``noise = max(spread(variant), spread(baseline))``, the effect is "within noise" when
@@ -331,6 +331,20 @@ class RunRecord:
                 "seconds": self.seconds, "stopped_early": self.stopped_early, "final_val_acc": self.final}
 
 
+def split_id(split: Any) -> str:
+    """A fingerprint of the exact split (classes, training and validation files): a finished run is
+    reused only on the same data."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for part in (split.classes, split.train, split.val):
+        for item in part:
+            h.update(str(getattr(item, "path", item)).encode())
+            h.update(str(getattr(item, "label", "")).encode())
+        h.update(b"|")
+    return h.hexdigest()[:16]
+
+
 def _run_one(name: str, knobs: dict[str, Any], seed: int, split: Any, out_dir: Path | None, trainer: Trainer,
              channels: int | None, checkpoints: bool = False) -> RunRecord:
     knobs = dict(knobs, seed=seed)
@@ -339,8 +353,7 @@ def _run_one(name: str, knobs: dict[str, Any], seed: int, split: Any, out_dir: P
     if run_dir is not None and (run_dir / "run.json").is_file():
         try:
             old = json.loads((run_dir / "run.json").read_text())
-            if old.get("knobs") == sig and old.get("classes") == list(split.classes) and old.get("n_train") == len(
-                    split.train) and old.get("history"):
+            if old.get("knobs") == sig and old.get("split_id") == split_id(split) and old.get("history"):
                 return RunRecord(name, seed, sig, old["history"], float(old.get("seconds", 0.0)),
                                  bool(old.get("stopped_early", False)), reused=True)
         except (OSError, ValueError):
@@ -363,7 +376,7 @@ def _run_one(name: str, knobs: dict[str, Any], seed: int, split: Any, out_dir: P
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         d = rec.to_dict()
-        d.update(classes=list(split.classes), n_train=len(split.train), n_val=len(split.val))
+        d.update(classes=list(split.classes), n_train=len(split.train), n_val=len(split.val), split_id=split_id(split))
         (run_dir / "run.json").write_text(json.dumps(d, indent=1))
     return rec
 

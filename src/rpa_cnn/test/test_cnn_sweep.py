@@ -180,6 +180,9 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
     # the same sweep again reuses every finished run
     assert sweep.main(args) == 0
     assert "6 runs (6 reused" in capsys.readouterr().out
+    # another split of the same data (same counts, other files) is not reused
+    assert sweep.main([*args, "--split-seed", "1", "--variants", "pool_4x4"]) == 0
+    assert "4 runs (0 reused" in capsys.readouterr().out
 
 
 def test_data_size_mode(tiny_data, tmp_path, capsys):
