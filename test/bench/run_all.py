@@ -1,7 +1,8 @@
 """Run benchmark scripts: ``./rpa bench`` (all), ``./rpa bench vps renderer``, ``./rpa bench --quick``.
 
 Each ``bench_<name>.py`` prints its own table and writes ``bench_results/<name>.json``.
-Extra flags (``--quick`` ...) are passed to every script that is run.
+Extra flags (``--quick`` ...) are passed to every script that is run. ``soak`` (30 minutes)
+runs only when named: ``./rpa bench soak`` (``--quick``: 3 minutes).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+LONG = {"bench_soak"}
 
 
 def main(argv: list[str]) -> int:
@@ -22,7 +24,8 @@ def main(argv: list[str]) -> int:
         print("available:", ", ".join(p.stem[6:] for p in sorted(HERE.glob("bench_*.py"))))
         return 0
     if not names or names == ["all"]:
-        scripts = sorted(HERE.glob("bench_*.py"))
+        # The 30-minute soak runs only when named (./rpa bench soak).
+        scripts = [p for p in sorted(HERE.glob("bench_*.py")) if p.stem not in LONG]
     else:
         scripts = [HERE / f"bench_{n}.py" for n in names]
     missing = [s.stem[6:] for s in scripts if not s.exists()]
