@@ -58,6 +58,9 @@ def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
     assert ap["last_position_ned_m"][2] < 0          # NED: above the pad is negative down
     assert (bag / "metadata.yaml").is_file()
     assert "VISION_POSITION_ESTIMATE" in out
+    # Readiness comes from the graph; on simulated time the recorder's and bridge's timers must not
+    # wait for /clock (which starts with the camera), or the camera would start 15 s late, unready.
+    assert "not ready" not in out, out[:2000]
     # The default runs on simulated time: every node followed /clock, and the verdict says what it judged.
     assert s["timing"] == "sim_time" and s["image"]["clock"] == "sim_time"
     assert s["image"]["stream_rate_hz"] >= 0.95 * 15

@@ -49,6 +49,19 @@ def window_median(samples: list[tuple[float, int]], t0: float, t1: float) -> flo
     return float(statistics.median(xs)) if xs else float("nan")
 
 
+def late_slope_mib_per_h(samples: list[tuple[float, int]]) -> float:
+    """Least-squares slope of RSS over the second half of the run (MiB per hour): a leak keeps a
+    slope; a step (memory kept after a load spike) does not."""
+    half = [(t, v) for t, v in samples if t >= samples[-1][0] / 2]
+    if len(half) < 3:
+        return float("nan")
+    ts = [t for t, _ in half]
+    vs = [v / 1024 for _, v in half]
+    mt, mv = statistics.fmean(ts), statistics.fmean(vs)
+    den = sum((t - mt) ** 2 for t in ts)
+    return 3600.0 * sum((t - mt) * (v - mv) for t, v in zip(ts, vs, strict=True)) / den if den else float("nan")
+
+
 def max_gap(xs: list[float]) -> float:
     xs = sorted(xs)
     return max((b - a for a, b in itertools.pairwise(xs)), default=float("nan"))
@@ -106,6 +119,10 @@ def main(argv: list[str]) -> int:
         codes = run.stop()
     died = [(n, c) for n, c in died if not (n == "flight_monitor" and c == 0)]
     elapsed = time.monotonic() - t_start
+    for name, code in codes.items():
+        if code not in (0, -2) or name in dict(died):
+            tail = "\n".join(f"  [{name}] {x}" for x in run.captured.get(name, [])[-sim_flight.LOG_TAIL_LINES:])
+            print(f"soak: {name} exited with code {code}; the end of its log:\n{tail}", flush=True)
 
     rows = []
     for name, s in samples.items():
@@ -116,7 +133,8 @@ def main(argv: list[str]) -> int:
         late = window_median(s, end - 0.1 * duration_s, end)
         growth = 100.0 * (late - early) / early if early > 0 else float("nan")
         rows.append({"process": name, "rss_after_warmup_mib": early / 1024, "rss_end_mib": late / 1024,
-                     "growth_pct": growth, "max_mib": max(v for _, v in s) / 1024, "samples": len(s)})
+                     "growth_pct": growth, "max_mib": max(v for _, v in s) / 1024, "samples": len(s),
+                     "late_slope_mib_per_h": late_slope_mib_per_h(s)})
 
     bag = work / "bag"
     stamps, rx = [], []
@@ -132,11 +150,13 @@ def main(argv: list[str]) -> int:
 
     print(f"\nsoak: ran {elapsed / 60:.1f} min (goal {minutes:g}); warm-up {warmup_s:.0f} s; "
           f"processes that died: {died or 'none'}; exit codes {codes}")
-    print(f"{'process':16} {'RSS after warm-up':>18} {'RSS at the end':>15} {'growth':>8} {'max':>8}")
+    print(f"{'process':16} {'RSS after warm-up':>18} {'RSS at the end':>15} {'growth':>8} {'max':>8} "
+          f"{'2nd-half slope':>15}")
     for r in rows:
         ok = "ok" if r["growth_pct"] <= GROWTH_GOAL_PCT else "OVER"
         print(f"{r['process']:16} {r['rss_after_warmup_mib']:15.1f} MiB {r['rss_end_mib']:12.1f} MiB "
-              f"{r['growth_pct']:7.2f}% {r['max_mib']:6.1f} MiB  {ok} (goal <= {GROWTH_GOAL_PCT:g} %)")
+              f"{r['growth_pct']:7.2f}% {r['max_mib']:6.1f} MiB {r['late_slope_mib_per_h']:8.2f} MiB/h  "
+              f"{ok} (goal <= {GROWTH_GOAL_PCT:g} %)")
     print(f"poses recorded {gaps['poses']}, max gap by stamp {gaps['max_gap_stamp_s'] * 1e3:.0f} ms, by receive "
           f"time {gaps['max_gap_received_s'] * 1e3:.0f} ms; autopilot got {gaps['autopilot_estimates']} estimates, "
           f"max gap {gaps['autopilot_max_gap_s'] * 1e3:.0f} ms, gaps over 300 ms "

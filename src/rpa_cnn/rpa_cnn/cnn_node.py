@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
@@ -113,7 +114,7 @@ class CnnNode(Node):
         if self.topic_mode:
             self.create_subscription(Image, "image_in", self._on_image, SENSOR_QOS)
             self._worker = Worker("cnn_worker", self._work, on_error=self._worker_error).start()
-        self.create_timer(1.0, self._update_diagnostics)
+        steady_timer(self, 1.0, self._update_diagnostics)
         self._update_diagnostics()
         cap = f"{self.rate_hz:g} Hz cap" if self.rate_hz else "no rate cap"
         mode = f"topic mode on ({cap})" if self.topic_mode else "topic mode off"

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from rpa_common.clock import steady_timer
 from rpa_common.qos import RELIABLE_QOS
 
 OK, WARN, ERROR, STALE = (DiagnosticStatus.OK, DiagnosticStatus.WARN,
@@ -59,9 +60,7 @@ class Diagnostics:
         self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
         # On the steady clock: under use_sim_time a node timer stops whenever /clock pauses,
         # and that is exactly when health must still be published.
-        from rclpy.clock import Clock, ClockType
-
-        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._timer = steady_timer(node, period_s, self.publish)
 
     def count(self, key: str, n: int = 1) -> None:
         with self._lock:

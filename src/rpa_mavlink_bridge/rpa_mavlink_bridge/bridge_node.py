@@ -30,8 +30,8 @@ from collections.abc import Callable, Sequence
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
@@ -182,10 +182,10 @@ class BridgeNode(Node):
         self.create_subscription(msg_type, topic, self._guard(self._on_pose), RELIABLE_QOS)
         if p["status_topic"]:
             self.create_subscription(VpsStatus, p["status_topic"], self._guard(self._on_status), RELIABLE_QOS)
-        steady = Clock(clock_type=ClockType.STEADY_TIME)  # the link and the holds run on real time, /clock or not
-        self.create_timer(0.05, self._guard(self._poll), clock=steady)
-        self.create_timer(1.0, self._guard(self._update_diagnostics), clock=steady)
-        self._hold_timer = self.create_timer(0.01, self._guard(self._release_held), clock=steady, autostart=False)
+        # the link and the holds run on real time, /clock or not
+        steady_timer(self, 0.05, self._guard(self._poll))
+        steady_timer(self, 1.0, self._guard(self._update_diagnostics))
+        self._hold_timer = steady_timer(self, 0.01, self._guard(self._release_held), autostart=False)
         self.link.start()
         self.log.info(
             f"bridging {topic} ({msg_type.__name__}) -> VISION_POSITION_ESTIMATE on {self.url} as "

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from rclpy.node import Node
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import Diagnostics
 from rpa_common.node_main import NodeFinished, run_node
 from rpa_common.params import declare
@@ -51,7 +52,7 @@ class FlightMonitor(Node):
         self._last_report = (0, time.monotonic())
         self.diag = Diagnostics(self, "flight monitor")
         self.create_subscription(Image, self.image_topic, self._on_image, SENSOR_QOS)
-        self.create_timer(period, self._report)
+        steady_timer(self, period, self._report)
 
     def _on_clock(self, msg) -> None:
         self._sim_lag_s = time.time() - (msg.clock.sec + msg.clock.nanosec * 1e-9)

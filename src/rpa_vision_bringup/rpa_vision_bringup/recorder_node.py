@@ -39,6 +39,7 @@ from pathlib import Path
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rpa_common.cli import cli_main
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
@@ -131,8 +132,8 @@ class Recorder(Node):
         for topic, msgtype in sorted(self.known_types.items()):
             if self.all_topics or topic in self.wanted:
                 self._subscribe(topic, msgtype, EARLY_QOS, announce=False)
-        self.create_timer(period, self._discover)
-        self.create_timer(0.1, self._check_writer)
+        steady_timer(self, period, self._discover)
+        steady_timer(self, 0.1, self._check_writer)
         self.log.info(f"recording to {path} ({storage})", throttle=False)
         if self._early:
             self.log.info(f"subscribed at start to {len(self._early)} topics of known type: "

@@ -227,19 +227,46 @@ def _judge_image_rate(args: argparse.Namespace, img: dict, verdict: Verdict) -> 
 
 
 def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
-    """Start the camera only once the chain is up: the recorder records the VPS output (so no early
-    pose goes unrecorded) and the bridge has heard the autopilot (so the poses reach it)."""
+    """Start the camera only once the chain is up, as the ROS graph shows it (not log text): the
+    recorder subscribes to the VPS output (so no early pose goes unrecorded) and the bridge
+    reports an autopilot connected with its heartbeat's content (so the poses reach it)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rpa_common.qos import RELIABLE_QOS
 
-    def seen(name: str, *needles: str) -> int:
-        return sum(any(n in x for n in needles) for x in run.captured.get(name, []))
+    from rpa_interfaces.msg import AutopilotState
 
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if (seen("recorder", "recording /vps/target/pose ", "recording /vps/status ") >= 2
-                and seen("mavlink_bridge", "autopilot mode ") >= 1):
-            return
-        time.sleep(0.1)
-    print(f"sim_flight: the chain was not ready after {timeout_s:g} s; starting the camera anyway", flush=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("sim_flight_readiness", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    connected: list[bool] = []
+    node.create_subscription(AutopilotState, "autopilot/state",
+                             lambda m: connected.append(bool(m.connected and m.system_id)), RELIABLE_QOS)
+
+    def recorded(topic: str) -> bool:
+        return any(i.node_name == "recorder" for i in node.get_subscriptions_info_by_topic(topic))
+
+    missing: list[str] = []
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+            missing = [what for what, ok in (
+                ("the recorder on vps/target/pose", recorded("/vps/target/pose")),
+                ("the recorder on vps/status", recorded("/vps/status")),
+                ("an autopilot at the bridge", any(connected))) if not ok]
+            if not missing:
+                return
+            if any(code is not None for _, code in run.failed()):
+                return  # a child died: the flight reports it
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    print(f"sim_flight: the chain was not ready after {timeout_s:g} s (no {', no '.join(missing)}); "
+          "starting the camera anyway", flush=True)
 
 
 def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: Verdict) -> None:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
@@ -205,8 +206,8 @@ class CameraNode(Node):
         if not self.waiting:
             self.diag.expect_flow("frames", self.stall_s, "frames")
         self._stop = threading.Event()
-        self.create_timer(1.0, self._update_diagnostics)
-        self.create_timer(0.1, self._check_failed)
+        steady_timer(self, 1.0, self._update_diagnostics)
+        steady_timer(self, 0.1, self._check_failed)
         self._worker = Worker("camera-capture", self._capture_loop, on_error=self._on_capture_error,
                               on_give_up=self._on_capture_give_up, backoff_s=0.2, max_backoff_s=2.0,
                               max_restarts=max_restarts, stop=self._stop)

@@ -30,6 +30,7 @@ from collections import deque
 import numpy as np
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
+from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
@@ -155,7 +156,7 @@ class VpsNode(Node):
         self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
-        self.create_timer(1.0, self._update_diagnostics)
+        steady_timer(self, 1.0, self._update_diagnostics)
         self._worker = threading.Thread(target=self._work, name="vps_worker", daemon=True)
         self._worker.start()
         self.diag.status(WARN, "waiting for camera_info and images")
