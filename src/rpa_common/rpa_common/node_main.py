@@ -79,13 +79,50 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         print(f"{prog}: failed: {exc}", file=sys.stderr)
         rc = 1
     finally:
-        if node is not None:
-            close = getattr(node, "close", None)
-            if callable(close):
+        rc = _shut_down(prog, node, rclpy, rc)
+    return rc
+
+
+def _shut_down(prog: str, node: object, rclpy: object, rc: int) -> int:
+    """The node's ``close()``, then destroy it and shut rclpy down, whatever happens meanwhile.
+
+    A SIGINT is handled twice: rclpy's handler shuts the context down (spin returns) and Python's
+    raises KeyboardInterrupt at some later bytecode; when that lands inside a slow ``close()`` (a
+    bag being finished, a link being closed) it used to abort it and exit 1. From here on a signal
+    only asks for what is already happening; a second one while closing still ends the process.
+    """
+    signals = {"n": 0}
+
+    def _again(_sig: int, _frm: object) -> None:
+        signals["n"] += 1
+        if signals["n"] > 1:
+            os._exit(130)  # a close that hangs: the user asked twice
+
+    for attempt in range(3):  # a pending KeyboardInterrupt may fire while the handlers are swapped
+        try:
+            signal.signal(signal.SIGINT, _again)
+            signal.signal(signal.SIGTERM, _again)
+            break
+        except KeyboardInterrupt:
+            if attempt == 2:
+                raise
+    if node is not None:
+        close = getattr(node, "close", None)
+        if callable(close):
+            try:
                 close()
+            except Exception as exc:
+                print(f"{prog}: error while closing: {type(exc).__name__}: {exc}", file=sys.stderr)
+                rc = rc or 1
+        try:
             node.destroy_node()
+        except Exception as exc:  # e.g. the context already gone: nothing left to release
+            print(f"{prog}: warning: destroying the node: {type(exc).__name__}: {exc}", file=sys.stderr)
+    try:
         if rclpy.ok():
             rclpy.try_shutdown()
+    except Exception as exc:
+        print(f"{prog}: warning: rclpy shutdown: {type(exc).__name__}: {exc}", file=sys.stderr)
     return rc
 
 

@@ -258,3 +258,38 @@ def test_cli_main_turns_file_exists_into_one_line(capsys):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+_LATE_SIGINT_NODE = '''
+import os, signal, sys, time
+from rclpy.node import Node
+from rpa_common.node_main import run_node
+
+class N(Node):
+    def __init__(self):
+        super().__init__("late_sigint")
+        self.create_timer(0.05, self.done)
+
+    def done(self):
+        raise KeyboardInterrupt  # as if Ctrl-C stopped spinning
+
+    def close(self):
+        os.kill(os.getpid(), signal.SIGINT)  # the same signal's late Python-level handler, mid-close
+        t = time.monotonic()
+        while time.monotonic() - t < 0.3:
+            sum(range(100))
+        print("closed cleanly", flush=True)
+
+sys.exit(run_node(N, "late SIGINT"))
+'''
+
+
+@pytest.mark.ros
+def test_a_signal_landing_inside_close_does_not_abort_it_or_fail_the_exit(tmp_path):
+    """Seen in CI and the soak: a node stopped with SIGINT exited 1 when the signal's KeyboardInterrupt
+    landed inside its slow close() (the recorder finishing its bag, the bridge closing its link)."""
+    script = tmp_path / "late.py"
+    script.write_text(_LATE_SIGINT_NODE)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "closed cleanly" in r.stdout and "Traceback" not in r.stderr

@@ -204,7 +204,7 @@ def test_topics_with_known_types_are_recorded_from_their_first_message(tmp_path)
                 return 0
 
         assert wait_for(lambda: on_disk("/vps/target/pose") >= 20 and on_disk("/camera/camera_info") > 0, 10)
-    assert rec.returncode == 0, rec.output_lines
+    assert rec.returncode == 0, "\n".join(rec.output_lines)
     msgs = list(read_bag(bag))
     assert [m.msg.header.stamp.sec for m in msgs if m.topic == "/vps/target/pose"] == list(range(20))
     assert [m.msg.header.stamp.sec for m in msgs if m.topic == "/camera/camera_info"][:1] == [0]
