@@ -23,6 +23,7 @@ setup(
         "console_scripts": [
             "cnn_node = rpa_cnn.cnn_node:main",
             "sweep = rpa_cnn.sweep:main",
+            "n50 = rpa_cnn.n50_cli:main",
             "train = rpa_cnn.cli:main",
         ],
     },

@@ -105,3 +105,28 @@ def make_dataset(root: str | os.PathLike, classes: Sequence[str] = ("circle", "s
         for j in range(corrupt_per_class):
             (d / f"{name}_corrupt_{j:02d}.jpg").write_bytes(rng.integers(0, 256, 200, dtype=np.uint8).tobytes())
     return root
+
+
+def grating(cycles: int, rng: np.random.Generator, size: int = 64, supersample: int = 4) -> np.ndarray:
+    """A BGR uint8 square-wave grating: exactly ``cycles`` bar pairs across the ``size`` px frame.
+
+    The whole frame is the target (critical dimension ``size`` px). Random phase, contrast and
+    brightness, a little noise; drawn ``supersample`` times finer and area-averaged down, so the
+    bars' edges are not aliased at full resolution. Classes of k and k+1 cycles differ only in
+    the bars' spatial frequency (the sampling-theory test of rpa_cnn.n50).
+    """
+    import cv2
+
+    if cycles < 1 or size < 8:
+        raise CnnError(f"synthetic: grating needs cycles >= 1 and size >= 8, got {cycles}, {size}")
+    n = size * supersample
+    x = (np.arange(n) + 0.5) / n
+    bars = (np.sin(2 * np.pi * (cycles * x + rng.uniform())) > 0).astype(np.float32)
+    contrast = rng.uniform(60, 110)
+    mean = rng.uniform(90, 160)
+    row = mean + contrast * (bars - 0.5)
+    img = np.repeat(row[None, :], n, 0)
+    img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
+    img = img + rng.normal(0, 3, img.shape)
+    g = np.clip(img, 0, 255).astype(np.uint8)
+    return np.repeat(g[:, :, None], 3, 2)

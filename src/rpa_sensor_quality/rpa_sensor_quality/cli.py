@@ -14,10 +14,18 @@ import sys
 from collections.abc import Sequence
 
 import numpy as np
-from rpa_common.cli import cli_main
 
+from rpa_common.cli import cli_main
 from rpa_sensor_quality.camera_db import CameraDatabase, load_camera_info, load_database, resolve_camera
-from rpa_sensor_quality.criteria import CRITERIA, DEFAULT_CRITERIA, TARGETS, Criteria, Target, get_criteria
+from rpa_sensor_quality.criteria import (
+    CNN_PREFIX,
+    CRITERIA,
+    DEFAULT_CRITERIA,
+    TARGETS,
+    Criteria,
+    Target,
+    resolve_criteria,
+)
 from rpa_sensor_quality.envelope import Envelope, axis_spec, camera_dict, envelope, grid_axes, point
 from rpa_sensor_quality.errors import SensorQualityError
 from rpa_sensor_quality.optics import Camera, Footprint, target_size
@@ -59,8 +67,10 @@ def _add_target(p: argparse.ArgumentParser, required: bool) -> None:
     g.add_argument("--target", default="", choices=["", *TARGETS], metavar="NAME",
                    help=f"a named target ({', '.join(TARGETS)})")
     g.add_argument("--target-m", type=float, nargs=2, metavar=("HEIGHT", "WIDTH"), help="target height and width")
-    g.add_argument("--criteria", default=DEFAULT_CRITERIA, choices=list(CRITERIA),
-                   help="thesis (N50 0.75/3/6), johnson (1/4/6.4) or dori (EN 62676-4 px/m)")
+    g.add_argument("--criteria", default=DEFAULT_CRITERIA, metavar="NAME",
+                   help=f"{', '.join(CRITERIA)} (thesis N50 0.75/3/6, johnson 1/4/6.4, dori EN 62676-4 px/m), "
+                        f"{CNN_PREFIX}<model> (measured by rpa_cnn's n50, found in $RPA_CRITERIA_PATH or "
+                        "~/.local/share/rpa_vision/criteria) or a criteria file .yaml/.json")
     g.add_argument("--tasks", nargs="+", default=[], metavar="TASK", help="tasks (default: all of the criteria)")
     g.add_argument("--n50", type=float, nargs="+", default=[], metavar="VALUE",
                    help="custom threshold per task given with --tasks (cycles; px/m for dori)")
@@ -92,6 +102,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_look(g)
     g.add_argument("--required-probability", type=float, default=0.5, help="default 0.5")
     p.add_argument("--plot", default="", metavar="OUT.png", help="write the contour map (thesis Figs 4.6/4.8/4.10)")
+    p.add_argument("--compare", default="", metavar="NAME",
+                   help="a second criteria set computed for the same camera, target and grid, its limits "
+                        "printed and its envelope drawn beside (default: thesis when --criteria is a measured "
+                        "cnn: set, else none; 'none' turns it off)")
     p.add_argument("--grid-rows", type=int, default=7, help="rows/columns of the coarse probability table (0: none)")
     _add_json(p)
 
@@ -132,7 +146,22 @@ def _target(a: argparse.Namespace) -> Target | None:
 
 
 def _criteria(a: argparse.Namespace) -> Criteria:
-    return get_criteria(a.criteria, a.tasks, a.n50)
+    return resolve_criteria(a.criteria, a.tasks, a.n50)
+
+
+def _compare(a: argparse.Namespace, crit: Criteria) -> Criteria | None:
+    """The set drawn beside the main one: --compare, else thesis (human observers) for a measured set."""
+    name = a.compare
+    if not name:
+        name = DEFAULT_CRITERIA if (crit.provenance or crit.name.lower().startswith(CNN_PREFIX)) else "none"
+    if name.lower() == "none":
+        return None
+    other = resolve_criteria(name)
+    common = [t for t in crit.tasks if t in other.tasks]
+    if not common:
+        raise SensorQualityError(f"--compare {name}: the {other.name} criteria share no task with {crit.name} "
+                                 f"({', '.join(crit.tasks)}); give --compare none or a set with those tasks")
+    return other.select(common)
 
 
 def parse_axis(name: str, spec: str, *, min_value: float, strict: bool) -> tuple[float, float, int]:
@@ -254,13 +283,19 @@ def cmd_envelope(a: argparse.Namespace) -> int:
     if a.grid_rows < 0 or a.grid_rows > 1000:
         raise SensorQualityError(f"--grid-rows must be in [0, 1000], got {a.grid_rows}")
     alt, gr = grid_axes(alt_spec, gr_spec, len(crit.tasks))
+    other = _compare(a, crit)
     env = envelope(cam, tgt, crit, alt, gr, a.required_probability, a.look_angle_deg)
+    env2 = None if other is None else envelope(cam, tgt, other, alt, gr, a.required_probability, a.look_angle_deg)
     if a.plot:
-        from rpa_sensor_quality.plot import plot_envelope
+        from rpa_sensor_quality.plot import plot_envelopes
 
-        plot_envelope(env, a.plot)
+        plot_envelopes([env] if env2 is None else [env, env2], a.plot)
     if a.json:
         d = env.to_dict()
+        if crit.provenance:
+            d["criteria_provenance"] = dict(crit.provenance)
+        if env2 is not None:
+            d["compare"] = env2.to_dict()
         d["plot"] = a.plot or None
         _print_json(d)
         return 0
@@ -269,14 +304,22 @@ def cmd_envelope(a: argparse.Namespace) -> int:
     look = "camera pointing at the target" if a.look_angle_deg is None else f"fixed look angle {a.look_angle_deg:g} deg"
     print(f"grid       altitude {alt[0]:g}-{alt[-1]:g} m x ground range {gr[0]:g}-{gr[-1]:g} m, "
           f"{alt.size} x {gr.size} points, {look}; computed in {env.compute_time_s * 1e3:.1f} ms")
-    print(f"criteria   {crit.name}, required probability {env.required_probability:g}\n")
+    print(f"criteria   {crit.name}, required probability {env.required_probability:g}")
+    prov = crit.provenance
+    if prov:
+        print(f"measured   model {prov.get('model', '?')}, data {prov.get('data', '?')}, {prov.get('date', '?')}")
+    print()
     rows = []
-    for lim in env.limits:
-        fp = lim.footprint
-        rows.append([lim.task, f"{lim.threshold:g} {crit.unit}", lim.max_gsd_m * 1e3, lim.max_altitude_m,
-                     lim.max_ground_range_m, f"{fp.near_width_m:.2f} x {fp.length_m:.2f}", fp.area_m2])
-    print(table(["task", "threshold", "max GSD_avg mm", "max altitude m (nadir)", "max ground range m",
-                 "footprint at max alt m", "area m^2"], rows))
+    for e in (env,) if env2 is None else (env, env2):
+        for lim in e.limits:
+            fp = lim.footprint
+            rows.append(([e.criteria.name] if env2 is not None else [])
+                        + [lim.task, f"{lim.threshold:.4g} {e.criteria.unit}", lim.max_gsd_m * 1e3,
+                           lim.max_altitude_m, lim.max_ground_range_m, f"{fp.near_width_m:.2f} x {fp.length_m:.2f}",
+                           fp.area_m2])
+    print(table((["criteria"] if env2 is not None else []) + [
+        "task", "threshold", "max GSD_avg mm", "max altitude m (nadir)", "max ground range m",
+        "footprint at max alt m", "area m^2"], rows))
     if a.grid_rows:
         for i, task in enumerate(env.tasks):
             print(f"\nP({task}):")

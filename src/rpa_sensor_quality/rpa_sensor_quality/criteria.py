@@ -11,13 +11,25 @@ Three named criteria sets:
 - ``dori``    (EN 62676-4 for CCTV): a pixel density of 25 / 62 / 125 / 250 px/m for detection /
   observation / recognition / identification. The standard gives thresholds, not a probability
   curve, so its "probability" is 1 where the density 1 / GSD_avg meets the threshold and 0 elsewhere.
+
+Measured sets: ``cnn:<model>`` names a criteria file ``<model>.yaml`` (or ``.yml`` / ``.json``)
+found in the folders of the ``RPA_CRITERIA_PATH`` environment variable (``os.pathsep``
+separated), then in ``$XDG_DATA_HOME/rpa_vision/criteria`` (``~/.local/share/...``). rpa_cnn's
+``n50`` writes them: the N50 a trained model needs per task, with its provenance. They load
+like the shipped sets, so the node, the CLI and the envelope take them by name. A file path
+(``.yaml`` / ``.yml`` / ``.json``) is accepted by :func:`resolve_criteria` (the CLI), never by
+the node.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -97,6 +109,7 @@ class Criteria:
     kind: str
     thresholds: Mapping[str, float] = field(default_factory=dict)
     description: str = ""
+    provenance: Mapping[str, object] = field(default_factory=dict)  # measured sets: model, data, date, fit
 
     def __post_init__(self) -> None:
         if self.kind not in (JOHNSON, DORI):
@@ -163,10 +176,11 @@ class Criteria:
                 raise SensorQualityError(
                     f"got {len(thresholds)} custom thresholds (n50) for {len(tasks)} tasks; give one per task")
             return Criteria(self.name + " (custom)", self.kind, dict(zip(tasks, thresholds, strict=True)),
-                            self.description)
+                            self.description, self.provenance)
         if not tasks:
             return self
-        return Criteria(self.name, self.kind, {t: self.threshold(t) for t in tasks}, self.description)
+        return Criteria(self.name, self.kind, {t: self.threshold(t) for t in tasks}, self.description,
+                        self.provenance)
 
 
 CRITERIA: dict[str, Criteria] = {
@@ -181,13 +195,123 @@ CRITERIA: dict[str, Criteria] = {
 DEFAULT_CRITERIA = "thesis"
 
 
+CNN_PREFIX = "cnn:"
+CRITERIA_PATH_ENV = "RPA_CRITERIA_PATH"
+CRITERIA_SUFFIXES = (".yaml", ".yml", ".json")
+CRITERIA_FILE_KEYS = frozenset({"name", "kind", "description", "thresholds", "provenance"})
+MAX_CRITERIA_FILE_BYTES = 1_000_000
+_MODEL_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+def criteria_dirs() -> list[Path]:
+    """Where ``cnn:<model>`` sets are looked for: $RPA_CRITERIA_PATH's folders, then the user data folder."""
+    dirs = [Path(d).expanduser() for d in os.environ.get(CRITERIA_PATH_ENV, "").split(os.pathsep) if d.strip()]
+    data_home = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return [*dirs, Path(data_home) / "rpa_vision" / "criteria"]
+
+
+def check_model_name(model: str) -> str:
+    """The ``<model>`` of ``cnn:<model>``: letters, digits, ``_ . -``, at most 64, no path separators."""
+    if not isinstance(model, str) or not _MODEL_NAME.fullmatch(model):
+        raise SensorQualityError(f"a measured criteria name is '{CNN_PREFIX}<model>' with <model> of letters, "
+                                 f"digits, '_', '.', '-' (at most 64, starting with a letter or digit), "
+                                 f"got {str(model)[:70]!r}")
+    return model
+
+
+def criteria_from_dict(d: object, where: str = "criteria") -> Criteria:
+    """A Criteria from the mapping a criteria file holds (unknown keys are errors, not ignored)."""
+    if not isinstance(d, dict):
+        raise SensorQualityError(f"{where}: expected a mapping with name, kind and thresholds")
+    unknown = sorted(set(map(str, d)) - CRITERIA_FILE_KEYS)
+    if unknown:
+        raise SensorQualityError(f"{where}: unknown key(s) {', '.join(unknown)}; known: "
+                                 f"{', '.join(sorted(CRITERIA_FILE_KEYS))}")
+    for key in ("name", "kind", "thresholds"):
+        if key not in d:
+            raise SensorQualityError(f"{where}: missing {key!r}")
+    if not isinstance(d["name"], str) or not d["name"].strip():
+        raise SensorQualityError(f"{where}: name must be a non-empty string")
+    if not isinstance(d["thresholds"], dict):
+        raise SensorQualityError(f"{where}: thresholds must map task names to numbers")
+    prov = d.get("provenance") or {}
+    if not isinstance(prov, dict):
+        raise SensorQualityError(f"{where}: provenance must be a mapping")
+    return Criteria(d["name"].strip(), str(d["kind"]), d["thresholds"], str(d.get("description") or ""), prov)
+
+
+def load_criteria_file(path: str | os.PathLike) -> Criteria:
+    """Read a criteria file (YAML or JSON) as written by rpa_cnn's ``n50``."""
+    p = Path(path).expanduser()
+    if p.suffix.lower() not in CRITERIA_SUFFIXES:
+        raise SensorQualityError(f"criteria file must end in {', '.join(CRITERIA_SUFFIXES)}, got {p.name}")
+    if not p.is_file():
+        raise SensorQualityError(f"criteria file {p} does not exist")
+    if p.stat().st_size > MAX_CRITERIA_FILE_BYTES:
+        raise SensorQualityError(f"criteria file {p} is over {MAX_CRITERIA_FILE_BYTES} bytes; not a criteria set")
+    try:
+        text = p.read_text()
+        if p.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            import yaml
+
+            data = yaml.safe_load(text)
+    except Exception as exc:  # any parse error is the file's fault
+        raise SensorQualityError(f"criteria file {p}: cannot parse it ({str(exc).splitlines()[0][:200]})") from None
+    return criteria_from_dict(data, f"criteria file {p}")
+
+
+def find_measured(name: str) -> Criteria:
+    """The ``cnn:<model>`` set from the first criteria folder that has ``<model>.yaml|.yml|.json``."""
+    model = check_model_name(name[len(CNN_PREFIX):])
+    dirs = criteria_dirs()
+    for d in dirs:
+        for suffix in CRITERIA_SUFFIXES:
+            f = d / f"{model}{suffix}"
+            if f.is_file():
+                crit = load_criteria_file(f)
+                if crit.name.lower() != name.lower():
+                    raise SensorQualityError(f"criteria file {f} holds the set '{crit.name[:70]}', not '{name}'")
+                return crit
+    raise SensorQualityError(f"no measured criteria '{name}': no {model}.yaml/.yml/.json in "
+                             + ", ".join(str(d) for d in dirs) + f" (set {CRITERIA_PATH_ENV}, or run rpa_cnn's "
+                             "n50 with --install)")
+
+
+def measured_names() -> list[str]:
+    """The ``cnn:<model>`` sets present in the criteria folders (for messages and listings)."""
+    names: list[str] = []
+    for d in criteria_dirs():
+        if d.is_dir():
+            for f in sorted(d.iterdir()):
+                if f.suffix.lower() in CRITERIA_SUFFIXES and _MODEL_NAME.fullmatch(f.stem):
+                    n = CNN_PREFIX + f.stem
+                    if n not in names:
+                        names.append(n)
+    return names
+
+
 def get_criteria(name: str = "", tasks: Sequence[str] = (), thresholds: Sequence[float] = (),
                  max_tasks: int = MAX_TASKS) -> Criteria:
-    """A named criteria set ("" -> thesis), optionally restricted to tasks, with custom thresholds."""
-    key = (name or DEFAULT_CRITERIA).strip().lower()
+    """A named criteria set ("" -> thesis; ``cnn:<model>`` from the criteria folders), optionally
+    restricted to tasks, with custom thresholds."""
+    key = (name or DEFAULT_CRITERIA).strip()
+    if key.lower().startswith(CNN_PREFIX):
+        return find_measured(key).select(tasks, thresholds, max_tasks)
+    key = key.lower()
     if key not in CRITERIA:
-        raise SensorQualityError(f"unknown criteria '{str(name)[:40]}' (known: {', '.join(CRITERIA)})")
+        raise SensorQualityError(f"unknown criteria '{str(name)[:40]}' (known: {', '.join(CRITERIA)}, or "
+                                 f"'{CNN_PREFIX}<model>' measured by rpa_cnn's n50)")
     return CRITERIA[key].select(tasks, thresholds, max_tasks)
+
+
+def resolve_criteria(name_or_path: str, tasks: Sequence[str] = (), thresholds: Sequence[float] = (),
+                     max_tasks: int = MAX_TASKS) -> Criteria:
+    """:func:`get_criteria`, or a criteria file when the value ends in .yaml/.yml/.json (CLI use)."""
+    if str(name_or_path).lower().endswith(CRITERIA_SUFFIXES):
+        return load_criteria_file(name_or_path).select(tasks, thresholds, max_tasks)
+    return get_criteria(name_or_path, tasks, thresholds, max_tasks)
 
 
 def check_task_count(n: int, max_tasks: int, what: str = "tasks") -> None:

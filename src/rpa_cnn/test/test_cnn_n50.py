@@ -1,0 +1,341 @@
+"""rpa_cnn.n50: a CNN's own N50 per task, and its criteria set served by rpa_sensor_quality.
+
+- the fit's pieces against independent references: Wilson intervals (published values), the
+  chi-square survival function (closed forms), the degradation (cv2 directly), the ML fit
+  (recovers a known N50 from simulated trials);
+- the sampling-theory test: classes are gratings of k and k+1 bar pairs across the target, so
+  the classes can only be told apart once the target spans about k+1 cycles (Nyquist); a small
+  CNN trained in the test must come out near that and move with k;
+- the round trip: n50 -> criteria file -> rpa_sensor_quality (library, CLI with the plot and
+  the inverse solve, and the real /sensor_quality/envelope and /point services) -> the
+  probabilities are Eq 4.8 with the fitted N50, computed here independently;
+- clear one-line errors: model/metadata mismatch, a set without sizes, a grid short of the
+  model's input resolution.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rpa_cnn import n50
+from rpa_cnn.errors import CnnError
+from rpa_cnn.n50_cli import main as n50_main
+
+SOURCE_PX = 64  # the gratings fill the frame: d_c = 64 px
+INPUT_PX = 32  # model input: full resolution at N = 16
+
+
+def eq48(n, n50_value):
+    """Thesis Eq 4.8 written out here (not rpa_sensor_quality's implementation)."""
+    x = np.asarray(n, float) / n50_value
+    e = 2.7 + 0.7 * x
+    return x**e / (1 + x**e)
+
+
+# ---- pieces ----------------------------------------------------------------------------
+def test_wilson_matches_published_values():
+    lo, hi = n50.wilson(8, 10)  # Wilson 1927 / Newcombe 1998 example: 8/10 -> 0.4902, 0.9433
+    assert float(lo) == pytest.approx(0.4902, abs=1e-4) and float(hi) == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = n50.wilson(0, 20)  # 0/20 -> 0, 0.1611
+    assert float(lo) == 0.0 and float(hi) == pytest.approx(0.1611, abs=1e-4)
+
+
+@pytest.mark.parametrize("x", [0.01, 0.5, 3.84, 10.0, 40.0, 200.0])
+def test_chi2_survival_matches_closed_forms(x):
+    assert n50.chi2_sf(x, 2) == pytest.approx(math.exp(-x / 2), rel=1e-9, abs=1e-300)
+    assert n50.chi2_sf(x, 1) == pytest.approx(math.erfc(math.sqrt(x / 2)), rel=1e-8, abs=1e-300)
+    assert n50.chi2_sf(x, 4) == pytest.approx(math.exp(-x / 2) * (1 + x / 2), rel=1e-9, abs=1e-300)
+
+
+def test_degrade_is_area_down_to_2n_pixels_then_up_to_the_input():
+    import cv2
+
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    out, n_eff = n50.degrade(img, 64.0, 4.0, (32, 32))
+    ref = cv2.resize(cv2.resize(img, (8, 8), interpolation=cv2.INTER_AREA), (32, 32),
+                     interpolation=cv2.INTER_LINEAR)
+    np.testing.assert_array_equal(out, ref)
+    assert n_eff == 4.0
+    # above the model's resolution the model sees d_c * 32/64 / 2 = 16 cycles, whatever was asked
+    out, n_eff = n50.degrade(img, 64.0, 40.0, (32, 32))
+    np.testing.assert_array_equal(out, cv2.resize(img, (32, 32), interpolation=cv2.INTER_AREA))
+    assert n_eff == 16.0
+    # a target of 20 px in a 100 x 50 image at 3 cycles: 6 px across -> 30 x 15 px, N stays 3
+    out, n_eff = n50.degrade(rng.integers(0, 256, (50, 100), dtype=np.uint8), 20.0, 3.0, (32, 32))
+    assert out.shape == (32, 32) and n_eff == pytest.approx(3.0)
+
+
+def test_fit_recovers_a_known_n50_and_its_interval_covers_it():
+    rng = np.random.default_rng(5)
+    grid = np.geomspace(0.5, 16, 14)
+    truth, chance = 3.7, 0.25
+    n = np.tile(grid, (400, 1))
+    y = rng.random(n.shape) < chance + (1 - chance) * eq48(n, truth)
+    tf = n50.fit(n50.TaskFit(n50.Task("t", (("a",), ("b",), ("c",), ("d",))), grid, n, y), bootstrap=300)
+    assert tf.n50 == pytest.approx(truth, rel=0.05)
+    assert tf.ci[0] < truth < tf.ci[1] and tf.ci[1] - tf.ci[0] < 0.6
+    assert tf.p_value > 0.001 and tf.df == 13  # the right model fits
+    # the same trials without the chance floor would be a different, worse model
+    tf0 = n50.fit(n50.TaskFit(n50.Task("t", (("a",), ("b",))), grid, n, y), bootstrap=0)
+    assert tf0.deviance > tf.deviance + 50
+
+
+def test_task_specs():
+    classes = ["bird", "plane", "background"]
+    t = n50.parse_task("detection:bird+plane|background", classes)
+    assert t.alternatives == (("bird", "plane"), ("background",)) and t.chance == 0.5
+    with pytest.raises(CnnError, match="not one of the model's classes"):
+        n50.parse_task("detection:bird|dog", classes)
+    with pytest.raises(CnnError, match="at least 2 alternatives"):
+        n50.parse_task("detection:bird+plane", classes)
+    with pytest.raises(CnnError, match="more than one alternative"):
+        n50.parse_task("recognition:bird|bird", classes)
+
+
+# ---- the grating models ----------------------------------------------------------------
+def _grating_model(root: Path, k: int) -> tuple[Path, Path]:
+    """Train the thesis CNN (small) on k vs k+1 cycle gratings; return (model folder, test set)."""
+    import cv2
+
+    from rpa_cnn.data import find_dataset
+    from rpa_cnn.export import export
+    from rpa_cnn.model import ModelConfig
+    from rpa_cnn.synthetic import grating
+    from rpa_cnn.train import TrainConfig, train
+
+    rng = np.random.default_rng(k)
+    for split, count in (("train", 300), ("test", 100)):
+        for c in (k, k + 1):
+            d = root / split / f"c{c}"
+            d.mkdir(parents=True)
+            for i in range(count):
+                img = grating(c, rng, SOURCE_PX)
+                if split == "train":  # trained on every resolution at which both gratings are resolved
+                    nn = float(np.exp(rng.uniform(np.log(k + 1.5), np.log(16))))
+                    img, _ = n50.degrade(img, SOURCE_PX, nn, (INPUT_PX, INPUT_PX))
+                cv2.imwrite(str(d / f"{i:04d}.png"), img)
+    res = train(ModelConfig(filters=16, dense=64, input_size=INPUT_PX),
+                TrainConfig(epochs=6, batch_size=32, augment=False, seed=0), find_dataset(root / "train"),
+                progress=False, log=None)
+    assert res.final.val_acc > 0.95, res.final
+    export(res.model, res.classes, res.model_config, root / "model", metrics=res.metrics(),
+           normalisation=res.normalisation)
+    return root / "model", root / "test"
+
+
+@pytest.fixture(scope="module")
+def gratings(tmp_path_factory):
+    return {k: _grating_model(tmp_path_factory.mktemp(f"grating{k}"), k) for k in (2, 5)}
+
+
+@pytest.fixture(scope="module")
+def measured(gratings, tmp_path_factory):
+    """n50 run through its CLI on both models: {k: report}; the k=2 set is installed in a criteria folder."""
+    crit_dir = tmp_path_factory.mktemp("criteria")
+    out = {}
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RPA_CRITERIA_PATH", str(crit_dir))
+    try:
+        for k, (model, test) in gratings.items():
+            d = tmp_path_factory.mktemp(f"n50_{k}")
+            rc = n50_main([str(model / "model.onnx"), str(test), "--name", f"grating{k}", "--critical-px",
+                           str(SOURCE_PX), "--n-points", "24", "--out", str(d), "--no-progress", "--seed", "1",
+                           *(["--install"] if k == 2 else [])])
+            assert rc == 0
+            out[k] = json.loads((d / "n50_report.json").read_text())
+            out[k]["dir"] = d
+    finally:
+        mp.undo()
+    return out, crit_dir
+
+
+def test_grating_n50_near_the_sampling_limit_and_moves_with_k(measured):
+    reports, _ = measured
+    n50s = {}
+    for k, r in reports.items():
+        (t,) = r["tasks"]
+        nyquist = k + 1  # the (k+1)-cycle grating is resolved from 2(k+1) pixels across the target
+        assert t["chance"] == 0.5 and t["task"] == "recognition"
+        assert 0.6 * nyquist <= t["n50"] <= 1.25 * nyquist, (k, t["n50"])
+        assert t["ci95"][0] <= t["n50"] <= t["ci95"][1]
+        pts = t["points"]
+        assert pts[0]["p"] < 0.65 and pts[-1]["p"] > 0.95  # chance when unresolved, right when resolved
+        n50s[k] = t["n50"]
+    assert 1.5 <= n50s[5] - n50s[2] <= 4.5, n50s  # theory: 3 cycles apart
+    assert reports[2]["tasks"][0]["ci95"][1] < reports[5]["tasks"][0]["ci95"][0]
+
+
+def test_outputs_criteria_file_report_and_plot(measured):
+    reports, crit_dir = measured
+    from rpa_sensor_quality.criteria import load_criteria_file
+
+    d = reports[2]["dir"]
+    crit = load_criteria_file(d / "grating2.yaml")
+    assert crit.name == "cnn:grating2" and crit.kind == "johnson"
+    assert crit.thresholds["recognition"] == pytest.approx(reports[2]["tasks"][0]["n50"], rel=1e-5)
+    for key in ("model", "model_sha256", "data", "date"):
+        assert crit.provenance[key]
+    assert crit.provenance["model"].endswith("model.onnx") and "test" in crit.provenance["data"]
+    assert "forced choice" in reports[2]["forced_choice_correction"]
+    assert (crit_dir / "grating2.yaml").is_file() and not (crit_dir / "grating5.yaml").exists()
+    png = (d / "n50.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+# ---- serving ---------------------------------------------------------------------------
+MAVIC = dict(width=5472, height=3648, hfov=77.0)
+BIRD_DC = math.sqrt(0.078 * 0.031)
+
+
+def _gsd_avg_nadir(h):
+    """GSD_avg at nadir, thesis Eqs 4.2-4.4 and 4.6 written out here: per-pixel angle, GSD = 2 R tan(IFOV / 2)."""
+    hfov = math.radians(MAVIC["hfov"])
+    vfov = 2 * math.atan(math.tan(hfov / 2) * MAVIC["height"] / MAVIC["width"])
+    gh = 2 * h * math.tan(hfov / (2 * MAVIC["width"]))
+    gv = 2 * h * math.tan(vfov / (2 * MAVIC["height"]))
+    return math.sqrt(gh * gv)
+
+
+def test_library_and_cli_serve_the_fitted_n50(measured, monkeypatch, tmp_path, capsys):
+    reports, crit_dir = measured
+    monkeypatch.setenv("RPA_CRITERIA_PATH", str(crit_dir))
+    from rpa_sensor_quality.cli import main as sq_main
+    from rpa_sensor_quality.criteria import TARGETS, get_criteria
+    from rpa_sensor_quality.envelope import envelope
+    from rpa_sensor_quality.optics import Camera
+
+    fitted = reports[2]["tasks"][0]["n50"]
+    crit = get_criteria("cnn:grating2")
+    alt = np.linspace(1, 60, 12)
+    env = envelope(Camera(5472, 3648, 77.0), TARGETS["least_sandpiper"], crit, alt, [0.0], 0.8)
+    ref = [eq48(BIRD_DC / (2 * _gsd_avg_nadir(h)), fitted) for h in alt]
+    np.testing.assert_allclose(env.probability[0, :, 0], ref, rtol=1e-6)
+    # the inverse solve: P(h_max) = 0.8 exactly, by Eq 4.8 with the fitted N50
+    h_max = env.limits[0].max_altitude_m
+    assert eq48(BIRD_DC / (2 * _gsd_avg_nadir(h_max)), fitted) == pytest.approx(0.8, abs=1e-9)
+    # CLI: envelope with the plot beside the human (thesis) one, JSON
+    png = tmp_path / "env.png"
+    rc = sq_main(["envelope", "--camera", "dji_mavic_2_pro", "--target", "least_sandpiper", "--criteria",
+                  "cnn:grating2", "--altitude-m", "1:60:30", "--ground-range-m", "0:40:20", "--plot", str(png),
+                  "--json"])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["criteria"] == "cnn:grating2" and d["compare"]["criteria"] == "thesis"
+    assert d["compare"]["tasks"][0]["task"] == "recognition" and d["compare"]["tasks"][0]["threshold"] == 3.0
+    assert d["tasks"][0]["threshold"] == pytest.approx(fitted)
+    assert d["criteria_provenance"]["model_sha256"]
+    import matplotlib.image
+
+    assert matplotlib.image.imread(png).shape[0] > 900  # two rows of panels: CNN and human
+    # a criteria file path works in the CLI too, and the table names the measured model
+    rc = sq_main(["envelope", "--camera", "dji_mavic_2_pro", "--target", "least_sandpiper", "--criteria",
+                  str(crit_dir / "grating2.yaml"), "--grid-rows", "0"])
+    text = capsys.readouterr().out
+    assert rc == 0 and "measured   model" in text and "thesis" in text
+
+
+@pytest.mark.ros
+def test_envelope_and_point_services_use_the_fitted_n50(measured):
+    from rpa_common.testing import node_process, ros_context, wait_for
+    from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint
+
+    reports, crit_dir = measured
+    fitted = reports[2]["tasks"][0]["n50"]
+    with node_process("rpa_sensor_quality", "sensor_quality_node", env={"RPA_CRITERIA_PATH": str(crit_dir)}) as proc, \
+            ros_context("n50_client") as node:
+        env_c = node.create_client(SensorQualityEnvelope, "/sensor_quality/envelope")
+        pt_c = node.create_client(SensorQualityPoint, "/sensor_quality/point")
+        assert env_c.wait_for_service(timeout_sec=30.0) and pt_c.wait_for_service(timeout_sec=30.0), \
+            "".join(proc.output_lines)
+
+        def call(client, req):
+            fut = client.call_async(req)
+            assert wait_for(fut.done, 20.0)
+            return fut.result()
+
+        req = SensorQualityEnvelope.Request(
+            camera_id="dji_mavic_2_pro", target_height_m=0.078, target_width_m=0.031, altitude_min_m=1.0,
+            altitude_max_m=60.0, altitude_steps=12, ground_range_min_m=0.0, ground_range_max_m=0.0,
+            ground_range_steps=1, required_probability=0.8, criteria="cnn:grating2")
+        res = call(env_c, req)
+        assert res.success, res.message
+        assert list(res.tasks) == ["recognition"] and res.task_thresholds[0] == pytest.approx(fitted)
+        prob = np.frombuffer(res.probability, dtype=np.float32)
+        ref = [eq48(BIRD_DC / (2 * _gsd_avg_nadir(h)), fitted) for h in res.altitude_m]
+        np.testing.assert_allclose(prob, ref, atol=2e-7)
+        assert eq48(BIRD_DC / (2 * _gsd_avg_nadir(res.max_altitude_m[0])), fitted) == pytest.approx(0.8, abs=1e-9)
+        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                    target_width_m=0.031, altitude_m=10.0, criteria="cnn:grating2"))
+        assert res.success, res.message
+        assert res.probability[0] == pytest.approx(eq48(BIRD_DC / (2 * _gsd_avg_nadir(10.0)), fitted), rel=1e-9)
+        # a set that is not there: success=false with the reason, and the node keeps serving
+        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                    target_width_m=0.031, altitude_m=10.0, criteria="cnn:nope"))
+        assert not res.success and "no measured criteria 'cnn:nope'" in res.message
+        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                    target_width_m=0.031, altitude_m=10.0,
+                                                    criteria="cnn:../../etc/passwd"))
+        assert not res.success and "letters, digits" in res.message
+        assert proc.poll() is None
+
+
+# ---- clear errors ----------------------------------------------------------------------
+def _one_line_error(capsys, argv, match):
+    rc = n50_main(argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and err.startswith("n50: error: "), err
+    assert match in err, err
+    return err
+
+
+def test_model_metadata_mismatch(gratings, tmp_path, capsys):
+    model, test = gratings[2]
+    bad = tmp_path / "model"
+    shutil.copytree(model, bad)
+    meta = json.loads((bad / "model.json").read_text())
+    meta["classes"] = ["c2", "c3", "c4"]  # the network has 2 outputs
+    (bad / "model.json").write_text(json.dumps(meta))
+    _one_line_error(capsys, [str(bad / "model.onnx"), str(test), "--name", "x", "--critical-px", "64",
+                             "--out", str(tmp_path / "o")], "gives 2 outputs but the metadata lists 3 classes")
+    other = tmp_path / "other"
+    shutil.copytree(test, other)
+    (other / "c3").rename(other / "c9")  # a class the model does not know
+    _one_line_error(capsys, [str(model / "model.onnx"), str(other), "--name", "x", "--critical-px", "64",
+                             "--out", str(tmp_path / "o")], "model/metadata mismatch: the set's class(es) c9")
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_set_without_sizes(gratings, tmp_path, capsys):
+    model, test = gratings[2]
+    _one_line_error(capsys, [str(model), str(test), "--name", "x", "--out", str(tmp_path / "o")],
+                    "has no target sizes")
+    sizes = tmp_path / "sizes.csv"
+    sizes.write_text("path,w,h\nc2/0000.png,64,64\n")
+    _one_line_error(capsys, [str(model), str(test), "--name", "x", "--sizes", str(sizes), "--out",
+                             str(tmp_path / "o")], "image(s) have no size, e.g. c2/0001.png")
+
+
+def test_grid_that_never_reaches_the_input_resolution(gratings, tmp_path, capsys):
+    model, test = gratings[2]
+    _one_line_error(capsys, [str(model), str(test), "--name", "x", "--critical-px", "64", "--n-max", "8",
+                             "--out", str(tmp_path / "o")],
+                    "never reaches the model's input resolution (32x32)")
+    _one_line_error(capsys, [str(model), str(test), "--name", "../x", "--critical-px", "64"], "--name")
+
+
+def test_sizes_from_bounding_boxes(gratings, tmp_path):
+    """Per-image sizes (w, h of a box, d_c = sqrt(w h)) give the same result as the declared size."""
+    _, test = gratings[2]
+    rows = ["path,w,h"] + [f"{p.relative_to(test).as_posix()},128,32" for p in sorted(test.rglob("*.png"))]
+    (tmp_path / "sizes.csv").write_text("\n".join(rows) + "\n")  # sqrt(128 * 32) = 64
+    a = n50.load_set(test, sizes=tmp_path / "sizes.csv")
+    b = n50.load_set(test, critical_px=64.0)
+    assert [(i.path, i.label) for i in a] == [(i.path, i.label) for i in b]
+    assert all(i.critical_px == pytest.approx(64.0) for i in a)
