@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS
 from rpa_common.testing import node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import VpsStatus
-from rpa_vps.geometry import Pose
 
 pytestmark = pytest.mark.ros
 
@@ -44,7 +44,7 @@ def test_vps_pose_matches_sim_ground_truth_across_processes():
     est: dict[int, PoseStamped] = {}
     vehicle: dict[int, PoseWithCovarianceStamped] = {}
     status: list[VpsStatus] = []
-    with (node_process("rpa_vps", "camera_node", params=CAMERA_PARAMS) as cam,
+    with (node_process("rpa_camera", "camera_node", params=CAMERA_PARAMS) as cam,
           node_process("rpa_vps", "vps_node", params=VPS_PARAMS) as vps,
           ros_context("vps_graph") as node):
         node.create_subscription(PoseStamped, "camera/ground_truth/target_pose",

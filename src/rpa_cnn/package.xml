@@ -10,7 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
-  <exec_depend>rpa_vps</exec_depend>
+  <exec_depend>rpa_sensor_quality</exec_depend>
+  <exec_depend>rpa_camera</exec_depend>
   <exec_depend>vision_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rpa_camera</exec_depend>
   <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
+  <exec_depend>rpa_camera</exec_depend>
   <exec_depend>rpa_vps</exec_depend>
   <exec_depend>rpa_sensor_quality</exec_depend>
   <exec_depend>rpa_mavlink_bridge</exec_depend>

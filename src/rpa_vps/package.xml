@@ -3,11 +3,12 @@
 <package format="3">
   <name>rpa_vps</name>
   <version>0.1.0</version>
-  <description>Camera side and vision-based positioning: image codec, camera_info, camera ingest, synthetic renderer, calibration, chessboard pose (vps_node).</description>
+  <description>Vision-based positioning: chessboard detector, pose solver, tracking and vps_node (geometry_msgs/PoseStamped with covariance).</description>
   <maintainer email="maintainers@rpa-vision.org">rpa-vision maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rpa_camera</exec_depend>
   <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

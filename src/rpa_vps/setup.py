@@ -17,12 +17,10 @@ setup(
     zip_safe=False,
     maintainer="rpa-vision maintainers",
     maintainer_email="maintainers@rpa-vision.org",
-    description="Camera side and vision-based positioning.",
+    description="Vision-based positioning: chessboard detector, pose solver, tracking and vps_node.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "calibrate_camera = rpa_vps.calibration.cli:main",
-            "camera_node = rpa_vps.camera_node:main",
             "vps_node = rpa_vps.vps_node:main",
         ],
     },

@@ -13,7 +13,7 @@ Measured, in this run:
   detection per view  classic (findChessboardCorners + adaptive cornerSubPix), classic with
                       CALIB_CB_FAST_CHECK, and findChessboardCornersSB (+ the same cornerSubPix);
                       on the 20 board views and on the two empty frames;
-  calibration         rpa_vps.calibration.calibrate on the 20 detected views (pinhole, fisheye),
+  calibration         rpa_camera.calibration.calibrate on the 20 detected views (pinhole, fisheye),
                       the whole pipeline (detect + calibrate + checks) and the report (YAML,
                       JSON, 3 PNGs);
   baseline            OpenCV's sample recipe in plain cv2: findChessboardCorners, cornerSubPix
@@ -36,14 +36,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rpa_vps.calibration.detect import DetectorConfig, find_corners, to_gray8
-from rpa_vps.calibration.pipeline import run
-from rpa_vps.calibration.report import write_outputs
-from rpa_vps.calibration.solve import CalibrationConfig, calibrate
-from rpa_vps.calibration.synthetic import model_residual_px, render_set, varied_view_set, view_pose
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.sim import Background, Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.calibration.detect import DetectorConfig, find_corners, to_gray8
+from rpa_camera.calibration.pipeline import run
+from rpa_camera.calibration.report import write_outputs
+from rpa_camera.calibration.solve import CalibrationConfig, calibrate
+from rpa_camera.calibration.synthetic import model_residual_px, render_set, varied_view_set, view_pose
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Background, Effects, SimCamera
+from rpa_camera.target import ChessboardTarget
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "bench_results" / "calibration.json"

@@ -38,7 +38,7 @@ def _stats(xs: list[float]) -> dict[str, float]:
 def bench_fill(n: int) -> dict[str, dict[str, float]]:
     from sensor_msgs.msg import Image
 
-    from rpa_vps.image_codec import to_msg
+    from rpa_camera.image_codec import to_msg
 
     a = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
     new, old = [], []
@@ -58,7 +58,7 @@ def bench_publish(n: int) -> dict[str, float]:
     import rclpy
     from rpa_common.qos import SENSOR_QOS
 
-    from rpa_vps.image_codec import to_msg
+    from rpa_camera.image_codec import to_msg
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -98,7 +98,7 @@ def bench_node(name: str, params: dict, seconds: float) -> dict[str, object]:
     with ros_context("bench_camera_sub") as node:
         node.create_subscription(Image, "camera/image_raw", on_image, SENSOR_QOS)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
-        with node_process("rpa_vps", "camera_node", params=params) as proc:
+        with node_process("rpa_camera", "camera_node", params=params) as proc:
             if not wait_for(lambda: len(recv) > 5, 60.0):
                 raise SystemExit("bench_camera: no image from camera_node:\n" + "\n".join(proc.output_lines))
             time.sleep(1.5)  # warm-up

@@ -63,8 +63,8 @@ def frame() -> np.ndarray:
 
 
 def bench_in_process(model_path: Path, repeats: int) -> dict:
+    from rpa_camera.image_codec import image_to_array, to_bgr, to_msg
     from rpa_cnn.infer import Classifier
-    from rpa_vps.image_codec import image_to_array, to_bgr, to_msg
 
     clf = Classifier.load(str(model_path), backend="onnxruntime" if model_path.suffix == ".onnx" else "torch",
                           threads=1)
@@ -92,8 +92,8 @@ def bench_service(model_path: Path, repeats: int) -> dict:
     _env()
     from rpa_common.testing import node_process, ros_context, wait_for
 
+    from rpa_camera.image_codec import to_msg
     from rpa_interfaces.srv import Classify
-    from rpa_vps.image_codec import to_msg
 
     req = Classify.Request()
     req.image = to_msg(frame(), "bgr8")
@@ -131,7 +131,7 @@ def bench_topic(model_path: Path, rate_hz: float, seconds: float) -> dict:
     from sensor_msgs.msg import Image
     from vision_msgs.msg import Classification
 
-    from rpa_vps.image_codec import to_msg
+    from rpa_camera.image_codec import to_msg
 
     backend = "onnxruntime" if model_path.suffix == ".onnx" else "torch"
     params = {"model_path": str(model_path), "backend": backend, "threads": 1, "rate_hz": rate_hz}

@@ -30,12 +30,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.sim import Background, Effects, SimCamera, circle, fronto_distance_m, hover
-from rpa_vps.sim.camera import REALTIME_HEADROOM
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Background, Effects, SimCamera, circle, fronto_distance_m, hover
+from rpa_camera.sim.camera import REALTIME_HEADROOM
+from rpa_camera.target import ChessboardTarget
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "bench_results" / "renderer.json"

@@ -48,11 +48,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from rpa_common.geometry import Pose, look_at
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose, look_at
-from rpa_vps.sim import Background, Effects, FunctionTrajectory, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
 from rpa_vps.vps.baseline import thesis_pose
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG
@@ -137,7 +137,7 @@ def make_runs(speed: float) -> list[Run]:
 def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
     from rpa_common.ros2run import resolve_executable
 
-    from rpa_vps.calibration.synthetic import render_set, varied_view_set
+    from rpa_camera.calibration.synthetic import render_set, varied_view_set
 
     sim = SimCamera(TRUE_CAMERA, CALIB_BOARD, effects=Effects(**STREAM, seed=11), supersampling=2,
                     background=Background("noise", seed=5))
@@ -146,7 +146,7 @@ def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
     for name, img, _ in render_set(sim, varied_view_set(sim, n=n_views, seed=3)):
         cv2.imwrite(str(folder / f"{name}.png"), img)
     out = workdir / "camera_info.yaml"
-    cmd = [str(resolve_executable("rpa_vps", "calibrate_camera")), str(folder), "--pattern", "9x6",
+    cmd = [str(resolve_executable("rpa_camera", "calibrate_camera")), str(folder), "--pattern", "9x6",
            "--square-size-m", "0.04", "-o", str(out), "--no-plots", "-q", "--camera-name", "sky_viper"]
     t0 = time.monotonic()
     r = subprocess.run(cmd, capture_output=True, text=True)

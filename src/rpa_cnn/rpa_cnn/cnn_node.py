@@ -49,8 +49,8 @@ from rpa_common.workers import Worker
 from sensor_msgs.msg import Image
 from vision_msgs.msg import Classification, ObjectHypothesis, VisionInfo
 
+from rpa_camera.image_codec import image_to_array, to_bgr, to_gray, to_msg
 from rpa_interfaces.srv import Classify
-from rpa_vps.image_codec import image_to_array, to_bgr, to_gray, to_msg
 
 DESCRIPTION = ("CNN image classifier: the ~/classify service (an image and an optional region in, labels "
                "with scores out) and a topic mode image_in -> classification (vision_msgs/Classification), "

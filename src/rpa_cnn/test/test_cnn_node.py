@@ -94,8 +94,8 @@ def _frame(seed: int, w: int = 640, h: int = 480) -> np.ndarray:
 
 
 def _request(img: np.ndarray, encoding: str = "bgr8", roi=None, top_k: int = 0):
+    from rpa_camera.image_codec import convert, to_msg
     from rpa_interfaces.srv import Classify
-    from rpa_vps.image_codec import convert, to_msg
 
     req = Classify.Request()
     req.image = to_msg(convert(img, "bgr8", encoding), encoding)
@@ -154,7 +154,7 @@ def test_service_round_trip_matches_the_model_in_process(cnn, reference):
     _assert_matches(_call(client, _request(img, top_k=3)), reference.classify(img, top_k=3))
     # top_k 0 -> the node's parameter (2); the same image as RGB and as mono gives the model's answer for those
     _assert_matches(_call(client, _request(img, "rgb8")), reference.classify(img, top_k=2))
-    from rpa_vps.image_codec import to_gray
+    from rpa_camera.image_codec import to_gray
 
     _assert_matches(_call(client, _request(img, "mono8", top_k=1)), reference.classify(to_gray(img, "bgr8"), top_k=1))
 
@@ -202,7 +202,7 @@ def test_topic_mode_stamps_rate_cap_drops_and_overlay_only_while_subscribed(cnn,
     from sensor_msgs.msg import Image
     from vision_msgs.msg import Classification
 
-    from rpa_vps.image_codec import to_msg
+    from rpa_camera.image_codec import to_msg
 
     got: list[tuple[float, Classification]] = []
     overlays: list[Image] = []
@@ -278,7 +278,7 @@ def test_topic_mode_bad_frame_is_counted_and_classification_goes_on(cnn, ros):
     from sensor_msgs.msg import Image
     from vision_msgs.msg import Classification
 
-    from rpa_vps.image_codec import to_msg
+    from rpa_camera.image_codec import to_msg
 
     got = []
     sub = ros.create_subscription(Classification, "/classification", got.append, RELIABLE_QOS)

@@ -30,6 +30,8 @@ from typing import Any
 
 import yaml
 
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.errors import CameraInfoError
 from rpa_sensor_quality import errors as chk
 from rpa_sensor_quality.errors import SensorQualityError
 from rpa_sensor_quality.optics import Camera
@@ -57,22 +59,16 @@ def _read_yaml(path: Path, what: str) -> Any:
 
 
 def load_camera_info(path: str | Path, camera_id: str = "", name: str = "", source: str = "") -> Camera:
-    """A camera from a camera_calibration_parsers YAML: image_width, image_height, camera_matrix.data."""
+    """A camera from a camera_calibration_parsers YAML, read by rpa_camera's CameraModel (the one reader of
+    camera_info in the suite); HFOV = 2 atan(W / (2 fx))."""
     path = Path(path)
-    data = _read_yaml(path, "camera_info file")
-    if not isinstance(data, Mapping):
-        raise SensorQualityError(f"camera_info file {path} must hold a mapping")
-    for key in ("image_width", "image_height", "camera_matrix"):
-        if key not in data:
-            raise SensorQualityError(f"camera_info file {path} has no '{key}'")
-    matrix = data["camera_matrix"]
-    k = matrix.get("data") if isinstance(matrix, Mapping) else None
-    if not isinstance(k, list) or len(k) != 9:
-        raise SensorQualityError(f"camera_info file {path}: camera_matrix.data must be a list of 9 numbers")
     try:
-        return Camera.from_intrinsics(data["image_width"], data["image_height"], k[0], camera_id=camera_id,
-                                      name=name or str(data.get("camera_name", "")),
-                                      source=source or f"camera_info {path.name}")
+        model = CameraModel.load(path)
+    except CameraInfoError as exc:
+        raise SensorQualityError(str(exc)) from None
+    try:
+        return Camera.from_intrinsics(model.width, model.height, model.fx, camera_id=camera_id,
+                                      name=name or model.camera_name, source=source or f"camera_info {path.name}")
     except SensorQualityError as exc:
         raise SensorQualityError(f"camera_info file {path}: {exc}") from None
 

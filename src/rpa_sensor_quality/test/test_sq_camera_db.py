@@ -100,11 +100,12 @@ def test_missing_user_file_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.parametrize(("text", "match"), [
-    ("image_width: 640\nimage_height: 480\n", "no 'camera_matrix'"),
+    ("image_width: 640\nimage_height: 480\n", "missing camera_matrix"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [1, 2]}\n", "9 numbers"),
     ("image_width: 640\nimage_height: 480\ncamera_matrix: {data: [0, 0, 0, 0, 0, 0, 0, 0, 1]}\n", "fx"),
-    ("image_width: -640\nimage_height: 480\ncamera_matrix: {data: [500, 0, 0, 0, 500, 0, 0, 0, 1]}\n", "width"),
-    ("- a\n- b\n", "must hold a mapping"),
+    ("image_width: -640\nimage_height: 480\ncamera_matrix: {data: [500, 0, 0, 0, 500, 0, 0, 0, 1]}\n",
+     "image size must be positive"),
+    ("- a\n- b\n", "not a camera_info mapping"),
 ])
 def test_bad_camera_info(tmp_path, text, match):
     with pytest.raises(SensorQualityError, match=match):

@@ -4,7 +4,7 @@
 # Images cross processes through shared memory (FASTRTPS_DEFAULT_PROFILES_FILE, set by ./rpa).
 processes:
   - name: camera
-    package: rpa_vps
+    package: rpa_camera
     executable: camera_node
     params:
       source: "0"                      # /dev/video0 (a USB or CSI camera through V4L2)

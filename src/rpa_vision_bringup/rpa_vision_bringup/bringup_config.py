@@ -7,7 +7,7 @@ PyPI). It is YAML::
     env: {ROS_DOMAIN_ID: "7"}
     processes:
       - name: camera          # becomes the node name (__node:=camera)
-        package: rpa_vps
+        package: rpa_camera
         executable: camera_node
         params: {source: "0", width: 1280, height: 720, fps: 30.0}
         params_file: package://rpa_vision_bringup/config/vps_node.yaml   # optional

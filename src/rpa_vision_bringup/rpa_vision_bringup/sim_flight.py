@@ -102,7 +102,7 @@ def free_udp_port() -> int:
 
 
 def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
-    camera = ProcessSpec("camera", "rpa_vps", "camera_node", params={
+    camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
         "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
         "sim_board_cols": BOARD["cols"], "sim_board_rows": BOARD["rows"], "sim_square_size_m": BOARD["square_m"],

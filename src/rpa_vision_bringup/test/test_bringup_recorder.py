@@ -16,8 +16,8 @@ def test_recorder_node_records_poses_images_and_our_own_types(tmp_path):
     from geometry_msgs.msg import PoseStamped
     from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 
+    from rpa_camera.image_codec import image_to_array, to_msg
     from rpa_interfaces.msg import VpsStatus
-    from rpa_vps.image_codec import image_to_array, to_msg
 
     bag = tmp_path / "flight"
     img = (np.arange(48 * 64 * 3) % 251).astype(np.uint8).reshape(48, 64, 3)

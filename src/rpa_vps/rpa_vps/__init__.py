@@ -1,4 +1,4 @@
-"""Camera side and vision-based positioning.
+"""Vision-based positioning: chessboard detector, pose solver, tracking and ``vps_node``.
 
-Image codec, camera_info, camera ingest, synthetic renderer, calibration, chessboard pose (vps_node).
+The camera side (codec, camera model, camera_node, calibration, renderer) is in ``rpa_camera``.
 """

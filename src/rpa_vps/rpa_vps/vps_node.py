@@ -5,7 +5,7 @@ Subscribes (sensor-data QoS): ``camera/image_raw`` (sensor_msgs/Image), ``camera
 Publishes (reliable QoS, stamp = the image's capture stamp):
 
 - ``vps/target/pose`` (PoseStamped) and ``vps/target/pose_cov`` (PoseWithCovarianceStamped):
-  the TARGET frame (:mod:`rpa_vps.target`: origin at the first inner corner, z into the
+  the TARGET frame (:mod:`rpa_camera.target`: origin at the first inner corner, z into the
   board) expressed in the camera optical frame; frame_id = the image's frame_id.
 - ``vps/vehicle/pose`` and ``vps/vehicle/pose_cov``: ``base_link`` in ``map`` (the map
   frame is defined by the board, see :mod:`rpa_vps.vps.frames` and docs/vps.md); frame_id
@@ -33,18 +33,18 @@ from rclpy.node import Node
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
+from rpa_common.geometry import Pose
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import declare
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from sensor_msgs.msg import CameraInfo, Image
 
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.errors import CameraInfoError, ImageCodecError
+from rpa_camera.image_codec import image_to_array, to_gray
+from rpa_camera.target import ChessboardTarget
 from rpa_interfaces.msg import VpsStatus
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.errors import VpsError
-from rpa_vps.geometry import Pose
-from rpa_vps.image_codec import image_to_array, to_gray
-from rpa_vps.target import ChessboardTarget
 from rpa_vps.vps import (
     CovarianceModel,
     DetectorConfig,
@@ -183,7 +183,7 @@ class VpsNode(Node):
             return
         try:
             model = CameraModel.from_msg(msg)
-        except (VpsError, ValueError) as exc:
+        except (CameraInfoError, ValueError) as exc:
             self._refuse("bad_camera_info", f"camera_info refused (keeping the last good one): {exc}")
             return
         self._info_key = key
@@ -224,7 +224,7 @@ class VpsNode(Node):
             return
         try:
             gray = to_gray(image_to_array(msg), msg.encoding)
-        except VpsError as exc:
+        except ImageCodecError as exc:
             self._refuse("bad_image", f"image refused: {exc}", msg, t_recv)
             return
         if gray.shape != (camera.height, camera.width):

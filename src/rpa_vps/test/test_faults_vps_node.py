@@ -11,9 +11,9 @@ from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from rpa_common.testing import node_process, ros_context, wait_for
 from sensor_msgs.msg import CameraInfo, Image
 
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.image_codec import to_msg
 from rpa_interfaces.msg import VpsStatus
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.image_codec import to_msg
 
 pytestmark = pytest.mark.ros
 

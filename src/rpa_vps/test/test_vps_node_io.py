@@ -16,16 +16,16 @@ import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from rpa_common.testing import node_process, ros_context, wait_for
 from sensor_msgs.msg import CameraInfo, Image
 
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.image_codec import to_msg
+from rpa_camera.sim import Effects, SimCamera
+from rpa_camera.target import ChessboardTarget
 from rpa_interfaces.msg import VpsStatus
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.image_codec import to_msg
-from rpa_vps.sim import Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
 from rpa_vps.vps.pose import so3_exp
 
 pytestmark = pytest.mark.ros

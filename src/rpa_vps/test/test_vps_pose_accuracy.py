@@ -7,11 +7,11 @@ import math
 import cv2
 import numpy as np
 import pytest
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.sim import Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Effects, SimCamera
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import ChessboardDetector, CovarianceModel, nees, orient_corners, pose_error, solve_pose
 from rpa_vps.vps.baseline import thesis_pose
 from rpa_vps.vps.pose import reprojection_jacobian, so3_exp

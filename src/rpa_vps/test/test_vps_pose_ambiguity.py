@@ -14,11 +14,11 @@ import math
 import cv2
 import numpy as np
 import pytest
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.sim import Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Effects, SimCamera
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg, solve_pose
 from rpa_vps.vps.pose import rotation_angle_deg, so3_exp
 

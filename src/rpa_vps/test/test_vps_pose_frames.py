@@ -12,11 +12,11 @@ import math
 import cv2
 import numpy as np
 import pytest
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.sim import Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Effects, SimCamera
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, pose_from_xyz_rpy_deg
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG, propagation_jacobian, rotation_from_rpy
 from rpa_vps.vps.pose import so3_exp

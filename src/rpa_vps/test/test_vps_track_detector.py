@@ -7,13 +7,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.sim import Effects, SimCamera
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.sim import Effects, SimCamera
+from rpa_camera.target import ChessboardTarget, grid_is_regular
 from rpa_vps.vps import ChessboardDetector, orient_corners
-from rpa_vps.vps.detector import grid_is_regular, is_half_turn_symmetric, saddle_points
+from rpa_vps.vps.detector import is_half_turn_symmetric, saddle_points
 
 SHARED = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "opencv_calib" / "samples_data"
 CAMERA = CameraModel.from_fov(800, 450, 70.0, D=(-0.2, 0.04, 0.0, 0.0, 0.0))

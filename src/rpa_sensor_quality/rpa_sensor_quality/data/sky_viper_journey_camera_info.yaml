@@ -6,7 +6,7 @@
 # this file was written: fx = fy = 900 px is the nominal 1280 x 720 pinhole the suite's
 # synthetic camera uses, with the principal point at the centre and no distortion.
 # Replace this file (or point a user camera database at your own file) with the
-# calibration of your unit, e.g. the YAML the rpa_vps calibration tool writes.
+# calibration of your unit, e.g. the YAML the rpa_camera calibration tool (`calibrate_camera`) writes.
 image_width: 1280
 image_height: 720
 camera_name: sky_viper_journey

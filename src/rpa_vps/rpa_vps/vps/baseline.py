@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.detector import orient_corners
 
 

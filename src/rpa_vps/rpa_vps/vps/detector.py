@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.target import ChessboardTarget, grid_is_regular, square_size_px
 
 _FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -330,30 +330,6 @@ def _subpix(gray: np.ndarray, c: np.ndarray, square_px: float, max_half: int) ->
     pts = np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, pts, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return pts.reshape(-1, 2).astype(np.float64)
-
-
-def square_size_px(corners: np.ndarray, target: ChessboardTarget) -> float:
-    """Median distance between neighbouring corners along rows and columns (pixels)."""
-    g = np.asarray(corners, dtype=np.float64).reshape(target.inner_rows, target.inner_cols, 2)
-    d = np.concatenate([np.linalg.norm(np.diff(g, axis=1), axis=2).ravel(),
-                        np.linalg.norm(np.diff(g, axis=0), axis=2).ravel()])
-    return float(np.median(d))
-
-
-def grid_is_regular(corners: np.ndarray, target: ChessboardTarget, tolerance: float = 0.3) -> bool:
-    """False when a corner is out of line with its row or column neighbours.
-
-    The classic detector occasionally returns a full set in which a few corners sit one
-    square off (seen on cropped, JPEG-compressed views). Under perspective and lens
-    distortion a corner still lies close to the midpoint of its two neighbours, so any
-    second difference above ``tolerance`` times the square size marks a broken grid.
-    """
-    g = np.asarray(corners, dtype=np.float64).reshape(target.inner_rows, target.inner_cols, 2)
-    sq = square_size_px(g, target)
-    d2 = [np.linalg.norm(g[:, 2:] - 2 * g[:, 1:-1] + g[:, :-2], axis=2).ravel(),
-          np.linalg.norm(g[2:] - 2 * g[1:-1] + g[:-2], axis=2).ravel()]
-    worst = max((float(d.max()) for d in d2 if d.size), default=0.0)
-    return worst <= tolerance * sq
 
 
 def is_half_turn_symmetric(target: ChessboardTarget) -> bool:

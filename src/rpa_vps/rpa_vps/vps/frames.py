@@ -2,7 +2,7 @@
 
 Frames (REP-103 / REP-105; see ``src/rpa_vps/docs/vps.md`` for the diagram):
 
-- ``target``: OpenCV's object frame of the chessboard (:mod:`rpa_vps.target`): origin at the
+- ``target``: OpenCV's object frame of the chessboard (:mod:`rpa_camera.target`): origin at the
   first inner corner, x along the columns, y along the rows, z *into* the board.
 - ``board``: ENU-like and centred: origin at the centre of the inner-corner grid,
   x = target x, y = -target y, z = -target z (out of the printed face). A board lying
@@ -28,9 +28,9 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from rpa_common.geometry import Pose
 
-from rpa_vps.geometry import Pose
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.pose import pose_error, so3_exp
 
 CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)

@@ -30,10 +30,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from rpa_common.geometry import Pose
 
-from rpa_vps.camera_model import CameraModel
-from rpa_vps.geometry import Pose
-from rpa_vps.target import ChessboardTarget
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, orient_corners
 from rpa_vps.vps.frames import FrameChain
 from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, rotation_angle_deg, solve_pose

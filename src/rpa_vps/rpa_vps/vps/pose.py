@@ -13,7 +13,7 @@ Conventions (all of :mod:`rpa_vps.vps`):
 How the pose is found:
 
 1. The corners are undistorted with the camera_info model (converged iteration, see
-   :meth:`rpa_vps.camera_model.CameraModel.undistort_points`).
+   :meth:`rpa_camera.camera_model.CameraModel.undistort_points`).
 2. ``SOLVEPNP_IPPE`` on the undistorted points gives both solutions of the planar
    problem. When their reprojection errors are far apart, the better one wins. When they
    are close (a small or nearly fronto-parallel target, where the sign of the tilt is not
@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from rpa_vps.camera_model import CameraModel
+from rpa_camera.camera_model import CameraModel
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,420 @@
+"""``camera_node``: camera ingest. A thin ROS shell around :mod:`rpa_camera.camera_sources`.
+
+Publishes (relative names, sensor-data QoS for images):
+
+- ``camera/image_raw`` (sensor_msgs/Image): stamp = capture time, frame_id = ``frame_id``;
+- ``camera/camera_info`` (sensor_msgs/CameraInfo): same header, from ``camera_info_url``
+  (a camera_calibration_parsers YAML), or in sim mode the simulated camera's true model;
+  without either, an uncalibrated CameraInfo (size only, K = 0) as camera drivers do;
+- sim mode only: ``camera/ground_truth/target_pose`` (geometry_msgs/PoseStamped, reliable):
+  the TARGET frame's pose expressed in the camera optical frame, same stamp and frame_id as
+  the image; the motion-capture reference for the VPS;
+- sim mode with ``sim_timing:=sim_time`` only: ``/clock`` (rosgraph_msgs/Clock), the sim clock;
+- ``/diagnostics``: fps, frames, drops, reconnects, read failures, published unmatched, last error.
+  Health follows the frames: no frame for ``stall_timeout_s`` (at least three frame periods)
+  is ERROR, whatever the source says about its connection.
+
+A capture thread reads and publishes, so the executor (diagnostics, parameter services)
+is never blocked by a camera, a stream or the renderer. It runs supervised
+(:class:`rpa_common.workers.Worker`): an exception is logged once with its reason, counted
+(``capture thread errors``) and the thread restarted with back-off; a source that cannot
+deliver any more (its own thread gave up, a folder with no readable image left) after
+``capture_max_restarts`` restarts makes the node exit 1, so that a supervisor respawns it.
+All logging goes through :class:`rpa_common.log.SafeLog`, which never raises (rclpy's
+logger raises when one call site logs at two severities: that killed the threads).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+from builtin_interfaces.msg import Time
+from rclpy.node import Node
+from rpa_common.clock import steady_timer
+from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
+from rpa_common.log import SafeLog
+from rpa_common.node_main import NodeFailed, run_node
+from rpa_common.params import declare
+from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.workers import Worker
+from sensor_msgs.msg import CameraInfo, Image
+
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.camera_sources import EndOfStream, Frame, SourceConfig, open_source, source_kind
+from rpa_camera.camera_sources.sim import TIMINGS, TRAJECTORIES
+from rpa_camera.errors import CameraError, CameraInfoError, CameraSourceError
+from rpa_camera.image_codec import ENCODINGS, to_msg
+
+DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
+               "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
+
+# (name, default, description, extra declare() kwargs) of the sim_* parameters; the values go
+# to rpa_camera.camera_sources.sim.SimSource under the name without the prefix.
+SIM_PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
+    ("sim_board_cols", 9, "chessboard inner corners along x", {"min_value": 2, "max_value": 100}),
+    ("sim_board_rows", 6, "chessboard inner corners along y", {"min_value": 2, "max_value": 100}),
+    ("sim_square_size_m", 0.04, "chessboard square size (m)", {"min_value": 1e-4, "max_value": 10.0}),
+    ("sim_border_m", -1.0, "white border around the squares (m); < 0: one square", {"max_value": 10.0}),
+    ("sim_hfov_deg", 70.0, "horizontal field of view of the simulated camera (deg)",
+     {"min_value": 1.0, "max_value": 170.0}),
+    ("sim_distortion", [-0.25, 0.05, 0.0, 0.0, 0.0], "plumb_bob k1 k2 p1 p2 k3 of the simulated lens", {}),
+    ("sim_trajectory", "hover", "camera motion", {"choices": TRAJECTORIES}),
+    ("sim_distance_m", 0.0, "camera-board distance (m); 0: the board spans half the image width",
+     {"min_value": 0.0, "max_value": 1000.0}),
+    ("sim_period_s", 10.0, "duration of approach / period of circle (s)", {"min_value": 0.1, "max_value": 1e6}),
+    ("sim_supersampling", 2, "samples per pixel per axis (anti-aliasing)", {"min_value": 1, "max_value": 8}),
+    ("sim_blur_sigma_px", 0.0, "Gaussian optical blur (px)", {"min_value": 0.0, "max_value": 50.0}),
+    ("sim_noise_sigma_dn", 0.0, "Gaussian sensor noise (DN)", {"min_value": 0.0, "max_value": 255.0}),
+    ("sim_jpeg_quality", 0, "JPEG compression quality, 0: off", {"min_value": 0, "max_value": 100}),
+    ("sim_exposure_s", 0.0, "exposure time for motion blur (s), 0: none", {"min_value": 0.0, "max_value": 1.0}),
+    ("sim_motion_blur", "kernel", "motion blur model", {"choices": ("kernel", "exact")}),
+    ("sim_seed", 0, "noise seed", {"min_value": 0}),
+    ("sim_timing", "auto", "realtime (drop ticks, never late), sim_time (every tick, sim clock, /clock) or auto",
+     {"choices": TIMINGS}),
+)
+
+PARAMETERS_HELP = """parameters:
+  source             sim | 0 | /dev/video0 | rtsp://... | http://... | VIDEO_FILE | IMAGE_FOLDER  (default sim)
+  fps                frame rate; 0 = the source's own (file header, device, stream)  (default 30)
+  width, height      output size, 0 = native (one of them 0 keeps the aspect ratio)  (default 0 x 0)
+  encoding           mono8 | mono16 | bgr8 | rgb8 | bgra8 | rgba8  (default bgr8)
+  frame_id           (default camera_optical_frame)
+  camera_info_url    camera_calibration_parsers YAML: /path, file:///path or package://pkg/path
+  loop               restart a video file or folder at its end  (default true)
+  reconnect_initial_s, reconnect_max_s, stream_timeout_s   stream / device re-open back-off
+  wait_for_subscribers   wait for N subscribers on camera/image_raw before the first frame (default 0: don't)
+  wait_for_subscribers_timeout_s   then start anyway after this long (default 0: wait as long as it takes)
+  stall_timeout_s    no frame for this long: /diagnostics ERROR (default 2, at least 3 frame periods)
+  capture_max_restarts   capture restarts before the node exits 1 (default 5)
+  sim_*              simulated camera: see docs/camera_node.md"""
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def resolve_camera_info_url(url: str) -> Path | None:
+    """``/path``, ``file:///path`` or ``package://pkg/rel/path`` -> a path (None for "")."""
+    url = url.strip()
+    if not url:
+        return None
+    if url.startswith("package://"):
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        pkg, _, rel = url.removeprefix("package://").partition("/")
+        try:
+            return Path(get_package_share_directory(pkg)) / rel
+        except PackageNotFoundError:
+            raise CameraInfoError(f"camera_info_url {url}: package '{pkg}' not found") from None
+    if url.startswith("file://"):
+        return Path(url.removeprefix("file://"))
+    if "://" in url:
+        raise CameraInfoError(f"camera_info_url {url}: only file://, package:// and plain paths are supported")
+    return Path(url).expanduser()
+
+
+class CameraNode(Node):
+    def __init__(self) -> None:
+        super().__init__("camera_node")
+        encodings = tuple(ENCODINGS)
+        self.source_name = str(declare(self, "source", "sim", "sim, a V4L2 device (index or /dev/videoN), "
+                                       "a stream URL (rtsp://, http(s)://), a video file or an image folder"))
+        fps = float(declare(self, "fps", 30.0, "frame rate (Hz); 0 = the source's own rate", 0.0, 1000.0))
+        width = int(declare(self, "width", 0, "output width (px), 0 = native", 0, 16384))
+        height = int(declare(self, "height", 0, "output height (px), 0 = native", 0, 16384))
+        encoding = str(declare(self, "encoding", "bgr8", "output encoding", choices=encodings))
+        self.frame_id = str(declare(self, "frame_id", "camera_optical_frame", "frame_id of image and camera_info "
+                                    "(an optical frame: z forward, x right, y down)"))
+        info_url = str(declare(self, "camera_info_url", "", "camera_info YAML (camera_calibration_parsers "
+                               "format): /path, file:///path or package://pkg/path; empty: sim model or uncalibrated"))
+        loop = bool(declare(self, "loop", True, "restart a video file or image folder at its end"))
+        r0 = float(declare(self, "reconnect_initial_s", 0.5, "first re-open delay of a lost stream/device (s)",
+                           0.01, 60.0))
+        r1 = float(declare(self, "reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0))
+        timeout = float(declare(self, "stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0))
+        self.wait_subscribers = int(declare(
+            self, "wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
+            "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
+            0, 10000))
+        self.wait_timeout_s = float(declare(
+            self, "wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
+            "0: wait as long as it takes", 0.0, 86400.0))
+        stall_s = float(declare(self, "stall_timeout_s", 2.0, "no frame for this long turns /diagnostics ERROR (s); "
+                                "at least three frame periods", 0.05, 3600.0))
+        max_restarts = int(declare(self, "capture_max_restarts", 5, "restarts of a failing capture before the "
+                                   "node exits 1 (so a supervisor respawns it)", 0, 1000))
+        sim = {name.removeprefix("sim_"): declare(self, name, default, desc, **kw)
+               for name, default, desc, kw in SIM_PARAMETERS}
+
+        self.kind = source_kind(self.source_name)
+        self.cfg = SourceConfig(self.source_name, fps, width, height, encoding, loop, r0, r1, timeout,
+                                sim if self.kind == "sim" else {})
+        path = resolve_camera_info_url(info_url)
+        self.info_model: CameraModel | None = CameraModel.load(path) if path is not None else None
+        self.info_from = str(path) if path is not None else ""
+
+        self.log = SafeLog(self.get_logger)
+        self.diag = Diagnostics(self, "camera", hardware_id=self.source_name)
+        if self.kind == "sim":
+            import cv2
+
+            cv2.setNumThreads(1)  # the renderer on one core, the other left to the pipeline
+        self.source = open_source(self.cfg, on_event=self._on_event)
+        if self.info_model is None and self.source.camera_model() is not None:
+            self.info_model = self.source.camera_model()
+            self.info_from = "the simulated camera's true model"
+        self._info_checked = False
+
+        self.image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)
+        self.gt_pub = None
+        self.clock_pub = None
+        if self.kind == "sim":
+            from geometry_msgs.msg import PoseStamped
+
+
+            self._PoseStamped = PoseStamped
+            self.gt_pub = self.create_publisher(PoseStamped, "camera/ground_truth/target_pose", RELIABLE_QOS)
+            if getattr(self.source, "timing", "") == "sim_time":
+                from rosgraph_msgs.msg import Clock
+
+                self._Clock = Clock
+                self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
+
+        for key in ("frames", "captured", "drops", "reconnects", "read failures", "published unmatched",
+                    "capture errors", "capture thread errors"):
+            self.diag.count(key, 0)  # listed from the start, not only once they happen
+        self.diag.set("source", self.source.description)
+        self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
+        self.diag.set("encoding", encoding)
+        self.diag.set("camera_info", self.info_from or "none (uncalibrated)")
+        if self.kind == "sim":
+            self.diag.set("sim timing", self.source.timing)
+        self._last_stats = self.source.snapshot()
+        self._rate_frames = 0
+        self._rate_t = time.monotonic()
+        self.finished = ""
+        self.failed = ""
+        self.waiting = self.wait_subscribers > 0
+        self._waited = False
+        period = 1.0 / (fps if fps > 0 else (getattr(self.source, "fps", 0.0) or 1e9))
+        render = getattr(getattr(self.source, "render_timing", None), "p90_s", 0.0)
+        self.stall_s = max(stall_s, 3.0 * period, 3.0 * render)
+        self.diag.set("stall timeout s", self.stall_s)
+        if not self.waiting:
+            self.diag.expect_flow("frames", self.stall_s, "frames")
+        self._stop = threading.Event()
+        steady_timer(self, 1.0, self._update_diagnostics)
+        steady_timer(self, 0.1, self._check_failed)
+        self._worker = Worker("camera-capture", self._capture_loop, on_error=self._on_capture_error,
+                              on_give_up=self._on_capture_give_up, backoff_s=0.2, max_backoff_s=2.0,
+                              max_restarts=max_restarts, stop=self._stop)
+        self._worker.start()
+        size = f"{width or 'native'}x{height or 'native'}"
+        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
+                      f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+
+    # ---- capture thread ----------------------------------------------------------------------
+    MAX_CONSECUTIVE_ERRORS = 50
+    """Captures failing in a row (each logged and counted) before the capture loop is restarted."""
+
+    def _capture_loop(self, stop: threading.Event) -> None:
+        """Read and publish until ``stop``; runs under a :class:`Worker` that restarts it after an
+        exception. A per-frame failure (an odd frame, a codec error) is counted and skipped here."""
+        if not self._waited:
+            self._wait_for_subscribers(stop)
+            self._waited = True
+        failures = 0
+        while not stop.is_set():
+            try:
+                frame = self.source.next_frame(0.5)
+            except EndOfStream as exc:
+                if not stop.is_set():
+                    self.finished = str(exc)
+                    self.diag.stop_expecting("frames")
+                    self.log.info(f"{exc}; no more frames (set loop:=true to repeat)", throttle=False)
+                return
+            except CameraSourceError as exc:
+                if stop.is_set():
+                    return
+                if self.source.snapshot().failed:  # the source's own thread gave up: nothing to retry
+                    self._fail(str(exc))
+                    return
+                raise  # the worker logs it, counts it and retries with back-off, then fails the node
+            except Exception as exc:  # a bug or an odd frame: keep the node alive and say so
+                failures += 1
+                self.diag.error("capture errors", f"{type(exc).__name__}: {exc}")
+                self.log.error(f"capture failed: {type(exc).__name__}: {exc}")
+                if failures >= self.MAX_CONSECUTIVE_ERRORS:
+                    raise CameraSourceError(f"{failures} captures in a row failed, the last with "
+                                            f"{type(exc).__name__}: {exc}") from exc
+                stop.wait(0.1)
+                continue
+            failures = 0
+            if frame is not None and not stop.is_set():
+                try:
+                    self.publish_frame(frame)
+                except CameraError as exc:
+                    self.diag.error("publish errors", str(exc))
+                    self.log.warning(f"frame not published: {exc}")
+                except Exception as exc:  # e.g. the context going down: counted, never fatal to the thread
+                    if stop.is_set():
+                        return
+                    self.diag.error("publish errors", f"{type(exc).__name__}: {exc}")
+                    self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
+
+    def _wait_for_subscribers(self, stop: threading.Event) -> None:
+        """Hold the first frame until ``wait_for_subscribers`` subscribers matched camera/image_raw
+        (or ``wait_for_subscribers_timeout_s`` passed)."""
+        n = self.wait_subscribers
+        if n <= 0:
+            return
+        t0 = time.monotonic()
+        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} before the first frame"
+                      + (f" (at most {self.wait_timeout_s:g} s)" if self.wait_timeout_s else ""), throttle=False)
+        while not stop.is_set():
+            have = self.image_pub.get_subscription_count()
+            waited = time.monotonic() - t0
+            if have >= n:
+                self.log.info(f"{have} subscriber(s) matched after {waited:.1f} s: publishing", throttle=False)
+                break
+            if self.wait_timeout_s and waited >= self.wait_timeout_s:
+                self.log.warning(f"only {have} of {n} subscriber(s) matched after {waited:.1f} s "
+                                 "(wait_for_subscribers_timeout_s): publishing anyway", throttle=False)
+                break
+            stop.wait(0.05)
+        self.waiting = False
+        self.diag.expect_flow("frames", self.stall_s, "frames")
+
+    def _on_capture_error(self, exc: BaseException, restarts: int) -> None:
+        reason = f"{type(exc).__name__}: {exc}"
+        self.diag.error("capture thread errors", reason)
+        self.log.error(f"capture thread failed ({reason}); restarting it (restart {restarts + 1})")
+
+    def _on_capture_give_up(self, exc: BaseException) -> None:
+        self._fail(f"{type(exc).__name__}: {exc} (after {self._worker.restarts} restarts)")
+
+    def _fail(self, reason: str) -> None:
+        self.failed = reason
+        self.log.error(f"capture stopped: {reason}; exiting so that the node is respawned", throttle=False)
+
+    def _check_failed(self) -> None:
+        """Timer: a capture that cannot go on ends the node with exit code 1 (respawn acts)."""
+        if self.failed and not self._stop.is_set():
+            self.diag.status(ERROR, f"capture stopped: {self.failed}")
+            self.diag.publish()
+            raise NodeFailed(f"capture stopped: {self.failed}")
+
+    def publish_frame(self, frame: Frame) -> None:
+        stamp = _stamp(frame.stamp_ns)
+        img = to_msg(frame.image, frame.encoding, stamp, self.frame_id)
+        info = self._camera_info(img.width, img.height)
+        info.header = img.header
+        if self.clock_pub is not None:
+            self.clock_pub.publish(self._Clock(clock=stamp))
+        if self.image_pub.get_subscription_count() == 0:
+            self.diag.count("published unmatched")  # nobody could receive it: not a drop, but lost
+        self.image_pub.publish(img)
+        self.info_pub.publish(info)
+        gt = frame.ground_truth
+        if self.gt_pub is not None and gt is not None:
+            self.gt_pub.publish(self._pose_msg(gt, img.header))
+        self.diag.count("frames")
+        self._rate_frames += 1
+
+    def _camera_info(self, width: int, height: int) -> CameraInfo:
+        if not self._info_checked:
+            self._info_checked = True
+            self._check_info_size(width, height)
+        msg = CameraInfo()
+        if self.info_model is not None:
+            self.info_model.fill_msg(msg)
+        else:
+            msg.width, msg.height = width, height
+        return msg
+
+    def _check_info_size(self, width: int, height: int) -> None:
+        m = self.info_model
+        if m is None:
+            self.log.warning("no camera_info_url: publishing an uncalibrated CameraInfo (K = 0)", throttle=False)
+            return
+        if (m.width, m.height) == (width, height):
+            return
+        if abs(m.width / m.height - width / height) < 0.01:
+            self.info_model = m.scaled(width, height)
+            self.log.info(f"camera_info is for {m.width}x{m.height}: scaled to the {width}x{height} output",
+                          throttle=False)
+        else:
+            msg = (f"camera_info is for {m.width}x{m.height} but the images are {width}x{height} (another aspect "
+                   "ratio): calibrate at this size; publishing it unchanged")
+            self.diag.error("camera_info mismatch", msg)
+            self.log.warning(msg, throttle=False)
+
+    def _pose_msg(self, gt: object, header: object) -> object:
+        """PoseStamped of the TARGET frame in the camera optical frame (``T_target_in_cam``)."""
+        pose = gt.T_target_in_cam
+        q = pose.to_quaternion()
+        msg = self._PoseStamped()
+        msg.header = header
+        p, o = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = (float(v) for v in pose.t)
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+        return msg
+
+    # ---- events and diagnostics ---------------------------------------------------------------
+    def _on_event(self, level: str, message: str) -> None:
+        """A source's event, from any thread: throttled per kind of message, never raises."""
+        if level != "debug":
+            self.log.log(level, message)
+
+    def _update_diagnostics(self) -> None:
+        s = self.source.snapshot()
+        last = self._last_stats
+        for key in ("captured", "drops", "late", "read_failures", "reconnects", "reconnect_attempts", "loops",
+                    "thread_errors"):
+            delta = getattr(s, key) - getattr(last, key)
+            if delta:
+                self.diag.count(key.replace("_", " "), delta)
+        self._last_stats = s
+        now = time.monotonic()
+        fps = self._rate_frames / max(now - self._rate_t, 1e-9)
+        self._rate_frames, self._rate_t = 0, now
+        self.diag.set("fps", fps)
+        self.diag.set("connected", s.connected)
+        if s.header_frames:
+            self.diag.set("header frames", s.header_frames)
+            self.diag.set("frames read in pass", s.frames_read_in_pass)
+        for k, v in s.extra.items():
+            self.diag.set(k, v)
+        if s.last_error:
+            self.diag.last_error = s.last_error
+        if self.failed:
+            self.diag.status(ERROR, f"capture stopped: {self.failed}")
+        elif self.waiting:
+            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on camera/image_raw "
+                                   f"({self.image_pub.get_subscription_count()} matched)")
+        elif self.finished:
+            self.diag.status(WARN, f"finished: {self.finished}")
+        elif not s.connected:
+            self.diag.status(WARN, f"{self.source.description} not connected; re-opening with back-off")
+        elif s.extra.get("behind", 0.0):
+            self.diag.status(WARN, str(getattr(self.source, "timing_message", "") or "rendering cannot keep up"))
+        elif s.frames == 0:
+            self.diag.status(WARN, "no frame yet")
+        else:
+            self.diag.status(OK, f"{fps:.1f} fps")
+
+    def close(self) -> None:
+        self._stop.set()
+        self.source.close()
+        self._worker.stop(5.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(CameraNode, DESCRIPTION, argv, parameters_help=PARAMETERS_HELP)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

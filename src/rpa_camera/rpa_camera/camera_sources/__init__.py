@@ -1,0 +1,121 @@
+"""Camera ingest, without ROS: one ``source`` string picks where frames come from.
+
+=================================  ====================================================
+``source``                         source
+=================================  ====================================================
+``sim``                            the synthetic camera (:mod:`rpa_camera.sim`)
+``0``, ``2``, ``/dev/video0``      a V4L2 camera (:class:`DeviceSource`)
+``rtsp://...``, ``http(s)://...``  a network stream (:class:`StreamSource`)
+a folder                           its images in natural order (:class:`ImageFolderSource`)
+a file                             a video file (:class:`VideoFileSource`)
+=================================  ====================================================
+
+Every source hands out :class:`Frame` objects (image in the requested size and
+encoding, capture time in ns) from ``next_frame(timeout_s)``, keeps
+:class:`SourceStats` (frames, drops, reconnects, read failures, last error), and
+reports noteworthy events through an ``on_event(level, message)`` callback::
+
+    from rpa_camera.camera_sources import SourceConfig, open_source
+
+    with open_source(SourceConfig("tree.avi", fps=15, loop=False, encoding="mono8")) as cam:
+        while (frame := cam.next_frame()) is not None:
+            ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rpa_camera.camera_sources.base import (
+    CameraSource,
+    EndOfStream,
+    EventSink,
+    Frame,
+    OutputFormat,
+    Pacer,
+    SourceStats,
+    log_event,
+    native_encoding,
+)
+from rpa_camera.camera_sources.live import (
+    STREAM_SCHEMES,
+    Backoff,
+    DeviceSource,
+    LiveSource,
+    StreamSource,
+    is_stream_url,
+    parse_device,
+)
+from rpa_camera.camera_sources.paced import IMAGE_EXTENSIONS, ImageFolderSource, VideoFileSource, natural_key
+from rpa_camera.errors import CameraSourceError
+
+__all__ = [
+    "IMAGE_EXTENSIONS", "STREAM_SCHEMES", "Backoff", "CameraSource", "DeviceSource", "EndOfStream", "EventSink",
+    "Frame", "ImageFolderSource", "LiveSource", "OutputFormat", "Pacer", "SourceConfig", "SourceStats",
+    "StreamSource", "VideoFileSource", "is_stream_url", "log_event", "native_encoding", "natural_key",
+    "open_source", "source_kind",
+]
+
+
+@dataclass
+class SourceConfig:
+    source: str = "sim"
+    fps: float = 30.0
+    """Frame rate. 0: the source's own rate (a file's header rate, a device's or stream's pace)."""
+    width: int = 0
+    height: int = 0
+    encoding: str = "bgr8"
+    loop: bool = True
+    reconnect_initial_s: float = 0.5
+    reconnect_max_s: float = 10.0
+    stream_timeout_s: float = 5.0
+    sim: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for :class:`rpa_camera.camera_sources.sim.SimSource`."""
+
+
+def source_kind(source: str | int) -> str:
+    """``sim``, ``device``, ``stream``, ``folder`` or ``file``; raises CameraSourceError for a
+    path that does not exist."""
+    s = str(source).strip()
+    if not s:
+        raise CameraSourceError("no camera source given (sim, a device, a stream URL, a video file or a folder)")
+    if s.lower() == "sim":
+        return "sim"
+    if parse_device(source) is not None:
+        return "device"
+    if is_stream_url(s):
+        return "stream"
+    if "://" in s and not s.startswith("file://"):
+        raise CameraSourceError(f"unsupported URL scheme in {s!r} (streams: {', '.join(STREAM_SCHEMES)})")
+    p = Path(s.removeprefix("file://")).expanduser()
+    if p.is_dir():
+        return "folder"
+    if p.is_file():
+        return "file"
+    raise CameraSourceError(f"camera source not found: {s} (not 'sim', a device, a stream URL, "
+                            "an existing video file or an existing folder)")
+
+
+def open_source(cfg: SourceConfig, on_event: EventSink | None = None) -> CameraSource:
+    """Build and open the source ``cfg.source`` names. Raises :class:`CameraSourceError`
+    (one line, naming what is wrong) when it cannot be opened."""
+    kind = source_kind(cfg.source)
+    out = OutputFormat(cfg.width, cfg.height, cfg.encoding)
+    live = {"reconnect_initial_s": cfg.reconnect_initial_s, "reconnect_max_s": cfg.reconnect_max_s}
+    path = str(cfg.source).strip().removeprefix("file://")
+    src: CameraSource
+    if kind == "sim":
+        from rpa_camera.camera_sources.sim import SimSource
+
+        src = SimSource(fps=cfg.fps, output=out, on_event=on_event, **cfg.sim)
+    elif kind == "device":
+        src = DeviceSource(cfg.source, cfg.fps, out, on_event, **live)
+    elif kind == "stream":
+        src = StreamSource(path, cfg.fps, out, on_event, timeout_s=cfg.stream_timeout_s, **live)
+    elif kind == "folder":
+        src = ImageFolderSource(Path(path).expanduser(), cfg.fps, cfg.loop, out, on_event)
+    else:
+        src = VideoFileSource(Path(path).expanduser(), cfg.fps, cfg.loop, out, on_event)
+    return src.open()

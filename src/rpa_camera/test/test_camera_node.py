@@ -1,0 +1,161 @@
+"""camera_node in its own process, observed through a real rclpy graph from this one."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import subprocess
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+from rpa_common.geometry import Pose
+from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.testing import node_process, resolve, ros_context, wait_for
+from sensor_msgs.msg import CameraInfo, Image
+
+from rpa_camera.camera_model import CameraModel
+from rpa_camera.image_codec import image_to_array, to_gray
+
+pytestmark = pytest.mark.ros
+
+
+def _stamp_ns(msg: object) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _run_node(*params: str) -> tuple[int, list[str]]:
+    cmd = [resolve("rpa_camera", "camera_node"), "--ros-args"] + [x for p in params for x in ("-p", p)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    return r.returncode, [line for line in (r.stdout + r.stderr).splitlines() if line.strip()]
+
+
+def test_missing_device_exits_2_with_one_clear_line() -> None:
+    rc, lines = _run_node("source:=/dev/video99")
+    assert rc == 2
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("camera_node: error: camera device /dev/video99 does not exist")
+
+
+@pytest.mark.parametrize(("param", "match"), [
+    ("encoding:=yuv422", "parameter 'encoding' is 'yuv422'; expected one of mono8"),
+    ("camera_info_url:=/nonexistent/cam.yaml", "camera_info file not found: /nonexistent/cam.yaml"),
+    ("source:=/nonexistent/clip.avi", "camera source not found: /nonexistent/clip.avi"),
+])
+def test_bad_start_up_settings_exit_2_with_one_line(param: str, match: str) -> None:
+    rc, lines = _run_node(param)
+    assert rc == 2 and len(lines) == 1 and match in lines[0], lines
+
+
+COLOURS_BGR = [(10, 20, 30), (200, 100, 50), (0, 255, 128)]
+
+
+def test_folder_source_publishes_image_and_camera_info(tmp_path: Path) -> None:
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, bgr in enumerate(COLOURS_BGR):
+        cv2.imwrite(str(folder / f"f{i}.png"), np.full((48, 64, 3), bgr, np.uint8))
+    model = CameraModel.from_fov(64, 48, 60.0, D=(-0.1, 0.01, 0.001, -0.002, 0.0), camera_name="test_cam")
+    yaml_path = model.save(tmp_path / "cam.yaml")
+    params = {"source": str(folder), "fps": 20.0, "width": 32, "height": 24, "encoding": "rgb8",
+              "frame_id": "test_optical_frame", "camera_info_url": f"file://{yaml_path}"}
+    images: list[Image] = []
+    infos: list[CameraInfo] = []
+    diags: list[DiagnosticArray] = []
+    with ros_context("camera_node_test") as node:
+        node.create_subscription(Image, "camera/image_raw", images.append, SENSOR_QOS)
+        node.create_subscription(CameraInfo, "camera/camera_info", infos.append, SENSOR_QOS)
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, RELIABLE_QOS)
+
+        def camera_status() -> list:
+            return [s for d in diags for s in d.status if s.name == "camera_node: camera"]
+
+        with node_process("rpa_camera", "camera_node", params=params) as proc:
+            ok = wait_for(lambda: len(images) >= 8 and len(infos) >= 8 and len(camera_status()) >= 2, 40.0)
+            assert ok, "\n".join(proc.output_lines)
+        assert proc.returncode == 0  # a clean stop on SIGINT
+
+    rgb_refs = [tuple(reversed(c)) for c in COLOURS_BGR]
+    seen = []
+    for img in images:
+        assert (img.width, img.height, img.encoding, img.step) == (32, 24, "rgb8", 96)
+        assert img.header.frame_id == "test_optical_frame"
+        a = image_to_array(img)
+        colour = tuple(int(v) for v in a[0, 0])
+        assert (a == a[0, 0]).all() and colour in rgb_refs
+        seen.append(rgb_refs.index(colour))
+    assert set(seen) == {0, 1, 2}
+    assert sum((b - a) % 3 == 1 for a, b in itertools.pairwise(seen)) >= len(seen) // 2  # in order
+    stamps = [_stamp_ns(i) for i in images]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+
+    by_stamp = {_stamp_ns(i): i for i in infos}
+    matched = [by_stamp[s] for s in stamps if s in by_stamp]
+    assert matched, "no camera_info shares a stamp with an image"
+    info = matched[0]
+    assert (info.width, info.height, info.header.frame_id) == (32, 24, "test_optical_frame")
+    assert info.distortion_model == "plumb_bob"
+    np.testing.assert_allclose(info.d, model.D)
+    # the YAML is for 64x48 and the images 32x24: K is scaled about pixel centres
+    fx = 32 / (2 * math.tan(math.radians(30.0)))
+    np.testing.assert_allclose(info.k, [fx, 0, (31.5 + 0.5) * 0.5 - 0.5, 0, fx, (23.5 + 0.5) * 0.5 - 0.5, 0, 0, 1])
+
+    values = {kv.key: kv.value for kv in camera_status()[-1].values}
+    for key in ("frames", "fps", "drops", "reconnects", "read failures", "source"):
+        assert key in values, values
+    assert int(values["frames"]) > 0 and float(values["fps"]) > 0
+
+
+@pytest.mark.slow
+def test_sim_source_publishes_ground_truth_that_matches_the_image() -> None:
+    params = {"source": "sim", "fps": 10.0, "width": 640, "height": 480, "encoding": "bgr8",
+              "frame_id": "sim_optical_frame", "sim_trajectory": "hover", "sim_timing": "sim_time"}
+    images: list[Image] = []
+    infos: list[CameraInfo] = []
+    poses: list[PoseStamped] = []
+    clocks: list[Clock] = []
+    with ros_context("camera_node_sim_test") as node:
+        node.create_subscription(Image, "camera/image_raw", images.append, SENSOR_QOS)
+        node.create_subscription(CameraInfo, "camera/camera_info", infos.append, SENSOR_QOS)
+        node.create_subscription(PoseStamped, "camera/ground_truth/target_pose", poses.append, RELIABLE_QOS)
+        node.create_subscription(Clock, "/clock", clocks.append, RELIABLE_QOS)
+
+        def matched() -> list[tuple[Image, CameraInfo, PoseStamped]]:
+            info_by = {_stamp_ns(m): m for m in infos}
+            pose_by = {_stamp_ns(m): m for m in poses}
+            return [(i, info_by[s], pose_by[s]) for i in images if (s := _stamp_ns(i)) in info_by and s in pose_by]
+
+        with node_process("rpa_camera", "camera_node", params=params) as proc:
+            assert wait_for(lambda: len(matched()) >= 2 and clocks, 60.0), "\n".join(proc.output_lines)
+
+    img, info, pose = matched()[0]
+    assert pose.header.frame_id == "sim_optical_frame" == img.header.frame_id
+    clock_ns = {c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in clocks}
+    assert any(_stamp_ns(i) in clock_ns for i, _, _ in matched())  # /clock carries the sim clock
+    # the sim's true model: 70 deg HFOV, the default plumb_bob lens
+    fx = 640 / (2 * math.tan(math.radians(35.0)))
+    np.testing.assert_allclose(np.asarray(info.k)[[0, 2, 4, 5]], [fx, 319.5, fx, 239.5])
+    np.testing.assert_allclose(info.d, [-0.25, 0.05, 0.0, 0.0, 0.0])
+
+    # An independent estimate from the image: detect the 9x6 board (0.04 m squares) and solvePnP.
+    grey = to_gray(image_to_array(img), img.encoding)
+    found, corners = cv2.findChessboardCorners(grey, (9, 6))
+    assert found
+    corners = cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1),
+                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3))
+    obj = np.array([[c * 0.04, r * 0.04, 0.0] for r in range(6) for c in range(9)])
+    K, D = np.asarray(info.k).reshape(3, 3), np.asarray(info.d)
+    p, o = pose.pose.position, pose.pose.orientation
+    truth = Pose.from_quaternion([o.x, o.y, o.z, o.w], [p.x, p.y, p.z])
+    assert truth.t[2] > 0.1  # the target is in front of the camera (optical z forward)
+    errors = []
+    for pts in (corners, corners[::-1].copy()):  # the detector may number the corners from either end
+        _, rvec, tvec = cv2.solvePnP(obj, pts, K, D)
+        est = Pose.from_rvec_tvec(rvec, tvec)
+        errors.append((est.distance_to(truth), math.degrees(est.rotation_angle_to(truth))))
+    dist_m, angle_deg = min(errors)
+    assert dist_m < 0.005 and angle_deg < 1.0, errors

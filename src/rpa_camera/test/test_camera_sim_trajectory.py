@@ -1,0 +1,136 @@
+"""Trajectories: waypoint interpolation (hand values), clamping and looping, the canned ones."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from rpa_common.errors import GeometryError
+from rpa_common.geometry import Pose
+
+from rpa_camera.errors import SimError
+from rpa_camera.sim import (
+    FunctionTrajectory,
+    StaticTrajectory,
+    Waypoint,
+    WaypointTrajectory,
+    approach,
+    as_trajectory,
+    circle,
+    fronto_distance_m,
+    hover,
+)
+from rpa_camera.target import ChessboardTarget
+
+BOARD = ChessboardTarget(7, 5, 0.05, 0.02)
+QZ90 = (0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5))  # 90 deg about z
+
+
+def angle_about_z(p: Pose) -> float:
+    return math.degrees(math.atan2(p.R[1, 0], p.R[0, 0]))
+
+
+def test_waypoints_linear_position_and_slerp_orientation():
+    traj = WaypointTrajectory([Waypoint(0.0, (0, 0, 0)), Waypoint(2.0, (2, 4, -6), QZ90),
+                               Waypoint(3.0, (2, 4, -7), QZ90)])
+    p = traj.pose(0.5)
+    np.testing.assert_allclose(p.t, [0.5, 1.0, -1.5])
+    assert angle_about_z(p) == pytest.approx(22.5)
+    p = traj.pose(2.5)
+    np.testing.assert_allclose(p.t, [2, 4, -6.5])
+    assert angle_about_z(p) == pytest.approx(90.0)
+    assert traj.duration_s == 3.0
+    # exactly at the waypoints
+    np.testing.assert_allclose(traj.pose(2.0).t, [2, 4, -6])
+
+
+def test_waypoints_hold_outside_and_loop():
+    wps = [Waypoint(1.0, (0, 0, 0)), Waypoint(3.0, (2, 0, 0))]
+    held = WaypointTrajectory(wps)
+    np.testing.assert_allclose(held.pose(-5.0).t, [0, 0, 0])
+    np.testing.assert_allclose(held.pose(10.0).t, [2, 0, 0])
+    looped = WaypointTrajectory(wps, loop=True)
+    np.testing.assert_allclose(looped.pose(1.5 + 2.0 * 3).t, [0.5, 0, 0])
+    np.testing.assert_allclose(looped.pose(0.5).t, [1.5, 0, 0])  # 0.5 == 2.5 modulo the 2 s span
+
+
+def test_orientation_is_normalised():
+    traj = WaypointTrajectory([Waypoint(0.0, (0, 0, 0), (0, 0, 2.0, 2.0))])
+    assert angle_about_z(traj.pose(0.0)) == pytest.approx(90.0)
+
+
+@pytest.mark.parametrize("wps", [[], [Waypoint(1.0, (0, 0, 0)), Waypoint(1.0, (1, 0, 0))],
+                                 [Waypoint(2.0, (0, 0, 0)), Waypoint(1.0, (1, 0, 0))],
+                                 [Waypoint(0.0, (0, 0, 0), (0, 0, 0, 0))], [(0.0, (0, 0, 0))],
+                                 [Waypoint(float("nan"), (0, 0, 0))]])
+def test_bad_waypoints_raise(wps):
+    with pytest.raises((SimError, GeometryError)):  # a zero quaternion is refused by the geometry itself
+        WaypointTrajectory(wps)
+
+
+def test_function_and_static_trajectories():
+    f = FunctionTrajectory(lambda t: Pose(t=[t, 0, 0]))
+    np.testing.assert_allclose(f.pose(2.0).t, [2, 0, 0])
+    assert isinstance(as_trajectory(Pose.identity()), StaticTrajectory)
+    g = as_trajectory(lambda t: Pose(t=[0, t, 0]))
+    np.testing.assert_allclose(g.pose(3.0).t, [0, 3, 0])
+    with pytest.raises(SimError):
+        FunctionTrajectory(lambda t: np.eye(4)).pose(0.0)
+    with pytest.raises(SimError):
+        as_trajectory("circle")
+
+
+def test_hover_stays_near_its_station_looking_at_the_board():
+    traj = hover(BOARD, 0.8, wobble_m=0.01, wobble_deg=1.0)
+    ts = np.linspace(0, 10, 41)
+    for t in ts:
+        p = traj.pose(t)
+        assert np.linalg.norm(p.t - (BOARD.center + np.array([0, 0, -0.8]))) <= 0.01 * math.sqrt(1 + 1 + 0.25) + 1e-12
+        assert math.degrees(p.rotation_angle_to(Pose.identity())) <= math.sqrt(3) * 1.0 + 1e-9
+    assert len({tuple(np.round(traj.pose(t).t, 9)) for t in ts}) > 30  # it does move
+    still = hover(BOARD, 0.8, wobble_m=0.0, wobble_deg=0.0).pose(3.3)
+    np.testing.assert_allclose(still.t, BOARD.center + np.array([0, 0, -0.8]))
+
+
+def test_approach_along_the_optical_axis():
+    traj = approach(BOARD, 2.0, 0.5, 3.0)
+    for t, d in ((0.0, 2.0), (1.0, 1.5), (3.0, 0.5), (5.0, 0.5)):
+        p = traj.pose(t)
+        np.testing.assert_allclose(p.t, BOARD.center + np.array([0, 0, -d]), atol=1e-12)
+        np.testing.assert_allclose(p.R, np.eye(3), atol=1e-12)
+
+
+def test_circle_radius_and_look_at():
+    traj = circle(BOARD, 0.2, 0.6, 4.0)
+    for t in np.linspace(0, 4, 9):
+        p = traj.pose(t)
+        rel = p.t - BOARD.center
+        assert math.hypot(rel[0], rel[1]) == pytest.approx(0.2)
+        assert rel[2] == pytest.approx(-0.6)
+        c = p.inverse().apply(BOARD.center)  # the board centre on the optical axis
+        assert abs(c[0]) < 1e-12 and abs(c[1]) < 1e-12 and c[2] > 0
+    np.testing.assert_allclose(traj.pose(1.0).t - BOARD.center, [0, 0.2, -0.6], atol=1e-12)
+    # image up is the board's -y: the board's +y axis points down the image
+    R = traj.pose(0.0).inverse().R
+    assert (R @ [0, 1, 0])[1] > 0.9
+
+
+def test_fronto_distance_hand_value():
+    # 0.39 m wide board over half of a 90 deg field: d = 0.39 / (0.5 * 2 * tan 45)
+    assert fronto_distance_m(BOARD, 90.0, 0.5) == pytest.approx(BOARD.size_m[0] / 1.0)
+    with pytest.raises(SimError):
+        fronto_distance_m(BOARD, 90.0, 0.0)
+
+
+@pytest.mark.parametrize("fn, args", [(hover, (0.0,)), (approach, (1.0, -1.0, 2.0)), (circle, (0.1, 0.5, 0.0))])
+def test_bad_canned_parameters_raise(fn, args):
+    with pytest.raises(SimError):
+        fn(BOARD, *args)
+
+
+def test_waypoint_pose_matches_rodrigues():
+    q = Pose(cv2.Rodrigues(np.array([0.1, 0.2, 0.3]))[0]).to_quaternion()
+    p = Waypoint(0.0, (1, 2, 3), q).as_pose()
+    np.testing.assert_allclose(p.rvec, [0.1, 0.2, 0.3], atol=1e-12)

@@ -1,0 +1,171 @@
+"""Faults of the camera sources (issue 9), without ROS: worker threads never die silently.
+
+The root cause of the dead camera threads was an event sink that raises: rclpy's logger
+raises ``ValueError: Logger severity cannot be changed between calls`` when one call site
+logs at a second severity. ``rclpy_like_sink`` is exactly that call site (the real rclpy
+logger, which needs no ``rclpy.init``), so these tests reproduce the fault itself.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from rpa_common.testing import wait_for
+
+from rpa_camera.camera_sources import ImageFolderSource, OutputFormat, SourceConfig, open_source
+from rpa_camera.errors import CameraSourceError
+
+
+class RclpyLikeSink:
+    """The old ``camera_node._on_event``: every severity through ONE rclpy call site. It raises
+    the second time a severity changes; the events it was given are kept."""
+
+    def __init__(self) -> None:
+        import rclpy.logging
+
+        self._log = rclpy.logging.get_logger("test_faults_camera")
+        self.items: list[tuple[str, str]] = []
+        self.raised = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, level: str, message: str) -> None:
+        with self._lock:
+            self.items.append((level, message))
+        if level == "debug":
+            return
+        try:
+            {"info": self._log.info, "warning": self._log.warning, "error": self._log.error}[level](message)
+        except ValueError:
+            self.raised += 1
+            raise
+
+    def at(self, level: str) -> list[str]:
+        with self._lock:
+            return [m for lv, m in self.items if lv == level]
+
+
+# ---- an image folder with corrupt images ---------------------------------------------------------------
+def _folder_with_bad_images(tmp_path: Path) -> tuple[Path, list[str]]:
+    good = []
+    for i in range(5):
+        name = f"f{i}.png"
+        cv2.imwrite(str(tmp_path / name), np.full((24, 32, 3), 40 * i, np.uint8))
+        good.append(name)
+    (tmp_path / "f1b.png").write_bytes(b"\x89PNG\r\n\x1a\n but the rest is garbage")  # corrupt
+    jpg = cv2.imencode(".jpg", np.full((24, 32, 3), 99, np.uint8))[1].tobytes()
+    (tmp_path / "f2b.jpg").write_bytes(jpg[:20])  # truncated to its header
+    cv2.imwrite(str(tmp_path / "f3b.tiff"), np.full((24, 32), 0.5, np.float32))  # decodes, not a camera frame
+    return tmp_path, good
+
+
+def test_folder_with_corrupt_images_skips_counts_reports_once_and_goes_on(tmp_path: Path) -> None:
+    folder, good = _folder_with_bad_images(tmp_path)
+    sink = RclpyLikeSink()
+    with ImageFolderSource(folder, fps=500, loop=True, output=OutputFormat(encoding="mono8"), on_event=sink) as src:
+        frames = [src.next_frame(1.0) for _ in range(3 * len(good))]
+    assert [f.name for f in frames] == good * 3  # every good image, in order, pass after pass
+    assert [int(f.image[0, 0]) for f in frames[:5]] == [0, 40, 80, 120, 160]
+    s = src.snapshot()
+    assert s.read_failures == 3 * 3  # 3 bad files per pass, each counted every time
+    assert s.loops == 2
+    warned = sink.at("warning")
+    for bad in ("f1b.png", "f2b.jpg", "f3b.tiff"):
+        assert sum(bad in m for m in warned) == 1, warned  # reported once, not at every pass
+    assert "f3b.tiff" in s.last_error or "f1b.png" in s.last_error or "f2b.jpg" in s.last_error
+    assert sink.raised >= 1  # the sink did raise (warning, then info at the end of the pass) ...
+    assert len(frames) == 15  # ... and nothing was lost to it
+
+
+def test_folder_whose_images_are_all_unreadable_is_one_clear_error(tmp_path: Path) -> None:
+    (tmp_path / "a.png").write_bytes(b"nope")
+    (tmp_path / "b.jpg").write_bytes(b"")
+    src = ImageFolderSource(tmp_path, fps=100, loop=True, on_event=RclpyLikeSink()).open()
+    for _ in range(2):  # a retry (the node restarts its capture) fails the same clear way, never hangs
+        with pytest.raises(CameraSourceError, match="no frame could be read"):
+            src.next_frame(1.0)
+    assert src.snapshot().read_failures == 4
+    src.close()
+
+
+# ---- the simulated camera's render thread --------------------------------------------------------------
+def _sim(sink, **sim) -> object:
+    cfg = SourceConfig("sim", fps=30, width=160, height=90, encoding="mono8",
+                       sim={"timing": "sim_time", "supersampling": 1, **sim})
+    return open_source(cfg, on_event=sink)
+
+
+def _take(src, n: int, timeout_s: float = 20.0) -> list:
+    got: list = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        f = src.next_frame(0.5)
+        if f is not None:
+            got.append(f)
+    return got
+
+
+def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity() -> None:
+    sink = RclpyLikeSink()
+    src = _sim(sink)
+    try:
+        assert len(_take(src, 3)) == 3
+        src._count_drops(1, "test: skipped")  # a warning from the render side after open()'s info
+        src._error("sim: a test error", "error")
+        got = _take(src, 5)
+        assert len(got) == 5 and src.snapshot().thread_errors == 0
+        assert sink.raised >= 1 and src.on_event.failures >= 1  # raised, and was contained
+    finally:
+        src.close()
+
+
+def test_sim_render_thread_restarts_after_an_exception_and_says_why() -> None:
+    sink = RclpyLikeSink()
+    src = _sim(sink)
+    calls = {"n": 0}
+    real_put = src._queue.put
+
+    def put_failing_once(item, timeout=None):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("injected render-side failure")
+        return real_put(item, timeout=timeout)
+
+    src._queue.put = put_failing_once
+    try:
+        got = _take(src, 8)
+        assert len(got) == 8, "frames stopped after the render thread raised"
+        s = src.snapshot()
+        assert s.thread_errors == 1 and not s.failed
+        assert "injected render-side failure" in s.last_error
+        assert any("sim-render thread failed" in m and "RuntimeError" in m for _, m in sink.items)
+        ks = [f.index for f in got]
+        assert ks == sorted(set(ks))  # it goes on with later ticks, never repeats one
+    finally:
+        src.close()
+
+
+def test_sim_render_thread_that_keeps_failing_fails_the_source() -> None:
+    src = _sim(RclpyLikeSink())
+    src.MAX_THREAD_RESTARTS = 1
+
+    def always_fails(item, timeout=None):
+        raise RuntimeError("renderer broken for good")
+
+    src._queue.put = always_fails
+    try:
+        def raised() -> bool:
+            try:
+                src.next_frame(0.1)
+            except CameraSourceError as exc:
+                return "gave up" in str(exc) and "renderer broken for good" in str(exc)
+            return False
+
+        assert wait_for(raised, 15.0), src.snapshot()
+        assert src.snapshot().thread_errors == 2
+    finally:
+        src.close()
