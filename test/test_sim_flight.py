@@ -127,7 +127,7 @@ def test_a_killed_runner_leaves_no_orphaned_nodes(tmp_path):
         "import sys, time\n"
         "from rpa_vision_bringup.runner import ProcessSpec, Runner\n"
         "r = Runner()\n"
-        "p = r.start(ProcessSpec('ap', 'rpa_vision_bringup', 'sim_autopilot', args=['--url', 'udpin:127.0.0.1:0']))\n"
+        "p = r.start(ProcessSpec('ap', 'rpa_mavlink_bridge', 'sim_autopilot', args=['--url', 'udpin:127.0.0.1:0']))\n"
         "print(p.pid, flush=True)\n"
         "time.sleep(600)\n")
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)

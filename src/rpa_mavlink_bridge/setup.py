@@ -22,6 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bridge_node = rpa_mavlink_bridge.bridge_node:main",
+            "sim_autopilot = rpa_mavlink_bridge.sim.sim_autopilot:main",
         ],
     },
 )

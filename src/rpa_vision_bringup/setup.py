@@ -25,7 +25,6 @@ setup(
             "flight_monitor = rpa_vision_bringup.monitor_node:main",
             "recorder = rpa_vision_bringup.recorder_node:main",
             "analyze_flight = rpa_vision_bringup.analyze_cli:main",
-            "sim_autopilot = rpa_vision_bringup.sim_autopilot:main",
             "bringup = rpa_vision_bringup.bringup_cli:main",
         ],
     },

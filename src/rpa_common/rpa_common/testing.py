@@ -80,6 +80,16 @@ def ros_context(name: str = "rpa_test") -> Iterator[Any]:
         t.join(5)
 
 
+def free_port(kind: int | None = None) -> int:
+    """A loopback port (UDP by default; ``socket.SOCK_STREAM`` for TCP) that was free a moment ago:
+    bind to 0, read it, release it."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM if kind is None else kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def wait_for(predicate: Callable[[], bool], timeout_s: float, interval_s: float = 0.02) -> bool:
     """Poll ``predicate`` until it is true or ``timeout_s`` passes; return its last value."""
     deadline = time.monotonic() + timeout_s

@@ -58,13 +58,8 @@ from rpa_mavlink_bridge.bridge import (
     StatusPairing,
     VisionBridge,
 )
-from rpa_mavlink_bridge.link import (
-    MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY,
-    LinkConfig,
-    LinkState,
-    MavlinkLink,
-    load_signing_key,
-)
+from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
+from rpa_mavlink_bridge.signing import load_signing_key
 
 DEFAULT_TOPICS = {"pose_cov": "vps/vehicle/pose_cov", "pose": "vps/vehicle/pose"}
 

@@ -18,7 +18,7 @@ from rpa_common.testing import wait_for
 from rpa_mavlink_bridge import frames, messages
 from rpa_mavlink_bridge.bridge import BridgeConfig, DropReason, PoseSample, ResetCounterTracker, VisionBridge
 from rpa_mavlink_bridge.link import LinkConfig, LinkState, MavlinkLink
-from rpa_mavlink_bridge.testing import AutopilotPeer
+from rpa_mavlink_bridge.sim.peer import AutopilotPeer
 
 S = 1_000_000_000
 T0 = 1000 * S

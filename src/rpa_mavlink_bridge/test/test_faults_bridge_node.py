@@ -18,7 +18,8 @@ from rpa_common.testing import node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import AutopilotState, VpsStatus
 from rpa_mavlink_bridge import frames
-from rpa_mavlink_bridge.testing import AutopilotPeer, pose_message, vps_status_message
+from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_mavlink_bridge.testing import pose_message, vps_status_message
 
 pytestmark = pytest.mark.ros
 S = 1_000_000_000

@@ -22,7 +22,8 @@ from rpa_interfaces.msg import (
     AutopilotStatusText,
     VpsStatus,
 )
-from rpa_mavlink_bridge.testing import AutopilotPeer, pose_message, vps_status_message
+from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_mavlink_bridge.testing import pose_message, vps_status_message
 
 pytestmark = pytest.mark.ros
 S = 1_000_000_000

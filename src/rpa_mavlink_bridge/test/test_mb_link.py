@@ -15,10 +15,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rpa_common.errors import UserError
-from rpa_common.testing import wait_for
+from rpa_common.testing import free_port, wait_for
 
-from rpa_mavlink_bridge.link import LinkConfig, LinkState, MavlinkLink, load_signing_key, parse_url
-from rpa_mavlink_bridge.testing import AutopilotPeer, free_port
+from rpa_mavlink_bridge.endpoint import parse_url
+from rpa_mavlink_bridge.link import LinkConfig, LinkState, MavlinkLink
+from rpa_mavlink_bridge.signing import load_signing_key
+from rpa_mavlink_bridge.sim.peer import AutopilotPeer
 
 KEY = hashlib.sha256(b"correct horse battery staple").digest()
 OTHER_KEY = hashlib.sha256(b"a different passphrase").digest()

@@ -93,14 +93,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
@@ -113,14 +105,16 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
         "expected_fps": args.fps, "summary_path": str(work / "monitor.json"), "duration_s": args.duration, **clock})
     if args.profile == "camera":
         return [monitor, camera]
-    port = free_udp_port()
+    from rpa_common.testing import free_port
+
+    port = free_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
         "board_inner_cols": BOARD["cols"], "board_inner_rows": BOARD["rows"],
         "board_square_size_m": BOARD["square_m"], **clock})
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True,
         "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0, **clock})
-    autopilot = ProcessSpec("sim_autopilot", "rpa_vision_bringup", "sim_autopilot", args=[
+    autopilot = ProcessSpec("sim_autopilot", "rpa_mavlink_bridge", "sim_autopilot", args=[
         "--url", f"udpout:127.0.0.1:{port}", "--mode", "GUIDED_NOGPS", "--armed",
         "--summary", str(work / "autopilot.json")])
     recorder = ProcessSpec("recorder", "rpa_vision_bringup", "recorder", params={

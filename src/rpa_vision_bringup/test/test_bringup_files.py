@@ -55,7 +55,7 @@ def test_bringup_cli_respawns_and_stops_cleanly(tmp_path):
     f = write(tmp_path, """
         processes:
           - name: ap
-            package: rpa_vision_bringup
+            package: rpa_mavlink_bridge
             executable: sim_autopilot
             args: [--duration, "0.3", --url, "udpout:127.0.0.1:9"]
             respawn: true

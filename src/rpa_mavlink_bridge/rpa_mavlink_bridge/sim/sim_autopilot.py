@@ -1,6 +1,6 @@
 """``sim_autopilot``: a stand-in ArduCopter for the simulated flight (no Pixhawk attached).
 
-It is a real pymavlink endpoint (``rpa_mavlink_bridge.testing.AutopilotPeer``): it
+It is a real pymavlink endpoint (:class:`rpa_mavlink_bridge.sim.peer.AutopilotPeer`): it
 sends ArduCopter HEARTBEATs in the chosen mode, confirms SET_GPS_GLOBAL_ORIGIN with
 GPS_GLOBAL_ORIGIN, decodes every VISION_POSITION_ESTIMATE the bridge sends, and
 echoes the newest one back as LOCAL_POSITION_NED at 5 Hz (as if its EKF fused it),
@@ -18,7 +18,7 @@ import math
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from rpa_common.cli import cli_main, strip_ros_args
@@ -99,10 +99,8 @@ def summarize(vpe: Sequence[tuple[float, object]]) -> dict:
     return out
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-
-    from rpa_mavlink_bridge.testing import COPTER_MODES, AutopilotPeer
+def _parser() -> argparse.ArgumentParser:
+    from rpa_mavlink_bridge.sim.peer import COPTER_MODES
 
     p = argparse.ArgumentParser(prog="sim_autopilot", description=__doc__.split("\n\n")[0])
     p.add_argument("--url", default="udpout:127.0.0.1:14550",
@@ -111,7 +109,13 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--armed", action="store_true", help="report the vehicle as armed")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = until SIGINT)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
-    args = p.parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
+    return p
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+
+    args = _parser().parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
     if args.duration < 0:
         raise UserError("--duration must be >= 0")
     stop = {"now": False}
@@ -137,19 +141,8 @@ def _run(argv: Sequence[str] | None) -> int:
     except OSError as exc:
         raise UserError(f"cannot open {args.url}: {exc.strerror or exc}") from None
     print(f"sim_autopilot: ArduCopter stand-in on {args.url}, mode {args.mode}", flush=True)
-    t0 = time.monotonic()
-    next_echo = t0
-    boot = time.monotonic()
     with peer:
-        while not stop["now"] and not (args.duration and time.monotonic() - t0 >= args.duration):
-            time.sleep(0.02)
-            if time.monotonic() >= next_echo:
-                next_echo += 0.2
-                m = stats.last
-                if m is not None:
-                    peer.send(mavlink2.MAVLink_local_position_ned_message(
-                        time_boot_ms=int((time.monotonic() - boot) * 1000) & 0xFFFFFFFF,
-                        x=m.x, y=m.y, z=m.z, vx=0.0, vy=0.0, vz=0.0))
+        _echo_until(peer, stats, lambda: stop["now"], args.duration)
     summary = stats.summary()
     summary["bridge_heartbeats"] = counts["HEARTBEAT"]
     summary["origin_set"] = bool(counts["SET_GPS_GLOBAL_ORIGIN"])
@@ -157,6 +150,22 @@ def _run(argv: Sequence[str] | None) -> int:
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
     return 0
+
+
+def _echo_until(peer: object, stats: VpeStats, stopped: Callable[[], bool], duration_s: float) -> None:
+    """Echo the newest VISION_POSITION_ESTIMATE as LOCAL_POSITION_NED at 5 Hz until stopped or ``duration_s``."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    t0 = boot = next_echo = time.monotonic()
+    while not stopped() and not (duration_s and time.monotonic() - t0 >= duration_s):
+        time.sleep(0.02)
+        if time.monotonic() >= next_echo:
+            next_echo += 0.2
+            m = stats.last
+            if m is not None:
+                peer.send(mavlink2.MAVLink_local_position_ned_message(
+                    time_boot_ms=int((time.monotonic() - boot) * 1000) & 0xFFFFFFFF,
+                    x=m.x, y=m.y, z=m.z, vx=0.0, vy=0.0, vz=0.0))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
