@@ -26,6 +26,7 @@ setup(
             "recorder = rpa_vision_bringup.recorder_node:main",
             "analyze_flight = rpa_vision_bringup.analyze_cli:main",
             "bringup = rpa_vision_bringup.bringup_cli:main",
+            "dds_profile = rpa_vision_bringup.dds_profile:main",
         ],
     },
 )

@@ -1,0 +1,224 @@
+"""The aircraft's ROS graph stays on the aircraft: the shipped Fast DDS profile against an injector.
+
+An injecting publisher runs in its own process with UDP bound only to this host's non-loopback
+address (what a laptop on the aircraft's Wi-Fi sees), and sends its discovery announcements
+both to the standard multicast group and straight to that address (well-known ports, and every
+non-loopback port the victims have open). Four subscribers run beside it, each in its own
+process (Fast DDS reads its XML profile once per process):
+
+* ``isolated``  the shipped profile, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (./rpa test, the unit)
+* ``isolated_subnet`` the shipped profile, ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
+* ``control``   the profile as it was before issue 10 (no interface list), LOCALHOST
+* ``opened``    the shipped profile opened by RPA_DDS_ALLOW=<that address> (the one switch)
+
+``control`` and ``opened`` must discover the injector and receive its messages: that proves the
+injector works and sets the time window. Only after both have received plenty (and a grace
+period after that) are the isolated ones judged: no publisher seen, no message received.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from rpa_common.errors import UserError
+from rpa_common.testing import wait_for
+
+from rpa_vision_bringup.dds_profile import host_ipv4, render, resolve_allow, write_profile
+from rpa_vision_bringup.dds_profile import main as dds_profile_main
+
+HERE = Path(__file__).resolve().parent
+SHIPPED = HERE.parent / "config" / "fastdds_shm.xml"
+PEER = HERE / "dds_peer.py"
+GRACE_S = 5.0          # after the controls received their messages, time the isolated ones get too
+DISCOVERY_TIMEOUT_S = 90.0
+
+
+# --------------------------------------------------------------------------- the switch, unit level
+
+IFACES = {"lo": "127.0.0.1", "eth0": "192.0.2.2", "wlan0": "192.168.4.7"}
+
+
+def test_allow_resolves_interfaces_addresses_and_cidrs():
+    assert resolve_allow("wlan0", IFACES) == ["192.168.4.7"]
+    assert resolve_allow("192.0.2.2", IFACES) == ["192.0.2.2"]
+    assert resolve_allow("192.168.4.0/24", IFACES) == ["192.168.4.7"]
+    assert resolve_allow(" wlan0 , 192.168.0.0/16,eth0", IFACES) == ["192.168.4.7", "192.0.2.2"]
+
+
+@pytest.mark.parametrize(("spec", "message"), [
+    ("", "names nothing"),
+    ("wlan9", "neither an interface of this host nor an IPv4 address"),
+    ("10.9.0.0/24", "matches no address of this host .*wlan0 192.168.4.7"),
+    ("10.9.0.1", "matches no address of this host"),
+    ("fe80::/64", "not IPv4"),
+])
+def test_allow_refuses_what_matches_nothing(spec, message):
+    with pytest.raises(UserError, match=message):
+        resolve_allow(spec, IFACES)
+
+
+def test_render_adds_addresses_to_the_one_whitelist_and_keeps_shared_memory():
+    import xml.etree.ElementTree as ET
+
+    shipped = SHIPPED.read_text()
+    ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+
+    def whitelist(text):
+        root = ET.fromstring(text.split("?>", 1)[1])
+        return [a.text for a in root.findall(".//f:interfaceWhiteList/f:address", ns)], \
+            [t.text for t in root.findall(".//f:transport_descriptor/f:type", ns)]
+
+    assert whitelist(shipped) == (["127.0.0.1"], ["SHM", "UDPv4"])
+    assert whitelist(render(shipped, ["192.168.4.7", "127.0.0.1"])) == (["127.0.0.1", "192.168.4.7"], ["SHM", "UDPv4"])
+    with pytest.raises(UserError, match="exactly one interfaceWhiteList"):
+        render(shipped.replace("interfaceWhiteList", "x"), ["10.0.0.1"])
+
+
+def test_cli_writes_atomically_and_refuses_with_one_line(tmp_path, capsys):
+    out = tmp_path / "p.xml"
+    assert dds_profile_main(["--allow", "lo", "-o", str(out), "--template", str(SHIPPED)]) == 0
+    assert capsys.readouterr().out.strip() == str(out) and out.read_text().count("<address>") == 1
+    assert list(tmp_path.iterdir()) == [out]
+    assert dds_profile_main(["--allow", "10.255.255.0/30", "-o", str(out), "--template", str(SHIPPED)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("dds_profile: error: RPA_DDS_ALLOW: '10.255.255.0/30' matches no address") and "\n" not in err
+
+
+def test_host_interfaces_include_loopback():
+    assert host_ipv4().get("lo") == "127.0.0.1"
+
+
+# --------------------------------------------------------------------------- the graph, process level
+
+def _external_address() -> str:
+    for addr in host_ipv4().values():
+        if not addr.startswith("127."):
+            return addr
+    pytest.skip("this host has no non-loopback IPv4 address to put an injecting publisher on")
+    raise AssertionError  # unreachable
+
+
+class Peer:
+    """A dds_peer.py process; its JSON status lines are kept in ``last``."""
+
+    def __init__(self, mode: str, topic: str, profile: Path, discovery: str, domain: int):
+        env = {**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile), "ROS_DOMAIN_ID": str(domain),
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen([sys.executable, str(PEER), mode, topic], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, env=env)
+        self.last: dict = {}
+        self.log: list[str] = []
+        self._t = threading.Thread(target=self._read, daemon=True)
+        self._t.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            self.log.append(line.rstrip())
+            if line.startswith("{"):
+                self.last = json.loads(line)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._t.join(2)
+
+
+def _injector_profile(path: Path, address: str, domain: int, ports: list[int]) -> Path:
+    peers = [f"<locator><udpv4><address>{address}</address></udpv4></locator>",
+             f"<locator><udpv4><address>239.255.0.1</address><port>{7400 + 250 * domain}</port></udpv4></locator>"]
+    peers += [f"<locator><udpv4><address>{address}</address><port>{p}</port></udpv4></locator>" for p in ports]
+    path.write_text(f"""<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors><transport_descriptor>
+    <transport_id>ext</transport_id><type>UDPv4</type><maxInitialPeersRange>30</maxInitialPeersRange>
+    <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
+  </transport_descriptor></transport_descriptors>
+  <participant profile_name="injector" is_default_profile="true"><rtps>
+    <userTransports><transport_id>ext</transport_id></userTransports>
+    <useBuiltinTransports>false</useBuiltinTransports>
+    <builtin><initialPeersList>{''.join(peers)}</initialPeersList></builtin>
+  </rtps></participant>
+</profiles>
+""")
+    return path
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path):
+    ext = _external_address()
+    domain = random.randint(100, 160)
+    topic = f"vps/vehicle/pose_inject_{random.getrandbits(32):08x}"
+    old = tmp_path / "pre_issue10.xml"
+    old.write_text(re.sub(r"\s*<interfaceWhiteList>.*?</interfaceWhiteList>", "", SHIPPED.read_text(), flags=re.S))
+    opened = write_profile(ext, tmp_path / "opened.xml", template=SHIPPED)
+    peers: dict[str, Peer] = {}
+    try:
+        peers["isolated"] = Peer("sub", topic, SHIPPED, "LOCALHOST", domain)
+        peers["isolated_subnet"] = Peer("sub", topic, SHIPPED, "SUBNET", domain)
+        peers["control"] = Peer("sub", topic, old, "LOCALHOST", domain)
+        peers["opened"] = Peer("sub", topic, opened, "SUBNET", domain)
+        assert wait_for(lambda: all(p.last for p in peers.values()), 60), {n: p.log for n, p in peers.items()}
+        socks = {n: p.last["sockets"] for n, p in peers.items()}
+        # Target every non-loopback port the isolated subscribers have open, too (a port scan).
+        scan = sorted({int(s.rsplit(":", 1)[1]) for n in ("isolated", "isolated_subnet") for s in socks[n]
+                       if not s.startswith(("127.", "239."))})
+        peers["injector"] = Peer("pub", topic, _injector_profile(tmp_path / "inj.xml", ext, domain, scan),
+                                 "SUBNET", domain)
+
+        def received(name, n=20):
+            return peers[name].last.get("count", 0) >= n
+
+        assert wait_for(lambda: received("control") and received("opened"), DISCOVERY_TIMEOUT_S), \
+            {n: (p.last, p.log[-3:]) for n, p in peers.items()}
+        # The grace period: GRACE_S more seconds in which the injector demonstrably kept reaching
+        # the control (20 more messages), so the isolated ones had every chance.
+        t_ok, c_ok = time.monotonic(), peers["control"].last["count"]
+        assert wait_for(lambda: time.monotonic() - t_ok > GRACE_S and received("control", c_ok + 20), GRACE_S + 60)
+        final = {n: dict(p.last) for n, p in peers.items()}
+    finally:
+        for p in peers.values():
+            p.stop()
+    for name in ("isolated", "isolated_subnet"):
+        assert final[name]["publishers"] == 0 and final[name]["count"] == 0, (name, final)
+    assert final["control"]["publishers"] == 1 and final["opened"]["publishers"] == 1
+    # Measured, not assumed: what the shipped profile listens on.
+    sub_socks = final["isolated_subnet"]["sockets"]
+    assert sub_socks and all(s.startswith(("127.0.0.1:", "239.255.0.1:")) for s in sub_socks), sub_socks
+    assert any(s.startswith(f"{ext}:") for s in final["opened"]["sockets"]), final["opened"]["sockets"]
+    assert any(s.startswith(("0.0.0.0:", f"{ext}:")) for s in final["control"]["sockets"])
+    # LOCALHOST (rmw adds an any-address unicast locator) leaves sockets off loopback; the scan above
+    # sent them the injector's announcements too, and nothing was discovered through them.
+    print("isolated (LOCALHOST) sockets:", final["isolated"]["sockets"], "scanned ports:", scan)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.parametrize(("pub_range", "sub_range"), [("LOCALHOST", "LOCALHOST"), ("SUBNET", "SUBNET"),
+                                                      ("SUBNET", "LOCALHOST")])
+def test_the_aircrafts_own_processes_still_find_each_other(pub_range, sub_range):
+    domain = random.randint(100, 160)
+    topic = f"vps/vehicle/pose_local_{random.getrandbits(32):08x}"
+    pub = sub = None
+    try:
+        sub = Peer("sub", topic, SHIPPED, sub_range, domain)
+        pub = Peer("pub", topic, SHIPPED, pub_range, domain)
+        assert wait_for(lambda: sub.last.get("count", 0) >= 20, DISCOVERY_TIMEOUT_S), (sub.log[-3:], pub.log[-3:])
+    finally:
+        for p in (pub, sub):
+            if p:
+                p.stop()
