@@ -222,3 +222,22 @@ def test_the_aircrafts_own_processes_still_find_each_other(pub_range, sub_range)
         for p in (pub, sub):
             if p:
                 p.stop()
+
+
+def test_the_unit_carries_the_switch_closed_by_default_and_open_with_ground_station(tmp_path, capsys):
+    import pwd
+
+    from rpa_vision_bringup.deploy import main as deploy_main
+
+    user = pwd.getpwuid(os.getuid()).pw_name
+    os.environ["RPA_ROOT"] = str(HERE.parents[2])
+    assert deploy_main(["install", "--user", user, "--dest", str(tmp_path / "a")]) == 0
+    unit = (tmp_path / "a").read_text()
+    assert "Environment=RPA_DDS_ALLOW=\n" in unit and "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in unit
+    assert deploy_main(["install", "--user", user, "--dest", str(tmp_path / "b"), "--ground-station", " lo , lo"]) == 0
+    unit = (tmp_path / "b").read_text()
+    assert "Environment=RPA_DDS_ALLOW=lo,lo\n" in unit and "ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET" in unit
+    capsys.readouterr()
+    bad = ["install", "--user", user, "--dest", str(tmp_path / "c"), "--ground-station", "10.255.255.0/30"]
+    assert deploy_main(bad) == 2
+    assert "matches no address of this host" in capsys.readouterr().err and not (tmp_path / "c").exists()
