@@ -1,8 +1,9 @@
 """The aircraft's ROS graph stays on the aircraft: the shipped Fast DDS profile against an injector.
 
-An injecting publisher runs in its own process with UDP bound only to this host's non-loopback
-address (what a laptop on the aircraft's Wi-Fi sees), and sends its discovery announcements
-both to the standard multicast group and straight to that address (well-known ports, and every
+An injecting publisher runs in its own process, in a network namespace joined to this host by a
+veth pair (a laptop on the aircraft's Wi-Fi), or bound to this host's own non-loopback address,
+with UDP on that interface only. It sends its discovery announcements to the standard multicast
+group and straight to the victims' address on that link (well-known ports, and every
 non-loopback port the victims have open). Four subscribers run beside it, each in its own
 process (Fast DDS reads its XML profile once per process):
 
@@ -22,6 +23,7 @@ import json
 import os
 import random
 import re
+import shutil
 import subprocess
 import sys
 import threading
@@ -99,21 +101,46 @@ def test_host_interfaces_include_loopback():
 
 # --------------------------------------------------------------------------- the graph, process level
 
-def _external_address() -> str:
-    for addr in host_ipv4().values():
-        if not addr.startswith("127."):
-            return addr
-    pytest.skip("this host has no non-loopback IPv4 address to put an injecting publisher on")
-    raise AssertionError  # unreachable
+@pytest.fixture(params=["netns", "host_address"])
+def injector_net(request):
+    """Where the injector sits: ``(victim_address, injector_address, command_prefix)``.
+
+    ``netns``: another network stack (a network namespace joined to this host by a veth pair, as a
+    laptop on the Wi-Fi is); the victims' side of the pair is the "Wi-Fi address". Needs root and
+    iproute2. ``host_address``: this host's own non-loopback address (no isolation of stacks).
+    """
+    if request.param == "host_address":
+        ext = next((a for a in host_ipv4().values() if not a.startswith("127.")), None)
+        if ext is None:
+            pytest.skip("this host has no non-loopback IPv4 address to put an injecting publisher on")
+        yield ext, ext, []
+        return
+    if os.geteuid() != 0 or shutil.which("ip") is None:
+        pytest.skip("a network namespace needs root and iproute2 (ip)")
+    tag = f"{random.getrandbits(24):06x}"
+    ns, net = f"rpa_inj_{tag}", f"10.213.{random.randint(1, 254)}"
+    setup = [["ip", "netns", "add", ns],
+             ["ip", "link", "add", f"rpa{tag}a", "type", "veth", "peer", "name", f"rpa{tag}b", "netns", ns],
+             ["ip", "addr", "add", f"{net}.1/24", "dev", f"rpa{tag}a"], ["ip", "link", "set", f"rpa{tag}a", "up"],
+             ["ip", "-n", ns, "addr", "add", f"{net}.2/24", "dev", f"rpa{tag}b"],
+             ["ip", "-n", ns, "link", "set", f"rpa{tag}b", "up"], ["ip", "-n", ns, "link", "set", "lo", "up"]]
+    try:
+        for cmd in setup:
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            if r.returncode != 0:
+                pytest.skip(f"could not set up a network namespace ({' '.join(cmd)}: {r.stderr.strip()})")
+        yield f"{net}.1", f"{net}.2", ["ip", "netns", "exec", ns]
+    finally:
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True)  # takes the veth pair with it
 
 
 class Peer:
     """A dds_peer.py process; its JSON status lines are kept in ``last``."""
 
-    def __init__(self, mode: str, topic: str, profile: Path, discovery: str, domain: int):
+    def __init__(self, mode: str, topic: str, profile: Path, discovery: str, domain: int, prefix=()):
         env = {**os.environ, "FASTRTPS_DEFAULT_PROFILES_FILE": str(profile), "ROS_DOMAIN_ID": str(domain),
                "ROS_AUTOMATIC_DISCOVERY_RANGE": discovery, "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen([sys.executable, str(PEER), mode, topic], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([*prefix, sys.executable, str(PEER), mode, topic], stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, env=env)
         self.last: dict = {}
         self.log: list[str] = []
@@ -137,7 +164,8 @@ class Peer:
         self._t.join(2)
 
 
-def _injector_profile(path: Path, address: str, domain: int, ports: list[int]) -> Path:
+def _injector_profile(path: Path, own: str, address: str, domain: int, ports: list[int]) -> Path:
+    """UDP bound to ``own`` only; announcements to ``address`` (well-known ports and ``ports``) and multicast."""
     peers = [f"<locator><udpv4><address>{address}</address></udpv4></locator>",
              f"<locator><udpv4><address>239.255.0.1</address><port>{7400 + 250 * domain}</port></udpv4></locator>"]
     peers += [f"<locator><udpv4><address>{address}</address><port>{p}</port></udpv4></locator>" for p in ports]
@@ -145,7 +173,7 @@ def _injector_profile(path: Path, address: str, domain: int, ports: list[int]) -
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors><transport_descriptor>
     <transport_id>ext</transport_id><type>UDPv4</type><maxInitialPeersRange>30</maxInitialPeersRange>
-    <interfaceWhiteList><address>{address}</address></interfaceWhiteList>
+    <interfaceWhiteList><address>{own}</address></interfaceWhiteList>
   </transport_descriptor></transport_descriptors>
   <participant profile_name="injector" is_default_profile="true"><rtps>
     <userTransports><transport_id>ext</transport_id></userTransports>
@@ -159,8 +187,8 @@ def _injector_profile(path: Path, address: str, domain: int, ports: list[int]) -
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path):
-    ext = _external_address()
+def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path, injector_net):
+    ext, injector_addr, prefix = injector_net
     domain = random.randint(100, 160)
     topic = f"vps/vehicle/pose_inject_{random.getrandbits(32):08x}"
     old = tmp_path / "pre_issue10.xml"
@@ -177,8 +205,8 @@ def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path):
         # Target every non-loopback port the isolated subscribers have open, too (a port scan).
         scan = sorted({int(s.rsplit(":", 1)[1]) for n in ("isolated", "isolated_subnet") for s in socks[n]
                        if not s.startswith(("127.", "239."))})
-        peers["injector"] = Peer("pub", topic, _injector_profile(tmp_path / "inj.xml", ext, domain, scan),
-                                 "SUBNET", domain)
+        inj = _injector_profile(tmp_path / "inj.xml", injector_addr, ext, domain, scan)
+        peers["injector"] = Peer("pub", topic, inj, "SUBNET", domain, prefix)
 
         def received(name, n=20):
             return peers[name].last.get("count", 0) >= n
