@@ -21,7 +21,7 @@ from rpa_vision_bringup import analysis as an
 from rpa_vision_bringup.recording import bag_state, read_bag
 
 
-def _run(argv: Sequence[str] | None) -> int:
+def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="analyze_flight", description=__doc__.split("\n\n")[0])
     p.add_argument("bag", type=Path, help="rosbag2 folder (with metadata.yaml)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <bag>_analysis)")
@@ -29,24 +29,29 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("--reference", default=an.GROUND_TRUTH, help=f"reference topic (default {an.GROUND_TRUTH})")
     p.add_argument("--tolerance-ms", type=float, default=1.0, help="stamp association tolerance")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
-    args = p.parse_args(argv)
-    if not args.bag.exists():
-        raise UserError(f"bag not found: {args.bag}")
-    if not args.bag.is_dir():
-        raise UserError(f"{args.bag} is not a bag folder (a rosbag2 bag is a folder with metadata.yaml)")
-    out = args.out or args.bag.with_name(args.bag.name + "_analysis")
+    return p.parse_args(argv)
+
+
+def _output_folder(bag: Path, out: Path | None) -> Path:
+    """The checked output folder for ``bag`` (``--out`` or ``<bag>_analysis``)."""
+    if not bag.exists():
+        raise UserError(f"bag not found: {bag}")
+    if not bag.is_dir():
+        raise UserError(f"{bag} is not a bag folder (a rosbag2 bag is a folder with metadata.yaml)")
+    out = out or bag.with_name(bag.name + "_analysis")
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out} exists and is not a folder")
-    unfinished = bag_state(args.bag)
-    if unfinished:
-        print(f"analyze_flight: note: {unfinished}; reading what is complete "
-              f"(repair it with: recorder --reindex {args.bag})", flush=True)
+    return out
 
+
+def _read(bag: Path, pose_topics: Sequence[str]) -> tuple[int, list, dict[str, list], list]:
+    """(message count, (topic, stamp, msg) per message with images cut to their header,
+    the messages of each of ``pose_topics``, the VPS status messages)."""
     msgs: list[tuple[str, int, object]] = []
-    poses: dict[str, list] = {args.estimate: [], args.reference: []}
+    poses: dict[str, list] = {t: [] for t in pose_topics}
     status = []
     n = 0
-    for m in read_bag(args.bag):
+    for m in read_bag(bag):
         n += 1
         if n % 2000 == 0:
             print(f"analyze_flight: read {n} messages...", flush=True)
@@ -59,7 +64,18 @@ def _run(argv: Sequence[str] | None) -> int:
         if m.topic == an.VPS_STATUS:
             status.append(m.msg)
     if n == 0:
-        raise UserError(f"bag {args.bag} holds no messages")
+        raise UserError(f"bag {bag} holds no messages")
+    return n, msgs, poses, status
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = _parse_args(argv)
+    out = _output_folder(args.bag, args.out)
+    unfinished = bag_state(args.bag)
+    if unfinished:
+        print(f"analyze_flight: note: {unfinished}; reading what is complete "
+              f"(repair it with: recorder --reindex {args.bag})", flush=True)
+    n, msgs, poses, status = _read(args.bag, (args.estimate, args.reference))
     out.mkdir(parents=True, exist_ok=True)
     report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}
     if status:

@@ -21,7 +21,7 @@ a relative path resolves against the bring-up file's folder.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Container, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +68,38 @@ def load(path: str | Path) -> Bringup:
     return parse(data, path.parent, str(path))
 
 
+_PROCESS_KEYS = {"name", "package", "executable", "params", "params_file", "args", "remaps", "respawn", "env"}
+
+
+def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> ProcessSpec:
+    """One checked ``processes`` entry (``where`` names it in errors; ``taken``: names used before)."""
+    if not isinstance(p, Mapping):
+        raise BringupError(f"{where} is not a mapping")
+    bad = set(p) - _PROCESS_KEYS
+    if bad:
+        raise BringupError(f"{where}: unknown key(s) {', '.join(sorted(bad))}")
+    for key in ("name", "package", "executable"):
+        if not isinstance(p.get(key), str) or not p[key]:
+            raise BringupError(f"{where}: '{key}' is required")
+    if p["name"] in taken:
+        raise BringupError(f"{where}: duplicate process name '{p['name']}'")
+    args = [str(a) for a in p.get("args") or []]
+    params = dict(p.get("params") or {})
+    if not all(isinstance(k, str) for k in params):
+        raise BringupError(f"{where}: parameter names must be strings")
+    extra: list[str] = []
+    if p.get("params_file"):
+        pf = resolve_path(str(p["params_file"]), base)
+        if not pf.is_file():
+            raise BringupError(f"{where}: params_file not found: {pf}")
+        extra = ["--params-file", str(pf)]
+    remaps = {str(k): str(v) for k, v in (p.get("remaps") or {}).items()}
+    if ns:
+        remaps["__ns"] = "/" + ns
+    return ProcessSpec(p["name"], p["package"], p["executable"], params=params, args=args, remaps=remaps,
+                       env={str(k): str(v) for k, v in (p.get("env") or {}).items()}, ros_args=extra)
+
+
 def parse(data: Any, base: Path, source: str = "bring-up") -> Bringup:
     if not isinstance(data, Mapping) or not isinstance(data.get("processes"), list) or not data["processes"]:
         raise BringupError(f"{source}: needs a non-empty 'processes' list")
@@ -78,34 +110,8 @@ def parse(data: Any, base: Path, source: str = "bring-up") -> Bringup:
     env = {str(k): str(v) for k, v in (data.get("env") or {}).items()}
     procs: list[ProcessSpec] = []
     respawn: dict[str, bool] = {}
-    allowed = {"name", "package", "executable", "params", "params_file", "args", "remaps", "respawn", "env"}
     for i, p in enumerate(data["processes"]):
-        where = f"{source}: processes[{i}]"
-        if not isinstance(p, Mapping):
-            raise BringupError(f"{where} is not a mapping")
-        bad = set(p) - allowed
-        if bad:
-            raise BringupError(f"{where}: unknown key(s) {', '.join(sorted(bad))}")
-        for key in ("name", "package", "executable"):
-            if not isinstance(p.get(key), str) or not p[key]:
-                raise BringupError(f"{where}: '{key}' is required")
-        if p["name"] in respawn:
-            raise BringupError(f"{where}: duplicate process name '{p['name']}'")
-        args = [str(a) for a in p.get("args") or []]
-        params = dict(p.get("params") or {})
-        if not all(isinstance(k, str) for k in params):
-            raise BringupError(f"{where}: parameter names must be strings")
-        extra: list[str] = []
-        if p.get("params_file"):
-            pf = resolve_path(str(p["params_file"]), base)
-            if not pf.is_file():
-                raise BringupError(f"{where}: params_file not found: {pf}")
-            extra = ["--params-file", str(pf)]
-        remaps = {str(k): str(v) for k, v in (p.get("remaps") or {}).items()}
-        if ns:
-            remaps["__ns"] = "/" + ns
-        spec = ProcessSpec(p["name"], p["package"], p["executable"], params=params, args=args, remaps=remaps,
-                           env={str(k): str(v) for k, v in (p.get("env") or {}).items()}, ros_args=extra)
+        spec = _process(p, f"{source}: processes[{i}]", base, ns, respawn)
         procs.append(spec)
-        respawn[p["name"]] = bool(p.get("respawn", False))
+        respawn[spec.name] = bool(p.get("respawn", False))
     return Bringup(procs, respawn, ns, env)

@@ -298,6 +298,43 @@ def _read_chunk_body(body: bytes) -> tuple[int, int, int, str, int, bytes]:
     return t0, t1, usize, comp, rlen, _decompress(bytes(body[o + 8:o + 8 + rlen]), comp, usize)
 
 
+def _add_definition(op: int, body: bytes | memoryview, schemas: dict[int, _Schema],
+                    channels: dict[int, _Channel]) -> None:
+    """Keep a schema or channel record (top level or inside a chunk); ignore anything else."""
+    if op == _OP_SCHEMA:
+        s = _parse_schema(body)
+        schemas[s.id] = s
+    elif op == _OP_CHANNEL:
+        c = _parse_channel(body)
+        channels[c.id] = c
+
+
+def _index_chunk(pos: int, end: int, chunk_body: tuple[int, int, int, str, int, bytes],
+                 schemas: dict[int, _Schema], channels: dict[int, _Channel]) -> _Chunk:
+    """A decoded chunk's message index; the schemas and channels inside it go to the tables."""
+    t0, t1, usize, comp, rlen, raw = chunk_body
+    index: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    for iop, ipos, ib in _inner_records(raw):
+        if iop == _OP_MESSAGE:
+            cid, _seq, log_time = struct.unpack_from("<HIQ", ib, 0)
+            index[cid].append((log_time, ipos))
+        else:
+            _add_definition(iop, ib, schemas, channels)
+    return _Chunk(pos, end - pos, t0, t1, comp, rlen, usize, dict(index), index_end=end)
+
+
+def _ends_in_footer(f: Any, size: int) -> bool:
+    """Whether the open MCAP file ``f`` of ``size`` bytes ends in a footer and the magic."""
+    if size < 8 + 37:
+        return False
+    f.seek(size - 37)
+    tail = f.read(37)
+    return tail[-8:] == MCAP_MAGIC and tail[0] == _OP_FOOTER
+
+
+_SCANNED_OPS = (_OP_HEADER, _OP_CHUNK, _OP_MSG_INDEX, _OP_SCHEMA, _OP_CHANNEL)
+
+
 def scan_mcap(path: Path) -> McapScan:
     """Read an MCAP file record by record, as far as its records are complete.
 
@@ -328,44 +365,24 @@ def scan_mcap(path: Path) -> McapScan:
                 break
             if op == _OP_FOOTER:
                 break
-            if op in (_OP_HEADER, _OP_CHUNK, _OP_MSG_INDEX, _OP_SCHEMA, _OP_CHANNEL):
-                body = f.read(ln)
-                if op == _OP_HEADER:
-                    header_end = end
-                elif op == _OP_CHUNK:
-                    try:
-                        t0, t1, usize, comp, rlen, raw = _read_chunk_body(body)
-                    except Exception as exc:
-                        stopped = f"undecodable chunk at byte {pos}: {exc}"
-                        break
-                    index: dict[int, list[tuple[int, int]]] = defaultdict(list)
-                    for iop, ipos, ib in _inner_records(raw):
-                        if iop == _OP_MESSAGE:
-                            cid, _seq, log_time = struct.unpack_from("<HIQ", ib, 0)
-                            index[cid].append((log_time, ipos))
-                        elif iop == _OP_SCHEMA:
-                            s = _parse_schema(ib)
-                            schemas[s.id] = s
-                        elif iop == _OP_CHANNEL:
-                            c = _parse_channel(ib)
-                            channels[c.id] = c
-                    chunks.append(_Chunk(pos, end - pos, t0, t1, comp, rlen, usize, dict(index), index_end=end))
-                elif op == _OP_MSG_INDEX and chunks:
-                    (cid,) = struct.unpack_from("<H", body, 0)
-                    chunks[-1].index_offsets[cid] = pos
-                    chunks[-1].index_end = end
-                elif op == _OP_SCHEMA:
-                    s = _parse_schema(body)
-                    schemas[s.id] = s
-                elif op == _OP_CHANNEL:
-                    c = _parse_channel(body)
-                    channels[c.id] = c
+            body = f.read(ln) if op in _SCANNED_OPS else b""
+            if op == _OP_HEADER:
+                header_end = end
+            elif op == _OP_CHUNK:
+                try:
+                    chunk_body = _read_chunk_body(body)
+                except Exception as exc:
+                    stopped = f"undecodable chunk at byte {pos}: {exc}"
+                    break
+                chunks.append(_index_chunk(pos, end, chunk_body, schemas, channels))
+            elif op == _OP_MSG_INDEX and chunks:
+                (cid,) = struct.unpack_from("<H", body, 0)
+                chunks[-1].index_offsets[cid] = pos
+                chunks[-1].index_end = end
+            else:
+                _add_definition(op, body, schemas, channels)
             pos = end
-        finished = False
-        if data_end is not None and size >= 37 + 8:
-            f.seek(size - 37)
-            tail = f.read(37)
-            finished = tail[-8:] == MCAP_MAGIC and tail[0] == _OP_FOOTER
+        finished = data_end is not None and _ends_in_footer(f, size)
     return McapScan(size, header_end, schemas, channels, chunks, finished, stopped, pos)
 
 
@@ -373,14 +390,9 @@ def mcap_finished(path: Path) -> bool:
     """Whether an MCAP file ends in a footer (cheap: reads its last 37 bytes)."""
     try:
         with open(path, "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if size < 8 + 37:
-                return False
-            f.seek(size - 37)
-            tail = f.read(37)
+            return _ends_in_footer(f, os.fstat(f.fileno()).st_size)
     except OSError:
         return False
-    return tail[-8:] == MCAP_MAGIC and tail[0] == _OP_FOOTER
 
 
 def _finish_mcap(path: Path, scan: McapScan, serialized_metadata: str) -> None:
