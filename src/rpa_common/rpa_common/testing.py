@@ -80,6 +80,26 @@ def ros_context(name: str = "rpa_test") -> Iterator[Any]:
         t.join(5)
 
 
+def set_parameters(node: Any, target: str, values: dict[str, Any], timeout_s: float = 20.0) -> list[Any]:
+    """Set ``values`` on the node named ``target`` as ``ros2 param set`` does: a call to its
+    ``<target>/set_parameters`` service (rcl_interfaces/srv/SetParameters) from ``node``, which
+    must be spinning (:func:`ros_context`). Returns the SetParametersResult of each value."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = node.create_client(SetParameters, f"{target.rstrip('/')}/set_parameters")
+    try:
+        if not client.wait_for_service(timeout_sec=timeout_s):
+            raise TimeoutError(f"no service {target}/set_parameters after {timeout_s} s")
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        future = client.call_async(req)
+        if not wait_for(future.done, timeout_s):
+            raise TimeoutError(f"{target}/set_parameters did not answer in {timeout_s} s")
+        return list(future.result().results)
+    finally:
+        node.destroy_client(client)
+
+
 def free_port(kind: int | None = None) -> int:
     """A loopback port (UDP by default; ``socket.SOCK_STREAM`` for TCP) that was free a moment ago:
     bind to 0, read it, release it."""
