@@ -15,7 +15,9 @@ Method, per image of a labelled set whose target critical dimension ``d_c`` (pix
 2. **Tasks**: each task is a forced choice between alternatives, each a group of classes
    (detection: target classes vs background; recognition: between classes; identification:
    within a class). The prediction is the alternative holding the best-scoring of the task's
-   classes; an image counts for the tasks whose classes include its label.
+   classes; an image counts for the tasks whose classes include its label, and each task uses
+   the same number of images per alternative (a seeded subsample), so a guess is right 1/m of
+   the time whatever its bias.
 3. **Fit**: P(N) = P_chance + (1 - P_chance) TTPF(N; N50), TTPF = Eq 4.8, P_chance = 1/m for m
    alternatives (forced choice: a guess is right 1/m of the time). N50 by maximum likelihood
    (binomial per trial, a log-spaced scan then golden-section refinement). The interval is a
@@ -47,8 +49,10 @@ MIN_POINTS, MAX_POINTS = 3, 200
 MAX_BOOTSTRAP = 10_000
 N50_SCAN = 600  # log-spaced N50 candidates in the scan (bootstrap resolution before refinement)
 _TASK_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,31}")
-FORCED_CHOICE_NOTE = ("forced choice: P = P_chance + (1 - P_chance) * TTPF(N; N50), P_chance = 1 / alternatives; "
-                      "the N50 reported and served is the TTPF's (chance-corrected), as for the human N50")
+FORCED_CHOICE_NOTE = ("forced choice: P = P_chance + (1 - P_chance) * TTPF(N; N50), P_chance = 1 / alternatives "
+                      "(each task uses the same number of images per alternative, so any guess is right 1/m of "
+                      "the time); the N50 reported and served is the TTPF's (chance-corrected), as for the "
+                      "human N50")
 ASSUMPTIONS = ("area downsampling (cv2.INTER_AREA) stands in for the optics: no lens blur, sensor MTF or noise "
                "beyond what the images hold; the target's critical dimension is what the model sees (the image is "
                "scaled so d_c covers 2N pixels, then resampled to the model input)")
@@ -421,11 +425,15 @@ def read_image(path: str, channels: int) -> np.ndarray:
     return img
 
 
-def measure(clf, items: Sequence[Item], tasks: Sequence[Task], grid: np.ndarray,
-            progress: bool = True, on_image: Callable[[int], None] | None = None) -> list[TaskFit]:
-    """P(correct) at each N of ``grid`` for each task: one forward pass per image (all N in one batch)."""
+def measure(clf, items: Sequence[Item], tasks: Sequence[Task], grid: np.ndarray, progress: bool = True,
+            on_image: Callable[[int], None] | None = None, seed: int = 0) -> list[TaskFit]:
+    """P(correct) at each N of ``grid`` for each task: one forward pass per image (all N in one batch).
+
+    Each task keeps the same number of images per alternative (a seeded subsample of the larger
+    ones), so the forced-choice floor 1/m holds whatever the model's bias.
+    """
     idx = {c: i for i, c in enumerate(clf.classes)}
-    per_task: list[tuple[list, list]] = [([], []) for _ in tasks]
+    per_task: list[tuple[list, list, list]] = [([], [], []) for _ in tasks]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -446,6 +454,7 @@ def measure(clf, items: Sequence[Item], tasks: Sequence[Task], grid: np.ndarray,
             truth = next(a for a, alt in enumerate(task.alternatives) if it.label in alt)
             per_task[t][0].append(ns)
             per_task[t][1].append(pred == truth)
+            per_task[t][2].append(truth)
         if bar is not None:
             bar.update()
         if on_image is not None:
@@ -453,10 +462,18 @@ def measure(clf, items: Sequence[Item], tasks: Sequence[Task], grid: np.ndarray,
     if bar is not None:
         bar.close()
     out = []
-    for task, (ns, ys) in zip(tasks, per_task, strict=True):
-        if not ns:
-            raise CnnError(f"task {task.name}: no image of the set belongs to its classes ({', '.join(task.classes)})")
-        out.append(TaskFit(task, np.asarray(grid, float), np.asarray(ns), np.asarray(ys, bool)))
+    rng = np.random.default_rng(seed)
+    for task, (ns, ys, truths) in zip(tasks, per_task, strict=True):
+        alts = np.asarray(truths, int)
+        counts = np.bincount(alts, minlength=len(task.alternatives))
+        if counts.min() == 0:
+            empty = [task.alternatives[a] for a in np.flatnonzero(counts == 0)]
+            raise CnnError(f"task {task.name}: no image of the set belongs to alternative(s) "
+                           + ", ".join("+".join(a) for a in empty))
+        # the same number of images per alternative: then a guess, however biased, is right 1/m of the time
+        keep = np.sort(np.concatenate([rng.choice(np.flatnonzero(alts == a), counts.min(), replace=False)
+                                       for a in range(len(task.alternatives))]))
+        out.append(TaskFit(task, np.asarray(grid, float), np.asarray(ns)[keep], np.asarray(ys, bool)[keep]))
     return out
 
 
@@ -532,7 +549,8 @@ def plot_fits(fits: Sequence[TaskFit], path: str | os.PathLike, title: str) -> P
         p = np.array([p["p"] for p in pts])
         lo = np.array([q["ci95_wilson"][0] for q in pts])
         hi = np.array([q["ci95_wilson"][1] for q in pts])
-        ax.errorbar(x, p, yerr=[p - lo, hi - p], fmt="o", color="k", capsize=3, ms=4,
+        ax.errorbar(x, p, yerr=[np.clip(p - lo, 0, None), np.clip(hi - p, 0, None)], fmt="o", color="k",
+                    capsize=3, ms=4,
                     label=f"measured ({f.correct.shape[0]} images, Wilson 95 %)")
         xs = np.geomspace(min(x.min(), f.n_grid.min()) * 0.8, max(x.max(), f.n_grid.max()) * 1.2, 300)
         c = f.task.chance

@@ -19,8 +19,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_cnn.errors import CnnError
 from rpa_common.cli import cli_main, strip_ros_args
+
+from rpa_cnn.errors import CnnError
 
 PROG = "n50"
 
@@ -90,7 +91,7 @@ def run(a: argparse.Namespace) -> int:
                for it in items)
     grid = n50.n_grid(a.n_min, need if a.n_max is None else a.n_max, a.n_points)
     n50.check_grid_reaches(grid, items, clf.input_size, clf.channels)
-    fits = n50.measure(clf, items, tasks, grid, progress=not a.no_progress)
+    fits = n50.measure(clf, items, tasks, grid, progress=not a.no_progress, seed=a.seed)
     for f in fits:
         n50.fit(f, a.bootstrap, a.seed)
     prov = n50.default_provenance(clf.model_path, clf.metadata, data, items, grid, a.seed)

@@ -107,25 +107,39 @@ def make_dataset(root: str | os.PathLike, classes: Sequence[str] = ("circle", "s
     return root
 
 
-def grating(cycles: int, rng: np.random.Generator, size: int = 64, supersample: int = 4) -> np.ndarray:
-    """A BGR uint8 square-wave grating: exactly ``cycles`` bar pairs across the ``size`` px frame.
+GRATING_KINDS = ("bars", "checks", "flat")
 
-    The whole frame is the target (critical dimension ``size`` px). Random phase, contrast and
+
+def grating(cycles: int, rng: np.random.Generator, size: int = 64, supersample: int = 4,
+            kind: str = "bars") -> np.ndarray:
+    """A BGR uint8 square-wave pattern with exactly ``cycles`` bar pairs across the ``size`` px frame.
+
+    The whole frame is the target (critical dimension ``size`` px). ``kind``: ``bars`` (vertical
+    bars), ``checks`` (a checkerboard, ``cycles`` pairs along both axes) or ``flat`` (no pattern:
+    the background of a detection task, same mean brightness). Random phase, contrast and
     brightness, a little noise; drawn ``supersample`` times finer and area-averaged down, so the
-    bars' edges are not aliased at full resolution. Classes of k and k+1 cycles differ only in
-    the bars' spatial frequency (the sampling-theory test of rpa_cnn.n50).
+    edges are not aliased at full resolution. Classes of k and k+1 cycles differ only in the
+    bars' spatial frequency (the sampling-theory test of rpa_cnn.n50).
     """
     import cv2
 
+    if kind not in GRATING_KINDS:
+        raise CnnError(f"synthetic: unknown grating kind {kind!r}; known: {', '.join(GRATING_KINDS)}")
     if cycles < 1 or size < 8:
         raise CnnError(f"synthetic: grating needs cycles >= 1 and size >= 8, got {cycles}, {size}")
     n = size * supersample
     x = (np.arange(n) + 0.5) / n
-    bars = (np.sin(2 * np.pi * (cycles * x + rng.uniform())) > 0).astype(np.float32)
+    sx = np.sign(np.sin(2 * np.pi * (cycles * x + rng.uniform())))
+    if kind == "bars":
+        pattern = np.repeat(sx[None, :], n, 0)
+    elif kind == "checks":
+        sy = np.sign(np.sin(2 * np.pi * (cycles * x + rng.uniform())))
+        pattern = sy[:, None] * sx[None, :]
+    else:
+        pattern = np.zeros((n, n))
     contrast = rng.uniform(60, 110)
     mean = rng.uniform(90, 160)
-    row = mean + contrast * (bars - 0.5)
-    img = np.repeat(row[None, :], n, 0)
+    img = (mean + contrast * 0.5 * pattern).astype(np.float32)
     img = cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA)
     img = img + rng.normal(0, 3, img.shape)
     g = np.clip(img, 0, 255).astype(np.uint8)

@@ -233,7 +233,8 @@ def test_library_and_cli_serve_the_fitted_n50(measured, monkeypatch, tmp_path, c
     assert d["criteria_provenance"]["model_sha256"]
     import matplotlib.image
 
-    assert matplotlib.image.imread(png).shape[0] > 900  # two rows of panels: CNN and human
+    h, w = matplotlib.image.imread(png).shape[:2]
+    assert w > 1.6 * h  # one task, two panels side by side: CNN and human
     # a criteria file path works in the CLI too, and the table names the measured model
     rc = sq_main(["envelope", "--camera", "dji_mavic_2_pro", "--target", "least_sandpiper", "--criteria",
                   str(crit_dir / "grating2.yaml"), "--grid-rows", "0"])
@@ -244,6 +245,7 @@ def test_library_and_cli_serve_the_fitted_n50(measured, monkeypatch, tmp_path, c
 @pytest.mark.ros
 def test_envelope_and_point_services_use_the_fitted_n50(measured):
     from rpa_common.testing import node_process, ros_context, wait_for
+
     from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint
 
     reports, crit_dir = measured
@@ -339,3 +341,43 @@ def test_sizes_from_bounding_boxes(gratings, tmp_path):
     b = n50.load_set(test, critical_px=64.0)
     assert [(i.path, i.label) for i in a] == [(i.path, i.label) for i in b]
     assert all(i.critical_px == pytest.approx(64.0) for i in a)
+
+
+class _Biased:
+    """A classifier that ignores its input and always answers ``answer`` (a guesser with a bias)."""
+
+    classes = ("bars2", "bars3", "checks2", "empty")
+    channels, input_size = 3, (32, 32)
+
+    def __init__(self, answer: str) -> None:
+        self.p = np.eye(len(self.classes))[self.classes.index(answer)]
+
+    def preprocess(self, image):
+        assert image.shape[:2] == self.input_size  # degrade() delivers the model's input size
+        return image.transpose(2, 0, 1).astype(np.float32)
+
+    def probabilities(self, batch):
+        return np.tile(self.p, (len(batch), 1))
+
+
+def test_balanced_alternatives_keep_any_guess_at_chance(tmp_path):
+    """3 target classes vs 1 background, unequal counts: a biased guesser still scores exactly 1/m."""
+    import cv2
+
+    for name, count in (("bars2", 7), ("bars3", 5), ("checks2", 6), ("empty", 4)):
+        (tmp_path / name).mkdir()
+        for i in range(count):
+            cv2.imwrite(str(tmp_path / name / f"{i}.png"), np.full((40, 40, 3), 100, np.uint8))
+    items = n50.load_set(tmp_path, critical_px=40.0)
+    classes = list(_Biased.classes)
+    tasks = [n50.parse_task("detection:bars2+bars3+checks2|empty", classes),
+             n50.parse_task("identification:bars2|bars3", classes),
+             n50.parse_task("recognition:bars2+bars3|checks2|empty", classes)]
+    grid = n50.n_grid(0.5, 10.0, 5)
+    for answer in ("empty", "bars3"):
+        fits = n50.measure(_Biased(answer), items, tasks, grid, progress=False, seed=3)
+        for f in fits:
+            per_alt = {"detection": 4, "identification": 5, "recognition": 4}[f.task.name]
+            assert f.correct.shape == (per_alt * len(f.task.alternatives), 5)
+            np.testing.assert_allclose(f.correct.mean(0), f.task.chance)  # 1/2, 1/2, 1/3
+    assert [t.chance for t in tasks] == [0.5, 0.5, pytest.approx(1 / 3)]

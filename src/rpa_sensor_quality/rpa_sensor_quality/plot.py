@@ -4,7 +4,7 @@ Ground range on x, altitude on y, filled probability contours per task, the requ
 probability drawn as a bold contour, the inverse-solve limit curve dashed over it, and the
 largest altitude at nadir starred. :func:`plot_envelopes` draws several envelopes of the same
 camera and target (e.g. a CNN's measured criteria and the human-observer thesis set) one row
-each, task columns aligned, so the two can be read side by side.
+each in its own column, a row per task, so the two can be read side by side.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ def plot_envelope(env: Envelope, path: str | Path, tasks: tuple[str, ...] = ()) 
 
 
 def plot_envelopes(envs: list[Envelope], path: str | Path, tasks: tuple[str, ...] = ()) -> Path:
-    """One row per envelope, one column per task (the first envelope's tasks when ``tasks`` is empty).
+    """Several envelopes side by side: a row per task (the first envelope's when ``tasks`` is empty),
+    a column per envelope.
 
     A task another envelope lacks leaves its panel empty with a note.
     """
@@ -48,10 +49,13 @@ def plot_envelopes(envs: list[Envelope], path: str | Path, tasks: tuple[str, ...
         if e.altitude_m.size < 2 or e.ground_range_m.size < 2:
             raise SensorQualityError("a contour plot needs at least 2 altitudes and 2 ground ranges")
     n = len(chosen)
-    fig, axes = plt.subplots(len(envs), n, figsize=(5.2 * n, 4.6 * len(envs)), squeeze=False,
+    # one envelope: a row of task panels; several: a row per task, the envelopes side by side
+    rows, cols = (1, n) if len(envs) == 1 else (n, len(envs))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.6 * rows + 0.3), squeeze=False,
                              constrained_layout=True)
-    for row, e in zip(axes, envs, strict=True):
-        for ax, task in zip(row, chosen, strict=True):
+    for j, task in enumerate(chosen):
+        for k, e in enumerate(envs):
+            ax = axes[0, j] if len(envs) == 1 else axes[j, k]
             if task in e.tasks:
                 _panel(fig, ax, e, task, label=len(envs) > 1)
             else:
@@ -61,8 +65,8 @@ def plot_envelopes(envs: list[Envelope], path: str | Path, tasks: tuple[str, ...
     look = "camera on target" if env.look_angle_deg is None else f"fixed look angle {env.look_angle_deg:g} deg"
     names = " vs ".join(e.criteria.name for e in envs)
     fig.suptitle(f"{env.camera.camera_id or 'camera'} ({env.camera.width_px}x{env.camera.height_px} px, "
-                 f"HFOV {env.camera.hfov_deg:.1f} deg), target d_c {env.target.critical_dimension_m * 1e3:.1f} mm, "
-                 f"{names} criteria, {look}", fontsize=10)
+                 f"HFOV {env.camera.hfov_deg:.1f} deg), target d_c {env.target.critical_dimension_m * 1e3:.1f} mm,"
+                 f"\n{names} criteria, {look}", fontsize=10)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
