@@ -73,8 +73,8 @@ def load_camera_info(path: str | Path, camera_id: str = "", name: str = "", sour
         raise SensorQualityError(f"camera_info file {path}: {exc}") from None
 
 
-def _camera_from_entry(camera_id: str, entry: Any, base: Path, origin: Path) -> Camera:
-    where = f"camera '{camera_id}' in {origin}"
+def _check_entry(camera_id: str, entry: Any, where: str) -> None:
+    """The id, the keys and exactly one field-of-view source, or a SensorQualityError naming ``where``."""
     if not _ID.match(camera_id):
         raise SensorQualityError(f"{where}: ids are lower case letters, digits and underscores")
     if not isinstance(entry, Mapping):
@@ -82,29 +82,42 @@ def _camera_from_entry(camera_id: str, entry: Any, base: Path, origin: Path) -> 
     unknown = sorted(set(entry) - _KEYS)
     if unknown:
         raise SensorQualityError(f"{where}: unknown field(s) {', '.join(unknown)} (known: {', '.join(sorted(_KEYS))})")
-    meta = {"camera_id": camera_id, "name": str(entry.get("name", "")), "source": str(entry.get("source", ""))}
     sources = [k for k in ("hfov_deg", "camera_info") if k in entry]
     if "sensor_width_mm" in entry or "focal_length_mm" in entry:
         sources.append("sensor_width_mm + focal_length_mm")
     if len(sources) != 1:
         raise SensorQualityError(f"{where}: give the field of view by exactly one of hfov_deg, camera_info or "
                                  f"sensor_width_mm + focal_length_mm (got {', '.join(sources) or 'none'})")
+
+
+def _camera_from_camera_info(entry: Mapping, base: Path, meta: dict[str, str]) -> Camera:
+    cam = load_camera_info(base / str(entry["camera_info"]), **meta)
+    for key, got in (("image_width_px", cam.width_px), ("image_height_px", cam.height_px)):
+        if key in entry and chk.pixels(key, entry[key]) != got:
+            raise SensorQualityError(f"{key} {entry[key]} differs from its camera_info ({got})")
+    return cam
+
+
+def _camera_from_fields(entry: Mapping, meta: dict[str, str]) -> Camera:
+    for key in ("image_width_px", "image_height_px"):
+        if key not in entry:
+            raise SensorQualityError(f"missing {key}")
+    if "hfov_deg" in entry:
+        return Camera(entry["image_width_px"], entry["image_height_px"], entry["hfov_deg"], **meta)
+    if "sensor_width_mm" not in entry or "focal_length_mm" not in entry:
+        raise SensorQualityError("sensor_width_mm and focal_length_mm go together")
+    return Camera.from_sensor(entry["image_width_px"], entry["image_height_px"], entry["sensor_width_mm"],
+                              entry["focal_length_mm"], **meta)
+
+
+def _camera_from_entry(camera_id: str, entry: Any, base: Path, origin: Path) -> Camera:
+    where = f"camera '{camera_id}' in {origin}"
+    _check_entry(camera_id, entry, where)
+    meta = {"camera_id": camera_id, "name": str(entry.get("name", "")), "source": str(entry.get("source", ""))}
     try:
         if "camera_info" in entry:
-            cam = load_camera_info(base / str(entry["camera_info"]), **meta)
-            for key, got in (("image_width_px", cam.width_px), ("image_height_px", cam.height_px)):
-                if key in entry and chk.pixels(key, entry[key]) != got:
-                    raise SensorQualityError(f"{key} {entry[key]} differs from its camera_info ({got})")
-            return cam
-        for key in ("image_width_px", "image_height_px"):
-            if key not in entry:
-                raise SensorQualityError(f"missing {key}")
-        if "hfov_deg" in entry:
-            return Camera(entry["image_width_px"], entry["image_height_px"], entry["hfov_deg"], **meta)
-        if "sensor_width_mm" not in entry or "focal_length_mm" not in entry:
-            raise SensorQualityError("sensor_width_mm and focal_length_mm go together")
-        return Camera.from_sensor(entry["image_width_px"], entry["image_height_px"], entry["sensor_width_mm"],
-                                  entry["focal_length_mm"], **meta)
+            return _camera_from_camera_info(entry, base, meta)
+        return _camera_from_fields(entry, meta)
     except SensorQualityError as exc:
         raise SensorQualityError(f"{where}: {exc}") from None
 

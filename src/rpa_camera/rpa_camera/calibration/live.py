@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from typing import Any
 
 from rpa_camera.calibration.coverage import SampleSelector, format_progress
 from rpa_camera.calibration.detect import DetectorConfig
@@ -29,23 +31,10 @@ def _enough(c: ViewCollector, min_views: int) -> bool:
     return c.full or (good and len(c.views) >= min_views)
 
 
-def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector: DetectorConfig,
-                   config: CalibrationConfig) -> CalibrationRun:
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rpa_common.log import SafeLog
-    from rpa_common.qos import SENSOR_QOS
-    from sensor_msgs.msg import Image
+def _image_handler(collector: ViewCollector, args: argparse.Namespace, state: dict, log: Any) -> Callable:
+    """The subscription callback: each frame to ``collector`` until it has enough views."""
 
-    collector = ViewCollector(target, detector, select=True, selector=SampleSelector(max_speed_px=args.max_speed_px),
-                              max_views=args.max_views)
-    state = {"done": False, "bad": 0, "error": None}
-    rclpy.init(args=[NODE_NAME, *getattr(args, "ros_args", [])])
-    node = rclpy.create_node(NODE_NAME)
-    log = SafeLog(node.get_logger)
-    topic = args.topic
-
-    def on_image(msg: Image) -> None:
+    def on_image(msg: Any) -> None:
         if state["done"]:
             return
         try:
@@ -65,24 +54,33 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
         if _enough(collector, args.min_views):
             state["done"] = True
 
-    node.create_subscription(Image, topic, on_image, SENSOR_QOS)
-    resolved = node.resolve_topic_name(topic)
-    print(f"{NODE_NAME}: listening on {resolved}; move the board through the whole frame "
-          "(near and far, tilted both ways). Ctrl-C calibrates with what is there.", flush=True)
+    return on_image
+
+
+def _spin_until_done(node: Any, state: dict, timeout_s: float) -> bool:
+    """Spin ``node`` until enough views, ``timeout_s`` (0: none) or Ctrl-C; then destroy it and shut
+    rclpy down. True when interrupted."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
     t0 = time.monotonic()
-    interrupted = False
     try:
         while rclpy.ok() and not state["done"]:
             rclpy.spin_once(node, timeout_sec=0.1)
-            if args.timeout_s and time.monotonic() - t0 > args.timeout_s:
-                print(f"{NODE_NAME}: --timeout-s {args.timeout_s:g} reached", flush=True)
+            if timeout_s and time.monotonic() - t0 > timeout_s:
+                print(f"{NODE_NAME}: --timeout-s {timeout_s:g} reached", flush=True)
                 break
     except (KeyboardInterrupt, ExternalShutdownException):
-        interrupted = True
+        return True
     finally:
         node.destroy_node()
         if rclpy.ok():
             rclpy.try_shutdown()
+    return False
+
+
+def _check_views(collector: ViewCollector, resolved: str, interrupted: bool) -> None:
+    """A CalibrationError unless frames arrived and enough distinct views were kept."""
     if collector.n_frames == 0:
         raise CalibrationError(f"no image arrived on {resolved} (is the camera running? a remapping needed?)")
     if len(collector.views) < HARD_MIN_VIEWS:
@@ -90,6 +88,28 @@ def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector:
             f"only {len(collector.views)} distinct view(s) kept from {collector.n_frames} frames "
             f"({collector.n_found} with the board){' before Ctrl-C' if interrupted else ''}; "
             "move the board around more")
+
+
+def calibrate_live(args: argparse.Namespace, target: ChessboardTarget, detector: DetectorConfig,
+                   config: CalibrationConfig) -> CalibrationRun:
+    import rclpy
+    from rpa_common.log import SafeLog
+    from rpa_common.qos import SENSOR_QOS
+    from sensor_msgs.msg import Image
+
+    collector = ViewCollector(target, detector, select=True, selector=SampleSelector(max_speed_px=args.max_speed_px),
+                              max_views=args.max_views)
+    state = {"done": False, "bad": 0, "error": None}
+    rclpy.init(args=[NODE_NAME, *getattr(args, "ros_args", [])])
+    node = rclpy.create_node(NODE_NAME)
+    log = SafeLog(node.get_logger)
+    topic = args.topic
+    node.create_subscription(Image, topic, _image_handler(collector, args, state, log), SENSOR_QOS)
+    resolved = node.resolve_topic_name(topic)
+    print(f"{NODE_NAME}: listening on {resolved}; move the board through the whole frame "
+          "(near and far, tilted both ways). Ctrl-C calibrates with what is there.", flush=True)
+    interrupted = _spin_until_done(node, state, args.timeout_s)
+    _check_views(collector, resolved, interrupted)
     print(f"{NODE_NAME}: calibrating from {len(collector.views)} views of {collector.n_frames} frames ...",
           flush=True)
     return finish(collector, config)
