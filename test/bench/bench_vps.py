@@ -208,7 +208,7 @@ def evaluate(run: Run, sim: SimCamera, camera: CameraModel, progress: bool) -> l
         gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
         res = pipe.process(gray, camera, t)
         r.ours_ms = (time.perf_counter() - a) * 1e3
-        r.ours_path, r.reset_counter = res.detector_path, res.reset_counter
+        r.ours_path, r.reset_counter = res.detector_path or "", res.reset_counter
         if res.detected:
             r.ours_ok = True
             e = pose_error(res.target_in_cam.R, res.target_in_cam.t, truth.R, truth.t)

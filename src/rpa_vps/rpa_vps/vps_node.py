@@ -26,6 +26,7 @@ import math
 import threading
 import time
 from collections import deque
+from enum import StrEnum
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
@@ -51,6 +52,7 @@ from rpa_vps.vps import (
     FrameChain,
     GateConfig,
     PipelineConfig,
+    TrackState,
     VpsPipeline,
     VpsResult,
     pose_from_xyz_rpy_deg,
@@ -75,6 +77,32 @@ PARAMETERS_HELP = """parameters (see src/rpa_vps/docs/vps.md and config/vps_node
 LATENCY_WINDOW = 300
 OUTCOME_WINDOW = 30
 """Frames whose outcome (pose / no board / refused) the health status summarises."""
+
+
+class Refusal(StrEnum):
+    """Input the node refuses before the pipeline sees it. The value is the diagnostics counter
+    and, for a refused image, VpsStatus.rejected_reason."""
+
+    BAD_CAMERA_INFO = "bad_camera_info"
+    NO_CAMERA_INFO = "no_camera_info"
+    BAD_IMAGE = "bad_image"
+    SIZE_MISMATCH = "size_mismatch"
+
+
+class Outcome(StrEnum):
+    """What became of one frame, as the health summary counts it."""
+
+    POSE = "pose"
+    NO_BOARD = "no_board"
+    REJECTED = "rejected"
+    """A board was seen but the pipeline refused its pose (counted as ``rejected_<Rejection>``)."""
+    REFUSED = "refused"
+    """The node refused the input (a :class:`Refusal`) or failed on it."""
+
+
+def rejected_counter(res: VpsResult) -> str:
+    """The diagnostics counter of a frame the pipeline rejected: ``rejected_<reason>``."""
+    return f"rejected_{res.rejected}"
 
 
 class VpsNode(Node):
@@ -184,7 +212,7 @@ class VpsNode(Node):
         try:
             model = CameraModel.from_msg(msg)
         except (CameraInfoError, ValueError) as exc:
-            self._refuse("bad_camera_info", f"camera_info refused (keeping the last good one): {exc}")
+            self._refuse(Refusal.BAD_CAMERA_INFO, f"camera_info refused (keeping the last good one): {exc}")
             return
         self._info_key = key
         self.camera = model
@@ -214,21 +242,21 @@ class VpsNode(Node):
                 self._process(msg, t_recv)
             except Exception as exc:  # a bug must not kill the worker; count and say it
                 self.diag.error("internal_error", f"{type(exc).__name__}: {exc}")
-                self._outcomes.append("refused")
+                self._outcomes.append(Outcome.REFUSED)
                 self.log.error(f"frame processing failed: {type(exc).__name__}: {exc}", key="internal_error")
 
     def _process(self, msg: Image, t_recv: float) -> None:
         camera = self.camera
         if camera is None:
-            self._refuse("no_camera_info", "no valid camera_info received yet; frame skipped", msg, t_recv)
+            self._refuse(Refusal.NO_CAMERA_INFO, "no valid camera_info received yet; frame skipped", msg, t_recv)
             return
         try:
             gray = to_gray(image_to_array(msg), msg.encoding)
         except ImageCodecError as exc:
-            self._refuse("bad_image", f"image refused: {exc}", msg, t_recv)
+            self._refuse(Refusal.BAD_IMAGE, f"image refused: {exc}", msg, t_recv)
             return
         if gray.shape != (camera.height, camera.width):
-            self._refuse("size_mismatch", f"image is {gray.shape[1]}x{gray.shape[0]} but camera_info is "
+            self._refuse(Refusal.SIZE_MISMATCH, f"image is {gray.shape[1]}x{gray.shape[0]} but camera_info is "
                                           f"{camera.width}x{camera.height}; frame skipped", msg, t_recv)
             return
         stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -239,12 +267,12 @@ class VpsNode(Node):
         self.diag.count("frames_processed")
         if res.detected:
             self.diag.count("poses_published")
-            self._outcomes.append("pose")
-        elif res.rejected_reason:
-            self.diag.count(f"rejected_{res.rejected_reason.split(':')[0]}")
-            self._outcomes.append("rejected")
+            self._outcomes.append(Outcome.POSE)
+        elif res.rejected is not None:
+            self.diag.count(rejected_counter(res))
+            self._outcomes.append(Outcome.REJECTED)
         else:
-            self._outcomes.append("no_board")
+            self._outcomes.append(Outcome.NO_BOARD)
         # Status first: the bridge takes a pose's reset_counter from the status with its stamp.
         self._publish_status(msg, res, latency)
         self._publish(msg, res)
@@ -255,15 +283,15 @@ class VpsNode(Node):
         so a camera on simulated time loses nothing to staleness."""
         return time.monotonic()
 
-    def _refuse(self, key: str, message: str, msg: Image | None = None, t_recv: float | None = None) -> None:
+    def _refuse(self, key: Refusal, message: str, msg: Image | None = None, t_recv: float | None = None) -> None:
         """Count and log (throttled per kind) a refused input; a refused image still gets its vps/status."""
         self.diag.error(key, message)
         self.log.warning(message, key=key)
         if msg is None:
             return
-        self._outcomes.append("refused")
+        self._outcomes.append(Outcome.REFUSED)
         res = VpsResult(stamp_s=0.0, track_state=self.pipeline.state, reset_counter=self.pipeline.reset_counter,
-                        rejected_reason=key)
+                        rejected=key)
         latency = (self._now_s() - t_recv) * 1e3 if t_recv is not None else math.nan
         self._publish_status(msg, res, latency)
 
@@ -288,17 +316,17 @@ class VpsNode(Node):
         st.header.stamp = msg.header.stamp
         st.header.frame_id = msg.header.frame_id or self.fallback_frame
         st.detected = bool(res.detected)
-        st.track_state = res.track_state
+        st.track_state = str(res.track_state)
         st.reset_counter = int(res.reset_counter) % 256
         st.reprojection_error_px = float(res.reprojection_error_px) if res.detected else math.nan
         st.latency_ms = float(latency_ms)
-        st.detector_path = res.detector_path
+        st.detector_path = str(res.detector_path or "")
         st.rejected_reason = res.rejected_reason
         self.pub_status.publish(st)
 
     def _update_diagnostics(self) -> None:
         d = self.diag
-        d.set("track_state", self.pipeline.state)
+        d.set("track_state", str(self.pipeline.state))
         d.set("reset_counter", self.pipeline.reset_counter)
         if self._latencies:
             lat = np.asarray(self._latencies)
@@ -306,17 +334,16 @@ class VpsNode(Node):
             d.set("latency_p95_ms", float(np.percentile(lat, 95)))
             d.set("processing_median_ms", float(np.nanmedian(np.asarray(self._proc_ms))))
         recent = list(self._outcomes)
-        summary = ", ".join(f"{k} {recent.count(k)}" for k in ("pose", "no_board", "rejected", "refused")
-                            if recent.count(k))
+        summary = ", ".join(f"{k} {recent.count(k)}" for k in Outcome if recent.count(k))
         d.set("recent_frames", summary or "none")
         if self.camera is None:
             d.status(ERROR if d.counters.get("frames_received", 0) else WARN, "no valid camera_info")
         elif not recent:
             d.status(WARN, "no frames processed yet")
-        elif "pose" not in recent:
-            why = f"; last refusal: {d.last_error}" if "refused" in recent and d.last_error else ""
+        elif Outcome.POSE not in recent:
+            why = f"; last refusal: {d.last_error}" if Outcome.REFUSED in recent and d.last_error else ""
             d.status(WARN, f"no pose in the last {len(recent)} frames ({summary}){why}")
-        elif self.pipeline.state == "acquired":
+        elif self.pipeline.state == TrackState.ACQUIRED:
             d.status(OK, f"target tracked ({summary} of the last {len(recent)} frames)")
         else:
             d.status(WARN, f"target lost ({summary} of the last {len(recent)} frames)")

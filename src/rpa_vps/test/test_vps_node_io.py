@@ -26,6 +26,7 @@ from rpa_camera.image_codec import to_msg
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_interfaces.msg import VpsStatus
+from rpa_vps.vps import DetectorPath
 from rpa_vps.vps.pose import so3_exp
 
 pytestmark = pytest.mark.ros
@@ -139,7 +140,7 @@ def test_3_late_valid_camera_info_starts_the_poses_with_the_contract(graph):
     assert v.pose.pose.position.z == pytest.approx(height, abs=0.01)
     st = h.got["status"][-1]
     assert st.detected and st.track_state == "acquired" and st.reprojection_error_px < 0.5
-    assert st.detector_path in ("roi", "guided", "downscaled", "full") and st.latency_ms > 0
+    assert st.detector_path in set(DetectorPath) and st.latency_ms > 0
 
 
 def test_4_wrong_encoding_and_mismatched_size_are_counted_and_survived(graph):

@@ -10,12 +10,23 @@ from rpa_common.geometry import Pose
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
-from rpa_vps.vps import ACQUIRED, LOST, FrameChain, GateConfig, PipelineConfig, VpsPipeline, pose_from_xyz_rpy_deg
+from rpa_vps.vps import (
+    DetectorPath,
+    FrameChain,
+    GateConfig,
+    PipelineConfig,
+    Rejection,
+    TrackState,
+    VpsPipeline,
+    VpsResult,
+    pose_from_xyz_rpy_deg,
+)
 from rpa_vps.vps.pose import so3_exp
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 CAMERA = CameraModel.from_fov(640, 360, 70.0, D=(-0.2, 0.04, 0.0, 0.0, 0.0))
 DT = 1.0 / 30.0
+ACQUIRED, LOST = TrackState.ACQUIRED, TrackState.LOST
 
 
 @pytest.fixture(scope="module")
@@ -95,5 +106,51 @@ def test_reprojection_gate_rejects_a_bad_fit(sim):
 def test_tracking_uses_the_roi_after_acquisition(sim):
     pipe = new_pipeline()
     paths = [pipe.process(gray_of(sim, pose_at(k), k), CAMERA, k * DT).detector_path for k in range(4)]
-    assert paths[0] in ("guided", "downscaled", "full")
-    assert paths[1:] == ["roi"] * 3
+    assert paths[0] in (DetectorPath.GUIDED, DetectorPath.DOWNSCALED)
+    assert paths[1:] == [DetectorPath.ROI] * 3
+    assert all(isinstance(p, DetectorPath) for p in paths)
+
+
+def test_the_gate_only_checks_and_the_track_decides_after(sim):
+    """``_gate`` changes nothing however often it is asked; only ``process`` counts the jumps."""
+    pipe = new_pipeline(max_jump_m=0.05, max_speed_mps=1.0, reinit_after=2)
+    for k in range(3):
+        assert pipe.process(gray_of(sim, pose_at(k), k), CAMERA, k * DT).detected
+    jumped = pipe.process(gray_of(sim, pose_at(3, (0.3, 0.0, 0.3)), 3), CAMERA, 3 * DT)
+    assert jumped.rejected is Rejection.POSITION_JUMP and jumped.rejected_reason == "position_jump"
+    before = (pipe.state, pipe.reset_counter, pipe._jump_rejects, pipe._last, pipe._last_stamp)
+    for _ in range(5):
+        assert pipe._gate(jumped.estimate, 4 * DT) is Rejection.POSITION_JUMP
+    assert (pipe.state, pipe.reset_counter, pipe._jump_rejects, pipe._last, pipe._last_stamp) == before
+    # the second jump in a row (reinit_after=2) restarts the track: not refused, a reset
+    again = pipe.process(gray_of(sim, pose_at(4, (0.3, 0.0, 0.3)), 4), CAMERA, 4 * DT)
+    assert again.detected and again.rejected is None and again.reset_counter == 1
+
+
+def test_rejection_text_and_counter_names_keep_their_strings():
+    """VpsStatus.rejected_reason and vps_node's counters are read by people and by the analysis:
+    the enum must give the strings they always were."""
+    from rpa_vps.vps_node import Refusal, rejected_counter
+
+    assert [str(r) for r in Rejection] == ["reprojection_error", "position_jump", "rotation_jump", "pose"]
+    assert [str(r) for r in Refusal] == ["bad_camera_info", "no_camera_info", "bad_image", "size_mismatch"]
+    solver = VpsResult(0.0, rejected=Rejection.POSE, rejected_detail="degenerate: 3 points in a line")
+    assert solver.rejected_reason == "pose: degenerate: 3 points in a line"
+    assert rejected_counter(solver) == "rejected_pose"
+    gated = VpsResult(0.0, rejected=Rejection.ROTATION_JUMP)
+    assert gated.rejected_reason == "rotation_jump" and rejected_counter(gated) == "rejected_rotation_jump"
+    assert VpsResult(0.0).rejected_reason == "" and VpsResult(0.0).detector_path is None
+
+
+def test_enum_values_are_the_ones_the_vps_status_message_documents():
+    """The interface's own comments (rpa_interfaces/msg/VpsStatus.msg) are the reference."""
+    import re
+    from pathlib import Path
+
+    from ament_index_python.packages import get_package_share_directory
+
+    text = (Path(get_package_share_directory("rpa_interfaces")) / "msg" / "VpsStatus.msg").read_text()
+    documented = {m.group(1): set(re.findall(r'"([a-z_]+)"', m.group(2)))
+                  for m in re.finditer(r"^string (\w+)\s+#(.*)$", text, re.MULTILINE)}
+    assert documented["track_state"] == {str(s) for s in TrackState}
+    assert documented["detector_path"] == {str(p) for p in DetectorPath}

@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from enum import StrEnum
 
 import cv2
 import numpy as np
@@ -93,12 +94,19 @@ class DetectorConfig:
     subpix_max_half_win: int = 8
 
 
+class DetectorPath(StrEnum):
+    """Which search found the board (see the module docstring); the value is VpsStatus.detector_path."""
+
+    ROI = "roi"
+    GUIDED = "guided"
+    DOWNSCALED = "downscaled"
+
+
 @dataclass
 class Detection:
     corners: np.ndarray
     """(N, 2) float64 corner pixels in the full-resolution (distorted) image, target order."""
-    path: str
-    """"roi", "guided" or "downscaled"."""
+    path: DetectorPath
     square_px: float
 
 
@@ -107,13 +115,12 @@ _LINK_RADII_PX = (2, 4, 8, 16, 32)
 
 
 class ChessboardDetector:
-    """Detector for one image stream (it keeps the last timing and candidate counts)."""
+    """Detector for one image stream (it keeps the last frame's timing and window count)."""
 
     def __init__(self, target: ChessboardTarget, config: DetectorConfig = DetectorConfig()) -> None:
         self.target = target
         self.config = config
         self.last_timing_ms: dict[str, float] = {}
-        self.last_candidates = 0
         self.last_windows = 0
         self.last_over_budget = False
 
@@ -128,7 +135,8 @@ class ChessboardDetector:
         n = self.target.n_corners
         if predicted is not None:
             p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
-            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), square_size_px(p, self.target), "roi")
+            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), square_size_px(p, self.target),
+                                     DetectorPath.ROI)
             timing["roi"] = (time.perf_counter() - t_start) * 1e3
             if det is not None:
                 return det
@@ -140,7 +148,6 @@ class ChessboardDetector:
         threshold = cfg.saddle_threshold * float(np.clip(((hi_dn - lo_dn) / 200.0) ** 2, 0.05, 1.0))  # dim frames
         peaks, strength = saddle_peaks(small, threshold)
         timing["saddle"] = (time.perf_counter() - t0) * 1e3
-        self.last_candidates = len(peaks)
         if len(peaks) < n:
             return None
         clean = len(peaks) <= cfg.whole_max_peaks_factor * n  # few corners: the classic detector is cheap
@@ -161,7 +168,7 @@ class ChessboardDetector:
             # squares of a tilted board, and shrinking by it makes the foreshortened ones too small.
             sq = spacing / scale if spacing > 0 else math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
             self.last_windows += 1
-            det = self._detect_window(gray, lo_f, hi_f, sq, "guided", fast_check=False)
+            det = self._detect_window(gray, lo_f, hi_f, sq, DetectorPath.GUIDED, fast_check=False)
             timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3
             if det is not None:
                 return det
@@ -181,7 +188,7 @@ class ChessboardDetector:
         self.last_timing_ms["downscaled"] = (time.perf_counter() - t0) * 1e3
         if not ok:
             return None
-        return self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5, "downscaled")
+        return self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5, DetectorPath.DOWNSCALED)
 
     def _spent(self, t_start: float) -> bool:
         spent = (time.perf_counter() - t_start) * 1e3 >= self.config.budget_ms
@@ -189,14 +196,14 @@ class ChessboardDetector:
         return spent
 
     def _detect_window(self, gray: np.ndarray, lo: np.ndarray, hi: np.ndarray, sq: float,
-                       path: str, fast_check: bool = False) -> Detection | None:
+                       path: DetectorPath, fast_check: bool = False) -> Detection | None:
         """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled."""
         cfg = self.config
         h, w = gray.shape[:2]
         # The outer squares lie one square beyond the inner corners, plus a margin: a wide one around a
         # predicted box (the board moved since), a small one around the saddle points actually seen
         # (a wide one would spend the window's pixel budget on background and shrink the squares).
-        margin, min_margin = (cfg.roi_margin, cfg.roi_min_margin_px) if path == "roi" else (0.05, 4.0)
+        margin, min_margin = (cfg.roi_margin, cfg.roi_min_margin_px) if path == DetectorPath.ROI else (0.05, 4.0)
         m = np.maximum(min_margin, margin * (hi - lo)) + 1.5 * sq
         x0, y0 = np.floor(np.maximum(lo - m, 0)).astype(int)
         x1, y1 = np.ceil(np.minimum(hi + m, [w - 1, h - 1])).astype(int)
@@ -223,7 +230,7 @@ class ChessboardDetector:
         c = (c + 0.5) / a - 0.5 + [x0, y0]
         return self._finish(gray, c, path)
 
-    def _finish(self, gray: np.ndarray, c: np.ndarray, path: str) -> Detection | None:
+    def _finish(self, gray: np.ndarray, c: np.ndarray, path: DetectorPath) -> Detection | None:
         sq = square_size_px(c, self.target)
         if self.config.subpix:
             refined = _subpix(gray, c, sq, self.config.subpix_max_half_win)

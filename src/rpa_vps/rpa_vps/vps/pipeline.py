@@ -15,12 +15,16 @@ Track rules:
   ``reinit_after`` consecutive jump-gated poses (the old track was wrong). It starts at
   0 and the first acquisition does not count; it wraps at 256 like MAVLink's.
 
-Gates (a rejected pose is not published; ``rejected_reason`` says why):
+Gates (a rejected pose is not published; ``rejected`` says why, a :class:`Rejection`):
 
 - ``reprojection_error``: RMS reprojection error above ``max_reprojection_px``;
 - ``position_jump`` / ``rotation_jump``: while acquired, the pose moved further than
   ``max_jump_m + max_speed_mps * dt`` or turned more than
   ``max_jump_deg + max_rate_dps * dt`` since the last accepted pose.
+- ``pose``: the solver refused the corners (``rejected_detail`` says why).
+
+The gates only check (:meth:`VpsPipeline._gate` changes nothing); the track's reaction to a
+rejection (counting consecutive jumps, the forced re-initialisation) is decided after.
 """
 
 from __future__ import annotations
@@ -28,18 +32,38 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 import numpy as np
 from rpa_common.geometry import Pose
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.target import ChessboardTarget
-from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, orient_corners
+from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, DetectorPath, orient_corners
 from rpa_vps.vps.frames import FrameChain
 from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, rotation_angle_deg, solve_pose
 
-LOST = "lost"
-ACQUIRED = "acquired"
+
+class TrackState(StrEnum):
+    """The track's state; the value is VpsStatus.track_state's text."""
+
+    LOST = "lost"
+    ACQUIRED = "acquired"
+
+
+class Rejection(StrEnum):
+    """Why the pipeline did not accept a detected board; the value names VpsStatus.rejected_reason
+    and vps_node's ``rejected_<value>`` counter."""
+
+    REPROJECTION_ERROR = "reprojection_error"
+    POSITION_JUMP = "position_jump"
+    ROTATION_JUMP = "rotation_jump"
+    POSE = "pose"
+    """The pose solver refused the corners (degenerate geometry, no solution)."""
+
+
+JUMP_GATES = frozenset({Rejection.POSITION_JUMP, Rejection.ROTATION_JUMP})
+"""Rejections that count towards the forced re-initialisation (``reinit_after``)."""
 
 
 @dataclass(frozen=True)
@@ -68,18 +92,30 @@ class VpsResult:
     stamp_s: float
     detected: bool = False
     """A pose was found and accepted this frame."""
-    track_state: str = LOST
+    track_state: TrackState = TrackState.LOST
     reset_counter: int = 0
     target_in_cam: Pose | None = None
     target_cov: np.ndarray | None = None
     vehicle_in_map: Pose | None = None
     vehicle_cov: np.ndarray | None = None
     reprojection_error_px: float = math.nan
-    detector_path: str = ""
-    rejected_reason: str = ""
+    detector_path: DetectorPath | None = None
+    """How the board was found (None: not found)."""
+    rejected: StrEnum | None = None
+    """Why the frame gave no pose although a board was seen: a :class:`Rejection`, or (vps_node) the
+    reason the node refused its input. None when accepted or when no board was found."""
+    rejected_detail: str = ""
+    """More about ``rejected`` (the solver's message), for people."""
     estimate: PoseEstimate | None = None
     """The solver's output, also when a gate rejected it."""
     timing_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def rejected_reason(self) -> str:
+        """VpsStatus.rejected_reason's text: ``"<reason>"`` or ``"<reason>: <detail>"``, "" when none."""
+        if self.rejected is None:
+            return ""
+        return f"{self.rejected}: {self.rejected_detail}" if self.rejected_detail else str(self.rejected)
 
 
 class VpsPipeline:
@@ -90,7 +126,7 @@ class VpsPipeline:
         self.frames = frames
         self.config = config
         self.detector = ChessboardDetector(target, config.detector)
-        self.state = LOST
+        self.state = TrackState.LOST
         self.reset_counter = 0
         self._ever_acquired = False
         self._last: PoseEstimate | None = None
@@ -102,8 +138,8 @@ class VpsPipeline:
 
     def reset(self) -> None:
         """Forget the track (the next pose is a new acquisition)."""
-        if self.state == ACQUIRED:
-            self.state = LOST
+        if self.state == TrackState.ACQUIRED:
+            self.state = TrackState.LOST
         self._last_corners = self._prev_corners = None
         self._jump_rejects = 0
 
@@ -111,9 +147,9 @@ class VpsPipeline:
     def process(self, gray: np.ndarray, camera: CameraModel, stamp_s: float) -> VpsResult:
         t_start = time.perf_counter()
         cfg = self.config
-        if self.state == ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
+        if self.state == TrackState.ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
             self.reset()
-        predicted = self._predict(stamp_s) if self.state == ACQUIRED else None
+        predicted = self._predict(stamp_s) if self.state == TrackState.ACQUIRED else None
         det = self.detector.detect(gray, predicted)
         t_det = time.perf_counter()
         res = VpsResult(stamp_s=stamp_s)
@@ -122,28 +158,31 @@ class VpsPipeline:
         if det is not None:
             corners = orient_corners(det.corners, self.target, gray, predicted)
             res.detector_path = det.path
-            prior = self._last.R if self.state == ACQUIRED and self._last is not None else None
+            prior = self._last.R if self.state == TrackState.ACQUIRED and self._last is not None else None
             try:
                 est = solve_pose(self.target.object_points, corners, camera, prior_R=prior,
                                  ambiguity_ratio=cfg.ambiguity_ratio, ambiguity_gap=cfg.ambiguity_gap,
                                  cov_model=cfg.covariance)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 est = None
-                res.rejected_reason = f"pose: {exc}"
+                res.rejected, res.rejected_detail = Rejection.POSE, str(exc)
             res.timing_ms["pose"] = (time.perf_counter() - t_det) * 1e3
             if est is not None:
                 res.estimate = est
                 res.reprojection_error_px = est.rms_px
-                reason = self._gate(est, stamp_s)
-                if reason and reason != "reinit":
-                    res.rejected_reason = reason
+                rejected = self._gate(est, stamp_s)
+                reinit = self._restarts_track(rejected)
+                if rejected is not None and not reinit:
+                    res.rejected = rejected
+                    if rejected in JUMP_GATES:
+                        self._jump_rejects += 1
                 else:
-                    self._accept(est, corners, stamp_s, reinit=reason == "reinit")
+                    self._accept(est, corners, stamp_s, reinit=reinit)
                     res.detected = True
                     res.target_in_cam = Pose(est.R, est.t)
                     res.target_cov = est.cov
                     res.vehicle_in_map, res.vehicle_cov = self.frames.vehicle_with_cov(res.target_in_cam, est.cov)
-        if not res.detected and self.state == ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
+        if not res.detected and self.state == TrackState.ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
             self.reset()
         res.track_state = self.state
         res.reset_counter = self.reset_counter
@@ -160,32 +199,33 @@ class VpsPipeline:
             return c + k * (c - self._prev_corners)
         return c
 
-    def _gate(self, est: PoseEstimate, stamp_s: float) -> str:
+    def _gate(self, est: PoseEstimate, stamp_s: float) -> Rejection | None:
+        """The gate that refuses ``est`` at ``stamp_s``, None when it passes. A check only: nothing changes."""
         g = self.config.gates
         if not est.rms_px <= g.max_reprojection_px:
-            return "reprojection_error"
-        if self.state != ACQUIRED or self._last is None:
-            return ""
+            return Rejection.REPROJECTION_ERROR
+        if self.state != TrackState.ACQUIRED or self._last is None:
+            return None
         dt = max(stamp_s - self._last_stamp, 0.0)
-        reason = ""
         if np.linalg.norm(est.t - self._last.t) > g.max_jump_m + g.max_speed_mps * dt:
-            reason = "position_jump"
-        elif rotation_angle_deg(est.R, self._last.R) > g.max_jump_deg + g.max_rate_dps * dt:
-            reason = "rotation_jump"
-        if not reason:
-            self._jump_rejects = 0
-            return ""
-        self._jump_rejects += 1
-        return "reinit" if self._jump_rejects >= g.reinit_after else reason
+            return Rejection.POSITION_JUMP
+        if rotation_angle_deg(est.R, self._last.R) > g.max_jump_deg + g.max_rate_dps * dt:
+            return Rejection.ROTATION_JUMP
+        return None
+
+    def _restarts_track(self, rejected: Rejection | None) -> bool:
+        """True when ``rejected`` is the ``reinit_after``-th jump-gated pose in a row: the old track was
+        wrong and this pose starts a new one."""
+        return rejected in JUMP_GATES and self._jump_rejects + 1 >= self.config.gates.reinit_after
 
     def _accept(self, est: PoseEstimate, corners: np.ndarray, stamp_s: float, reinit: bool) -> None:
-        if reinit or self.state == LOST:
+        self._jump_rejects = 0
+        if reinit or self.state == TrackState.LOST:
             if self._ever_acquired:
                 self.reset_counter = (self.reset_counter + 1) % 256
             self._prev_corners = None
-            self.state = ACQUIRED
+            self.state = TrackState.ACQUIRED
             self._ever_acquired = True
-            self._jump_rejects = 0
         else:
             self._prev_corners = self._last_corners
             self._corner_dt = stamp_s - self._last_stamp
