@@ -36,7 +36,7 @@ from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
-from rpa_common.params import declare
+from rpa_common.params import Param, ParamSpec, Renamed
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from rpa_common.workers import Worker
 from sensor_msgs.msg import CameraInfo, Image
@@ -50,45 +50,62 @@ from rpa_camera.image_codec import ENCODINGS, to_msg
 DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
                "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
 
-# (name, default, description, extra declare() kwargs) of the sim_* parameters; the values go
-# to rpa_camera.camera_sources.sim.SimSource under the name without the prefix.
-SIM_PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
-    ("sim_board_cols", 9, "chessboard inner corners along x", {"min_value": 2, "max_value": 100}),
-    ("sim_board_rows", 6, "chessboard inner corners along y", {"min_value": 2, "max_value": 100}),
-    ("sim_square_size_m", 0.04, "chessboard square size (m)", {"min_value": 1e-4, "max_value": 10.0}),
-    ("sim_border_m", -1.0, "white border around the squares (m); < 0: one square", {"max_value": 10.0}),
-    ("sim_hfov_deg", 70.0, "horizontal field of view of the simulated camera (deg)",
-     {"min_value": 1.0, "max_value": 170.0}),
-    ("sim_distortion", [-0.25, 0.05, 0.0, 0.0, 0.0], "plumb_bob k1 k2 p1 p2 k3 of the simulated lens", {}),
-    ("sim_trajectory", "hover", "camera motion", {"choices": TRAJECTORIES}),
-    ("sim_distance_m", 0.0, "camera-board distance (m); 0: the board spans half the image width",
-     {"min_value": 0.0, "max_value": 1000.0}),
-    ("sim_period_s", 10.0, "duration of approach / period of circle (s)", {"min_value": 0.1, "max_value": 1e6}),
-    ("sim_supersampling", 2, "samples per pixel per axis (anti-aliasing)", {"min_value": 1, "max_value": 8}),
-    ("sim_blur_sigma_px", 0.0, "Gaussian optical blur (px)", {"min_value": 0.0, "max_value": 50.0}),
-    ("sim_noise_sigma_dn", 0.0, "Gaussian sensor noise (DN)", {"min_value": 0.0, "max_value": 255.0}),
-    ("sim_jpeg_quality", 0, "JPEG compression quality, 0: off", {"min_value": 0, "max_value": 100}),
-    ("sim_exposure_s", 0.0, "exposure time for motion blur (s), 0: none", {"min_value": 0.0, "max_value": 1.0}),
-    ("sim_motion_blur", "kernel", "motion blur model", {"choices": ("kernel", "exact")}),
-    ("sim_seed", 0, "noise seed", {"min_value": 0}),
-    ("sim_timing", "auto", "realtime (drop ticks, never late), sim_time (every tick, sim clock, /clock) or auto",
-     {"choices": TIMINGS}),
+# The board_* and sim_* parameters describe the simulated camera (source:=sim); their values go to
+# rpa_camera.camera_sources.sim.SimSource, board_* as they are, sim_* without the prefix.
+SIM_PARAMETERS: tuple[Param, ...] = (
+    Param("board_inner_cols", 9, "simulated chessboard: inner corners along x", 2, 100),
+    Param("board_inner_rows", 6, "simulated chessboard: inner corners along y", 2, 100),
+    Param("board_square_size_m", 0.04, "simulated chessboard: square size (m)", 1e-4, 10.0),
+    Param("board_border_m", -1.0, "simulated chessboard: white border around the squares (m); < 0: one square",
+          max=10.0),
+    Param("sim_hfov_deg", 70.0, "horizontal field of view of the simulated camera (deg)", 1.0, 170.0),
+    Param("sim_distortion", [-0.25, 0.05, 0.0, 0.0, 0.0], "plumb_bob k1 k2 p1 p2 k3 of the simulated lens",
+          length=5),
+    Param("sim_trajectory", "hover", "camera motion", choices=TRAJECTORIES),
+    Param("sim_distance_m", 0.0, "camera-board distance (m); 0: the board spans half the image width", 0.0, 1000.0),
+    Param("sim_period_s", 10.0, "duration of approach / period of circle (s)", 0.1, 1e6),
+    Param("sim_supersampling", 2, "samples per pixel per axis (anti-aliasing)", 1, 8),
+    Param("sim_blur_sigma_px", 0.0, "Gaussian optical blur (px)", 0.0, 50.0),
+    Param("sim_noise_sigma_dn", 0.0, "Gaussian sensor noise (DN)", 0.0, 255.0),
+    Param("sim_jpeg_quality", 0, "JPEG compression quality, 0: off", 0, 100),
+    Param("sim_exposure_s", 0.0, "exposure time for motion blur (s), 0: none", 0.0, 1.0),
+    Param("sim_motion_blur", "kernel", "motion blur model", choices=("kernel", "exact")),
+    Param("sim_seed", 0, "noise seed", min=0),
+    Param("sim_timing", "auto", "realtime (drop ticks, never late), sim_time (every tick, sim clock, /clock) or auto",
+          choices=TIMINGS),
 )
 
-PARAMETERS_HELP = """parameters:
-  source             sim | 0 | /dev/video0 | rtsp://... | http://... | VIDEO_FILE | IMAGE_FOLDER  (default sim)
-  fps                frame rate; 0 = the source's own (file header, device, stream)  (default 30)
-  width, height      output size, 0 = native (one of them 0 keeps the aspect ratio)  (default 0 x 0)
-  encoding           mono8 | mono16 | bgr8 | rgb8 | bgra8 | rgba8  (default bgr8)
-  frame_id           (default camera_optical_frame)
-  camera_info_url    camera_calibration_parsers YAML: /path, file:///path or package://pkg/path
-  loop               restart a video file or folder at its end  (default true)
-  reconnect_initial_s, reconnect_max_s, stream_timeout_s   stream / device re-open back-off
-  wait_for_subscribers   wait for N subscribers on camera/image_raw before the first frame (default 0: don't)
-  wait_for_subscribers_timeout_s   then start anyway after this long (default 0: wait as long as it takes)
-  stall_timeout_s    no frame for this long: /diagnostics ERROR (default 2, at least 3 frame periods)
-  capture_max_restarts   capture restarts before the node exits 1 (default 5)
-  sim_*              simulated camera: see docs/camera_node.md"""
+PARAMETERS = ParamSpec(
+    Param("source", "sim", "sim, a V4L2 device (index or /dev/videoN), a stream URL (rtsp://, http(s)://), "
+          "a video file or an image folder"),
+    Param("fps", 30.0, "frame rate (Hz); 0 = the source's own rate (file header, device, stream)", 0.0, 1000.0),
+    Param("width", 0, "output width (px), 0 = native (one of width, height 0 keeps the aspect ratio)", 0, 16384),
+    Param("height", 0, "output height (px), 0 = native", 0, 16384),
+    Param("encoding", "bgr8", "output encoding", choices=tuple(ENCODINGS)),
+    Param("frame_id", "camera_optical_frame", "frame_id of image and camera_info "
+          "(an optical frame: z forward, x right, y down)"),
+    Param("camera_info_url", "", "camera_info YAML (camera_calibration_parsers format): /path, file:///path "
+          "or package://pkg/path; empty: sim model or uncalibrated"),
+    Param("loop", True, "restart a video file or image folder at its end"),
+    Param("reconnect_initial_s", 0.5, "first re-open delay of a lost stream/device (s)", 0.01, 60.0),
+    Param("reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0),
+    Param("stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0),
+    Param("wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
+          "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
+          0, 10000),
+    Param("wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
+          "0: wait as long as it takes", 0.0, 86400.0),
+    Param("stall_timeout_s", 2.0, "no frame for this long turns /diagnostics ERROR (s); at least three frame "
+          "periods", 0.05, 3600.0, live=True),
+    Param("capture_max_restarts", 5, "restarts of a failing capture before the node exits 1 (so a supervisor "
+          "respawns it)", 0, 1000),
+    *SIM_PARAMETERS,
+    Renamed("sim_board_cols", "board_inner_cols"),
+    Renamed("sim_board_rows", "board_inner_rows"),
+    Renamed("sim_square_size_m", "board_square_size_m"),
+    Renamed("sim_border_m", "board_border_m"),
+    notes="Simulated camera: see src/rpa_camera/docs/camera_node.md.",
+)
 
 
 def _stamp(ns: int) -> Time:
@@ -118,35 +135,16 @@ def resolve_camera_info_url(url: str) -> Path | None:
 class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_node")
-        encodings = tuple(ENCODINGS)
-        self.source_name = str(declare(self, "source", "sim", "sim, a V4L2 device (index or /dev/videoN), "
-                                       "a stream URL (rtsp://, http(s)://), a video file or an image folder"))
-        fps = float(declare(self, "fps", 30.0, "frame rate (Hz); 0 = the source's own rate", 0.0, 1000.0))
-        width = int(declare(self, "width", 0, "output width (px), 0 = native", 0, 16384))
-        height = int(declare(self, "height", 0, "output height (px), 0 = native", 0, 16384))
-        encoding = str(declare(self, "encoding", "bgr8", "output encoding", choices=encodings))
-        self.frame_id = str(declare(self, "frame_id", "camera_optical_frame", "frame_id of image and camera_info "
-                                    "(an optical frame: z forward, x right, y down)"))
-        info_url = str(declare(self, "camera_info_url", "", "camera_info YAML (camera_calibration_parsers "
-                               "format): /path, file:///path or package://pkg/path; empty: sim model or uncalibrated"))
-        loop = bool(declare(self, "loop", True, "restart a video file or image folder at its end"))
-        r0 = float(declare(self, "reconnect_initial_s", 0.5, "first re-open delay of a lost stream/device (s)",
-                           0.01, 60.0))
-        r1 = float(declare(self, "reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0))
-        timeout = float(declare(self, "stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0))
-        self.wait_subscribers = int(declare(
-            self, "wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
-            "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
-            0, 10000))
-        self.wait_timeout_s = float(declare(
-            self, "wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
-            "0: wait as long as it takes", 0.0, 86400.0))
-        stall_s = float(declare(self, "stall_timeout_s", 2.0, "no frame for this long turns /diagnostics ERROR (s); "
-                                "at least three frame periods", 0.05, 3600.0))
-        max_restarts = int(declare(self, "capture_max_restarts", 5, "restarts of a failing capture before the "
-                                   "node exits 1 (so a supervisor respawns it)", 0, 1000))
-        sim = {name.removeprefix("sim_"): declare(self, name, default, desc, **kw)
-               for name, default, desc, kw in SIM_PARAMETERS}
+        p = PARAMETERS.declare(self)
+        self.source_name = str(p["source"])
+        fps, width, height, encoding = float(p["fps"]), int(p["width"]), int(p["height"]), str(p["encoding"])
+        self.frame_id = str(p["frame_id"])
+        info_url, loop = str(p["camera_info_url"]), bool(p["loop"])
+        r0, r1, timeout = p["reconnect_initial_s"], p["reconnect_max_s"], p["stream_timeout_s"]
+        self.wait_subscribers = int(p["wait_for_subscribers"])
+        self.wait_timeout_s = float(p["wait_for_subscribers_timeout_s"])
+        stall_s, max_restarts = float(p["stall_timeout_s"]), int(p["capture_max_restarts"])
+        sim = {q.name.removeprefix("sim_"): p[q.name] for q in SIM_PARAMETERS}
 
         self.kind = source_kind(self.source_name)
         self.cfg = SourceConfig(self.source_name, fps, width, height, encoding, loop, r0, r1, timeout,
@@ -201,10 +199,9 @@ class CameraNode(Node):
         self._waited = False
         period = 1.0 / (fps if fps > 0 else (getattr(self.source, "fps", 0.0) or 1e9))
         render = getattr(getattr(self.source, "render_timing", None), "p90_s", 0.0)
-        self.stall_s = max(stall_s, 3.0 * period, 3.0 * render)
-        self.diag.set("stall timeout s", self.stall_s)
-        if not self.waiting:
-            self.diag.expect_flow("frames", self.stall_s, "frames")
+        self._stall_floor_s = max(3.0 * period, 3.0 * render)
+        self._set_stall_timeout(stall_s)
+        PARAMETERS.watch(self, self._on_parameters)
         self._stop = threading.Event()
         steady_timer(self, 1.0, self._update_diagnostics)
         steady_timer(self, 0.1, self._check_failed)
@@ -215,6 +212,18 @@ class CameraNode(Node):
         size = f"{width or 'native'}x{height or 'native'}"
         self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
                       f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+
+    def _set_stall_timeout(self, stall_s: float) -> None:
+        self.stall_s = max(float(stall_s), self._stall_floor_s)
+        self.diag.set("stall timeout s", self.stall_s)
+        if not self.waiting:
+            self.diag.expect_flow("frames", self.stall_s, "frames")
+
+    def _on_parameters(self, changes: dict) -> None:
+        """The live parameters (checked by PARAMETERS.watch): only stall_timeout_s."""
+        if "stall_timeout_s" in changes:
+            self._set_stall_timeout(changes["stall_timeout_s"])
+            self.log.info(f"stall_timeout_s: now {self.stall_s:g} s", throttle=False)
 
     # ---- capture thread ----------------------------------------------------------------------
     MAX_CONSECUTIVE_ERRORS = 50
@@ -245,25 +254,35 @@ class CameraNode(Node):
                 raise  # the worker logs it, counts it and retries with back-off, then fails the node
             except Exception as exc:  # a bug or an odd frame: keep the node alive and say so
                 failures += 1
-                self.diag.error("capture errors", f"{type(exc).__name__}: {exc}")
-                self.log.error(f"capture failed: {type(exc).__name__}: {exc}")
-                if failures >= self.MAX_CONSECUTIVE_ERRORS:
-                    raise CameraSourceError(f"{failures} captures in a row failed, the last with "
-                                            f"{type(exc).__name__}: {exc}") from exc
+                self._capture_failed(exc, failures)
                 stop.wait(0.1)
                 continue
             failures = 0
-            if frame is not None and not stop.is_set():
-                try:
-                    self.publish_frame(frame)
-                except CameraError as exc:
-                    self.diag.error("publish errors", str(exc))
-                    self.log.warning(f"frame not published: {exc}")
-                except Exception as exc:  # e.g. the context going down: counted, never fatal to the thread
-                    if stop.is_set():
-                        return
-                    self.diag.error("publish errors", f"{type(exc).__name__}: {exc}")
-                    self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
+            if frame is not None and not stop.is_set() and not self._publish_counted(frame, stop):
+                return
+
+    def _capture_failed(self, exc: Exception, failures: int) -> None:
+        """Count and log a failed capture; after MAX_CONSECUTIVE_ERRORS in a row, raise (a restart)."""
+        self.diag.error("capture errors", f"{type(exc).__name__}: {exc}")
+        self.log.error(f"capture failed: {type(exc).__name__}: {exc}")
+        if failures >= self.MAX_CONSECUTIVE_ERRORS:
+            raise CameraSourceError(f"{failures} captures in a row failed, the last with "
+                                    f"{type(exc).__name__}: {exc}") from exc
+
+    def _publish_counted(self, frame: Frame, stop: threading.Event) -> bool:
+        """Publish ``frame``; a failure is logged and counted, never fatal to the thread. False when
+        it failed because the node is stopping (the loop ends)."""
+        try:
+            self.publish_frame(frame)
+        except CameraError as exc:
+            self.diag.error("publish errors", str(exc))
+            self.log.warning(f"frame not published: {exc}")
+        except Exception as exc:  # e.g. the context going down: counted, never fatal to the thread
+            if stop.is_set():
+                return False
+            self.diag.error("publish errors", f"{type(exc).__name__}: {exc}")
+            self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
+        return True
 
     def _wait_for_subscribers(self, stop: threading.Event) -> None:
         """Hold the first frame until ``wait_for_subscribers`` subscribers matched camera/image_raw
@@ -413,7 +432,7 @@ class CameraNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(CameraNode, DESCRIPTION, argv, parameters_help=PARAMETERS_HELP)
+    return run_node(CameraNode, DESCRIPTION, argv, parameters_help=PARAMETERS.help())
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
-from rpa_common.testing import node_process, resolve, ros_context, wait_for
+from rpa_common.testing import node_process, resolve, ros_context, set_parameters, wait_for
 from sensor_msgs.msg import CameraInfo, Image
 
 from rpa_camera.camera_model import CameraModel
@@ -42,6 +42,9 @@ def test_missing_device_exits_2_with_one_clear_line() -> None:
 
 
 @pytest.mark.parametrize(("param", "match"), [
+    ("sim_board_cols:=7", "parameter 'sim_board_cols' was renamed to 'board_inner_cols'"),
+    ("fps:=500000.0", "parameter 'fps' is 500000.0; it must be <= 1000.0"),
+    ("fps:=30", "parameter 'fps' must be a float, got 30, an integer; write 30.0"),
     ("encoding:=yuv422", "parameter 'encoding' is 'yuv422'; expected one of mono8"),
     ("camera_info_url:=/nonexistent/cam.yaml", "camera_info file not found: /nonexistent/cam.yaml"),
     ("source:=/nonexistent/clip.avi", "camera source not found: /nonexistent/clip.avi"),
@@ -159,3 +162,32 @@ def test_sim_source_publishes_ground_truth_that_matches_the_image() -> None:
         errors.append((est.distance_to(truth), math.degrees(est.rotation_angle_to(truth))))
     dist_m, angle_deg = min(errors)
     assert dist_m < 0.005 and angle_deg < 1.0, errors
+
+
+def test_set_parameters_refuses_read_only_and_applies_stall_timeout_live(tmp_path: Path) -> None:
+    """`ros2 param set` through /camera_node/set_parameters: a read-only parameter is refused with a
+    reason (not "set" and ignored); the live stall_timeout_s shows in /diagnostics; out of range is refused."""
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "f0.png"), np.zeros((24, 32, 3), np.uint8))
+    diags: list[DiagnosticArray] = []
+    with ros_context("camera_node_params_test") as node:
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, RELIABLE_QOS)
+
+        def stall_timeouts() -> list[str]:
+            return [kv.value for d in list(diags) for s in d.status if s.name == "camera_node: camera"
+                    for kv in s.values if kv.key == "stall timeout s"]
+
+        with node_process("rpa_camera", "camera_node", params={"source": str(folder), "fps": 10.0}) as proc:
+            assert wait_for(lambda: stall_timeouts(), 40.0), "\n".join(proc.output_lines)
+            assert float(stall_timeouts()[-1]) == 2.0
+            (r,) = set_parameters(node, "/camera_node", {"fps": 20.0})
+            assert not r.successful and "read-only" in r.reason and "fps" in r.reason
+            (r,) = set_parameters(node, "/camera_node", {"stall_timeout_s": 7.5})
+            assert r.successful, r.reason
+            assert wait_for(lambda: float(stall_timeouts()[-1]) == 7.5, 20.0), stall_timeouts()[-3:]
+            (r,) = set_parameters(node, "/camera_node", {"stall_timeout_s": 99999.0})
+            assert not r.successful and "out of range" in r.reason
+            diags.clear()
+            assert wait_for(lambda: len(stall_timeouts()) >= 2, 20.0)
+            assert float(stall_timeouts()[-1]) == 7.5

@@ -344,8 +344,8 @@ def _sim_available() -> bool:
 def test_sim_frames_carry_their_own_ground_truth() -> None:
     # A moving camera: the corners detected in frame k must be where frame k's ground truth puts them.
     cfg = SourceConfig("sim", fps=30, width=640, height=360, encoding="mono8",
-                       sim={"trajectory": "circle", "period_s": 1.0, "timing": "sim_time", "board_cols": 7,
-                            "board_rows": 5, "square_size_m": 0.05})
+                       sim={"trajectory": "circle", "period_s": 1.0, "timing": "sim_time", "board_inner_cols": 7,
+                            "board_inner_rows": 5, "board_square_size_m": 0.05})
     with open_source(cfg) as src:
         frames = [src.next_frame() for _ in range(4)]
         model = src.camera_model()

@@ -69,7 +69,8 @@ def _node(ctx, overrides):
     import rclpy
     from rclpy.parameter import Parameter
 
-    return rclpy.create_node("p", context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    return rclpy.create_node("p", context=ctx,
+                             parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
 
 
 @pytest.mark.ros

@@ -47,8 +47,8 @@ class SimSource(CameraSource):
 
     The camera is built at the output size (``width`` x ``height``; default 1280x720, one of
     them 0 keeps 16:9), a pinhole of ``hfov_deg`` with plumb_bob ``distortion`` (k1 k2 p1 p2 k3).
-    The board has ``board_cols`` x ``board_rows`` inner corners of ``square_size_m`` and a white
-    border of ``border_m`` (< 0: one square). ``trajectory``: ``hover`` (small wobble),
+    The board has ``board_inner_cols`` x ``board_inner_rows`` inner corners of ``board_square_size_m``
+    and a white border of ``board_border_m`` (< 0: one square). ``trajectory``: ``hover`` (small wobble),
     ``static``, ``approach`` (from 2.5x to 0.8x ``distance_m`` over ``period_s``) or ``circle``
     (radius 0.3x ``distance_m``, one turn per ``period_s``); ``distance_m`` 0 puts the board at
     half the image width. The effects are those of :class:`rpa_camera.sim.Effects`.
@@ -57,7 +57,8 @@ class SimSource(CameraSource):
     kind = "sim"
 
     def __init__(self, fps: float = 30.0, output: OutputFormat | None = None, on_event: EventSink | None = None, *,
-                 board_cols: int = 9, board_rows: int = 6, square_size_m: float = 0.04, border_m: float = -1.0,
+                 board_inner_cols: int = 9, board_inner_rows: int = 6, board_square_size_m: float = 0.04,
+                 board_border_m: float = -1.0,
                  hfov_deg: float = 70.0, distortion: Sequence[float] = (-0.25, 0.05, 0.0, 0.0, 0.0),
                  trajectory: str = "hover", distance_m: float = 0.0, period_s: float = 10.0,
                  supersampling: int = 2, blur_sigma_px: float = 0.0, noise_sigma_dn: float = 0.0,
@@ -79,9 +80,9 @@ class SimSource(CameraSource):
         self.period = 1.0 / self.fps
         self.trajectory_name = trajectory
         try:
-            self.sim = _build(w, h, board_cols, board_rows, square_size_m, border_m, hfov_deg, distortion,
-                              trajectory, distance_m, period_s, supersampling, blur_sigma_px, noise_sigma_dn,
-                              jpeg_quality, exposure_s, motion_blur, seed)
+            self.sim = _build(w, h, board_inner_cols, board_inner_rows, board_square_size_m, board_border_m,
+                              hfov_deg, distortion, trajectory, distance_m, period_s, supersampling,
+                              blur_sigma_px, noise_sigma_dn, jpeg_quality, exposure_s, motion_blur, seed)
         except SimError as exc:
             raise CameraSourceError(f"sim: {exc}") from None
         self.requested_timing = timing
