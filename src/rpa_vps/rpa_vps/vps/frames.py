@@ -80,9 +80,6 @@ class FrameChain:
     def vehicle(self, T_target_in_cam: Pose) -> Pose:
         return self.T_target_in_map @ T_target_in_cam.inverse() @ self.T_base_in_cam
 
-    def camera_in_map(self, T_target_in_cam: Pose) -> Pose:
-        return self.T_target_in_map @ T_target_in_cam.inverse()
-
     def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray) -> tuple[Pose, np.ndarray]:
         out = self.vehicle(T_target_in_cam)
         J = propagation_jacobian(self.vehicle, T_target_in_cam, out)
