@@ -10,17 +10,25 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rpa_common</exec_depend>
   <exec_depend>rpa_interfaces</exec_depend>
-  <exec_depend>rpa_camera</exec_depend>
-  <exec_depend>rpa_vps</exec_depend>
-  <exec_depend>rpa_sensor_quality</exec_depend>
-  <exec_depend>rpa_mavlink_bridge</exec_depend>
-  <exec_depend>rpa_cnn</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <!-- the recorder imports the message classes of its default topic types by name at run time -->
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- not imported: sim_flight and config/pi_vps.yaml start their executables -->
+  <exec_depend>rpa_camera</exec_depend>
+  <exec_depend>rpa_vps</exec_depend>
+  <exec_depend>rpa_mavlink_bridge</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-ruamel.yaml</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- optional, only to read bags with lz4 / zstd chunks (no rosdep key): pip lz4, backports.zstd -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>std_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
