@@ -33,12 +33,12 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
-from rpa_common.errors import UserError
 from rpa_common.geometry import Pose
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
-from rpa_common.params import declare
+from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.stamps import header_stamp_s
 from sensor_msgs.msg import CameraInfo, Image
 
 from rpa_camera.camera_model import CameraModel
@@ -62,17 +62,47 @@ from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG
 DESCRIPTION = ("Chessboard VPS: the target's pose in the camera frame and base_link's pose in the "
                "board-defined map frame, with covariance, from camera/image_raw + camera/camera_info.")
 
-PARAMETERS_HELP = """parameters (see src/rpa_vps/docs/vps.md and config/vps_node.yaml):
-  board_inner_cols, board_inner_rows, board_square_size_m   the chessboard (default 7 x 5, 0.028 m)
-  camera_xyz_m, camera_rpy_deg   camera optical frame in base_link (default 0,0,0 / 180,0,-90: looking down)
-  board_xyz_m, board_rpy_deg     board frame in map (default identity: board flat, face up, at the origin)
-  map_frame_id                   (default map)
-  gate_max_reprojection_px, gate_max_jump_m, gate_max_speed_mps, gate_max_jump_deg,
-  gate_max_rate_dps, gate_reinit_after, track_timeout_s                      outlier gates, track
-  cov_sigma_floor_px, cov_inflation, cov_focal_sigma_rel, cov_principal_sigma_px   covariance model
-  detector_search_width_px, detector_budget_ms, detector_max_window_px             detector cost
-  health_no_pose_warn_s, health_no_frames_error_s                                   health
-  publish_target, publish_vehicle, publish_covariance                               what to publish"""
+PARAMETERS = ParamSpec(
+    Param("board_inner_cols", 7, "inner corners per chessboard row", 2, 100),
+    Param("board_inner_rows", 5, "inner corners per chessboard column", 2, 100),
+    Param("board_square_size_m", 0.028, "chessboard square size (m)", 1e-4, 10.0),
+    Param("camera_xyz_m", [0.0, 0.0, 0.0], "camera optical frame position in base_link (m)", length=3),
+    Param("camera_rpy_deg", [float(v) for v in CAMERA_DOWN_RPY_DEG], "camera optical frame orientation in "
+          "base_link: roll, pitch, yaw about fixed x, y, z (deg); 180,0,-90 looks down, -90,0,-90 looks forward",
+          length=3),
+    Param("board_xyz_m", [0.0, 0.0, 0.0], "board frame (centre, z out of the face) in map (m)", length=3),
+    Param("board_rpy_deg", [0.0, 0.0, 0.0], "board frame orientation in map (deg); 0,0,0 = lying face up, "
+          "columns along map x", length=3),
+    Param("map_frame_id", "map", "frame_id of the vehicle pose"),
+    Param("camera_frame_id", "camera_optical_frame", "frame_id of the target pose when the image has none"),
+    Param("gate_max_reprojection_px", 2.0, "reject poses whose RMS reprojection error exceeds this (px)",
+          0.01, 100.0),
+    Param("gate_max_jump_m", 0.15, "allowed position jump between accepted poses, plus speed * dt (m)", 0.0, 100.0),
+    Param("gate_max_speed_mps", 5.0, "largest believable speed of the target relative to the camera (m/s)",
+          0.0, 1000.0),
+    Param("gate_max_jump_deg", 20.0, "allowed rotation jump, plus rate * dt (deg)", 0.0, 180.0),
+    Param("gate_max_rate_dps", 360.0, "largest believable rotation rate (deg/s)", 0.0, 1e5),
+    Param("gate_reinit_after", 5, "restart the track after this many consecutive jump-gated poses", 1, 1000),
+    Param("cov_sigma_floor_px", 0.02, "floor of the corner noise used for the covariance (px)", 0.0, 100.0),
+    Param("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
+    Param("cov_focal_sigma_rel", 0.001, "1-sigma relative focal length uncertainty of the calibration", 0.0, 1.0),
+    Param("cov_principal_sigma_px", 0.1, "1-sigma principal point uncertainty (px); also covers errors common "
+          "to all corners", 0.0, 1000.0),
+    Param("detector_search_width_px", 640, "width of the downscaled whole-frame search; 0 = off", 0, 100000),
+    Param("detector_budget_ms", 40.0, "no new search window is started once a frame has cost this much (ms)",
+          0.0, 1e5),
+    Param("detector_max_window_px", 40000, "largest window the classic chessboard detector is given (pixels): "
+          "bounds the cost of one search", 1000, 10**8),
+    Param("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)", 0.0, 3600.0),
+    Param("publish_target", True, "publish vps/target/pose(_cov)", live=True),
+    Param("publish_vehicle", True, "publish vps/vehicle/pose(_cov)", live=True),
+    Param("publish_covariance", True, "publish the *_cov topics", live=True),
+    Param("health_no_pose_warn_s", 2.0, "WARN when frames arrive but no pose was published for this long (s)",
+          0.01, 3600.0, live=True),
+    Param("health_no_frames_error_s", 3.0, "ERROR when no image arrived for this long (s)", 0.01, 3600.0,
+          live=True),
+    notes="See src/rpa_vps/docs/vps.md and config/vps_node.yaml.",
+)
 
 LATENCY_WINDOW = 300
 OUTCOME_WINDOW = 30
@@ -108,65 +138,35 @@ def rejected_counter(res: VpsResult) -> str:
 class VpsNode(Node):
     def __init__(self) -> None:
         super().__init__("vps_node")
-        d = self._declare
-        cols = d("board_inner_cols", 7, "inner corners per chessboard row", 2, 100)
-        rows = d("board_inner_rows", 5, "inner corners per chessboard column", 2, 100)
-        square = d("board_square_size_m", 0.028, "chessboard square size (m)", 1e-4, 10.0)
+        p = PARAMETERS.declare(self)
+        cols, rows, square = p["board_inner_cols"], p["board_inner_rows"], p["board_square_size_m"]
         self.target = ChessboardTarget(cols, rows, square)
-        cam_xyz = self._vec3("camera_xyz_m", [0.0, 0.0, 0.0], "camera optical frame position in base_link (m)")
-        cam_rpy = self._vec3("camera_rpy_deg", list(CAMERA_DOWN_RPY_DEG),
-                             "camera optical frame orientation in base_link: roll, pitch, yaw about fixed "
-                             "x, y, z (deg); 180,0,-90 looks down, -90,0,-90 looks forward")
-        board_xyz = self._vec3("board_xyz_m", [0.0, 0.0, 0.0], "board frame (centre, z out of the face) in map (m)")
-        board_rpy = self._vec3("board_rpy_deg", [0.0, 0.0, 0.0], "board frame orientation in map (deg); "
-                               "0,0,0 = lying face up, columns along map x")
-        self.map_frame = str(d("map_frame_id", "map", "frame_id of the vehicle pose"))
-        self.fallback_frame = str(d("camera_frame_id", "camera_optical_frame",
-                                    "frame_id of the target pose when the image has none"))
+        cam_xyz, cam_rpy = p["camera_xyz_m"], p["camera_rpy_deg"]
+        board_xyz, board_rpy = p["board_xyz_m"], p["board_rpy_deg"]
+        self.map_frame = str(p["map_frame_id"])
+        self.fallback_frame = str(p["camera_frame_id"])
         gates = GateConfig(
-            max_reprojection_px=d("gate_max_reprojection_px", 2.0, "reject poses whose RMS reprojection "
-                                  "error exceeds this (px)", 0.01, 100.0),
-            max_jump_m=d("gate_max_jump_m", 0.15, "allowed position jump between accepted poses, plus speed * dt "
-                         "(m)", 0.0, 100.0),
-            max_speed_mps=d("gate_max_speed_mps", 5.0, "largest believable speed of the target relative to "
-                            "the camera (m/s)", 0.0, 1000.0),
-            max_jump_deg=d("gate_max_jump_deg", 20.0, "allowed rotation jump, plus rate * dt (deg)", 0.0, 180.0),
-            max_rate_dps=d("gate_max_rate_dps", 360.0, "largest believable rotation rate (deg/s)", 0.0, 1e5),
-            reinit_after=d("gate_reinit_after", 5, "restart the track after this many consecutive jump-gated "
-                           "poses", 1, 1000))
+            max_reprojection_px=p["gate_max_reprojection_px"], max_jump_m=p["gate_max_jump_m"],
+            max_speed_mps=p["gate_max_speed_mps"], max_jump_deg=p["gate_max_jump_deg"],
+            max_rate_dps=p["gate_max_rate_dps"], reinit_after=p["gate_reinit_after"])
         cov = CovarianceModel(
-            sigma_floor_px=d("cov_sigma_floor_px", 0.02, "floor of the corner noise used for the covariance (px)",
-                             0.0, 100.0),
-            inflation=d("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
-            focal_sigma_rel=d("cov_focal_sigma_rel", 0.001, "1-sigma relative focal length uncertainty of the "
-                              "calibration", 0.0, 1.0),
-            principal_sigma_px=d("cov_principal_sigma_px", 0.1, "1-sigma principal point uncertainty (px); also "
-                                 "covers errors common to all corners", 0.0, 1000.0))
-        det = DetectorConfig(
-            search_width_px=d("detector_search_width_px", 640, "width of the downscaled whole-frame search; "
-                              "0 = off", 0, 100000),
-            budget_ms=d("detector_budget_ms", 40.0, "no new search window is started once a frame has "
-                        "cost this much (ms)", 0.0, 1e5),
-            max_window_px=d("detector_max_window_px", 40000, "largest window the classic chessboard detector "
-                            "is given (pixels): bounds the cost of one search", 1000, 10**8))
-        timeout = d("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)",
-                    0.0, 3600.0)
-        self.publish_target = bool(d("publish_target", True, "publish vps/target/pose(_cov)"))
-        self.publish_vehicle = bool(d("publish_vehicle", True, "publish vps/vehicle/pose(_cov)"))
-        self.publish_cov = bool(d("publish_covariance", True, "publish the *_cov topics"))
+            sigma_floor_px=p["cov_sigma_floor_px"], inflation=p["cov_inflation"],
+            focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"])
+        det = DetectorConfig(search_width_px=p["detector_search_width_px"], budget_ms=p["detector_budget_ms"],
+                             max_window_px=p["detector_max_window_px"])
+        timeout = p["track_timeout_s"]
+        self.publish_target = bool(p["publish_target"])
+        self.publish_vehicle = bool(p["publish_vehicle"])
+        self.publish_cov = bool(p["publish_covariance"])
         frames = FrameChain(self.target, pose_from_xyz_rpy_deg(cam_xyz, cam_rpy),
                             pose_from_xyz_rpy_deg(board_xyz, board_rpy))
         self.pipeline = VpsPipeline(self.target, frames, PipelineConfig(
             detector=det, gates=gates, covariance=cov, track_timeout_s=timeout))
 
         self.log = SafeLog(self.get_logger)
-        self.no_pose_warn_s = d("health_no_pose_warn_s", 2.0, "WARN when frames arrive but no pose was "
-                                "published for this long (s)", 0.01, 3600.0)
-        self.no_frames_error_s = d("health_no_frames_error_s", 3.0, "ERROR when no image arrived for this "
-                                   "long (s)", 0.01, 3600.0)
         self.diag = Diagnostics(self, "vps")
-        self.diag.expect_flow("frames_received", self.no_frames_error_s, "images", level=ERROR)
-        self.diag.expect_flow("poses_published", self.no_pose_warn_s, "poses", level=WARN)
+        self._set_health(p["health_no_frames_error_s"], p["health_no_pose_warn_s"])
+        PARAMETERS.watch(self, self._on_parameters)
         self._outcomes: deque[str] = deque(maxlen=OUTCOME_WINDOW)
         self.pub_target = self.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
         self.pub_target_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/target/pose_cov", RELIABLE_QOS)
@@ -193,16 +193,20 @@ class VpsNode(Node):
             f"camera in base_link xyz={cam_xyz} rpy_deg={cam_rpy}; board in {self.map_frame} "
             f"xyz={board_xyz} rpy_deg={board_rpy}", throttle=False)
 
-    # ---- parameters ---------------------------------------------------------------------------
-    def _declare(self, name, default, description, lo=None, hi=None):
-        return declare(self, name, default, description, lo, hi)
+    # ---- live parameters (checked by PARAMETERS.watch) ------------------------------------------
+    def _set_health(self, no_frames_error_s: float, no_pose_warn_s: float) -> None:
+        self.no_frames_error_s, self.no_pose_warn_s = float(no_frames_error_s), float(no_pose_warn_s)
+        self.diag.expect_flow("frames_received", self.no_frames_error_s, "images", level=ERROR)
+        self.diag.expect_flow("poses_published", self.no_pose_warn_s, "poses", level=WARN)
 
-    def _vec3(self, name: str, default: list[float], description: str) -> list[float]:
-        value = declare(self, name, default, description)
-        vals = [float(v) for v in value]
-        if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-            raise UserError(f"parameter '{name}' must be 3 finite numbers, got {list(value)}")
-        return vals
+    def _on_parameters(self, changes: dict) -> None:
+        self.publish_target = bool(changes.get("publish_target", self.publish_target))
+        self.publish_vehicle = bool(changes.get("publish_vehicle", self.publish_vehicle))
+        self.publish_cov = bool(changes.get("publish_covariance", self.publish_cov))
+        if {"health_no_frames_error_s", "health_no_pose_warn_s"} & changes.keys():
+            self._set_health(changes.get("health_no_frames_error_s", self.no_frames_error_s),
+                             changes.get("health_no_pose_warn_s", self.no_pose_warn_s))
+        self.log.info("parameters: " + ", ".join(f"{k}={v}" for k, v in changes.items()), throttle=False)
 
     # ---- callbacks (executor thread: cheap, never blocking) --------------------------------
     def _on_info(self, msg: CameraInfo) -> None:
@@ -259,8 +263,7 @@ class VpsNode(Node):
             self._refuse(Refusal.SIZE_MISMATCH, f"image is {gray.shape[1]}x{gray.shape[0]} but camera_info is "
                                           f"{camera.width}x{camera.height}; frame skipped", msg, t_recv)
             return
-        stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        res = self.pipeline.process(gray, camera, stamp_s)
+        res = self.pipeline.process(gray, camera, header_stamp_s(msg))
         latency = (self._now_s() - t_recv) * 1e3
         self._latencies.append(latency)
         self._proc_ms.append(res.timing_ms.get("total", math.nan))
@@ -380,7 +383,7 @@ def _fill_pose(p, pose: Pose) -> None:
 
 
 def main(argv=None) -> int:
-    return run_node(VpsNode, DESCRIPTION, argv, PARAMETERS_HELP)
+    return run_node(VpsNode, DESCRIPTION, argv, PARAMETERS.help())
 
 
 if __name__ == "__main__":
