@@ -36,14 +36,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
-from rpa_common.params import check, declare
+from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from rpa_common.workers import Worker
 from sensor_msgs.msg import Image
@@ -56,38 +55,34 @@ DESCRIPTION = ("CNN image classifier: the ~/classify service (an image and an op
                "with scores out) and a topic mode image_in -> classification (vision_msgs/Classification), "
                "vision_info and overlay.")
 
-PARAMETERS_HELP = """parameters (see src/rpa_cnn/README.md and config/cnn_node.yaml):
-  model_path          .onnx or .ts exported by `train`; the metadata JSON (model.json) beside it
-  backend             onnxruntime (default) or torch
-  threads             inference threads (default 1)
-  top_k               classes per result, best first (default 1; a request's top_k > 0 overrides)
-  class_labels_path   optional text file, one label per line, replacing the metadata's class names
-  topic_mode          subscribe image_in and publish classification/vision_info/overlay (default true)
-  rate_hz             topic mode: at most this many classifications per second (0 = no cap; default 30)
-  health_no_frames_s  topic mode: ERROR when no image arrived for this long (default 3 s)"""
-
 BACKENDS = ("onnxruntime", "torch")
 LATENCY_WINDOW = 300
 RELOAD_PARAMS = ("model_path", "backend", "threads", "class_labels_path")
+
+PARAMETERS = ParamSpec(
+    Param("model_path", "", "the model: .onnx or .ts exported by `train`, with its metadata JSON beside it "
+          "(same stem + .json, or model.json in its folder); set it to load another model", live=True),
+    Param("backend", "onnxruntime", "inference backend", choices=BACKENDS, live=True),
+    Param("threads", 1, "inference threads", 1, 64, live=True),
+    Param("top_k", 1, "classes per result, best first (a request's top_k > 0 overrides)", 1, 1000, live=True),
+    Param("class_labels_path", "", "optional text file, one label per line (in class-id order), replacing the "
+          "metadata's class names", live=True),
+    Param("topic_mode", True, "subscribe image_in and publish classification, vision_info and overlay"),
+    Param("rate_hz", 30.0, "topic mode: most classifications per second (0 = no cap)", 0.0, 1e4, live=True),
+    Param("health_no_frames_s", 3.0, "topic mode: ERROR when no image arrived for this long (s)", 0.01, 3600.0),
+    notes="See src/rpa_cnn/README.md and config/cnn_node.yaml.",
+)
 
 
 class CnnNode(Node):
     def __init__(self) -> None:
         super().__init__("cnn_node")
         self.log = SafeLog(self.get_logger)
-        self.model_path = str(declare(self, "model_path", "", "the model: .onnx or .ts, with its metadata JSON "
-                                      "beside it (same stem + .json, or model.json in its folder)"))
-        self.backend = str(declare(self, "backend", "onnxruntime", "inference backend", choices=BACKENDS))
-        self.threads = int(declare(self, "threads", 1, "inference threads", 1, 64))
-        self.top_k = int(declare(self, "top_k", 1, "classes per result, best first", 1, 1000))
-        self.labels_path = str(declare(self, "class_labels_path", "", "optional text file, one label per line "
-                                       "(in class-id order), replacing the metadata's class names"))
-        self.topic_mode = bool(declare(self, "topic_mode", True, "subscribe image_in and publish "
-                                       "classification, vision_info and overlay", read_only=True))
-        self.rate_hz = float(declare(self, "rate_hz", 30.0, "topic mode: most classifications per second "
-                                     "(0 = no cap)", 0.0, 1e4))
-        no_frames_s = float(declare(self, "health_no_frames_s", 3.0, "topic mode: ERROR when no image arrived "
-                                    "for this long (s)", 0.01, 3600.0, read_only=True))
+        p = PARAMETERS.declare(self)
+        self.model_path, self.backend, self.threads = str(p["model_path"]), str(p["backend"]), int(p["threads"])
+        self.top_k, self.labels_path = int(p["top_k"]), str(p["class_labels_path"])
+        self.topic_mode, self.rate_hz = bool(p["topic_mode"]), float(p["rate_hz"])
+        no_frames_s = float(p["health_no_frames_s"])
 
         self.diag = Diagnostics(self, "cnn")
         self.classifier: Any = None
@@ -104,8 +99,7 @@ class CnnNode(Node):
             self.pub_overlay = self.create_publisher(Image, "overlay", SENSOR_QOS)
             self.diag.expect_flow("frames_received", no_frames_s, "images", level=ERROR)
         self._load_model()
-        self.add_on_set_parameters_callback(self._check_params)
-        self.add_post_set_parameters_callback(self._params_set)
+        PARAMETERS.watch(self, self._params_set)
         self.create_service(Classify, "~/classify", self._on_classify)
 
         self._cond = threading.Condition()
@@ -163,38 +157,15 @@ class CnnNode(Node):
     def _classes(self, clf: Any) -> list[str]:
         return self.labels if self.labels is not None else list(clf.classes)
 
-    def _check_params(self, params: list) -> SetParametersResult:
-        try:
-            for p in params:
-                if p.name == "backend":
-                    check("backend", p.value, choices=BACKENDS)
-                elif p.name == "threads":
-                    check("threads", p.value, 1, 64)
-                elif p.name == "top_k":
-                    check("top_k", p.value, 1, 1000)
-                elif p.name == "rate_hz":
-                    check("rate_hz", float(p.value), 0.0, 1e4)
-        except UserError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _params_set(self, params: list) -> None:
-        reload = False
-        for p in params:
-            if p.name == "model_path":
-                self.model_path = str(p.value)
-            elif p.name == "backend":
-                self.backend = str(p.value)
-            elif p.name == "threads":
-                self.threads = int(p.value)
-            elif p.name == "class_labels_path":
-                self.labels_path = str(p.value)
-            elif p.name == "top_k":
-                self.top_k = int(p.value)
-            elif p.name == "rate_hz":
-                self.rate_hz = float(p.value)
-            reload = reload or p.name in RELOAD_PARAMS
-        if reload:
+    def _params_set(self, changes: dict) -> None:
+        """The live parameters, checked by PARAMETERS.watch; a model parameter reloads the model."""
+        self.model_path = str(changes.get("model_path", self.model_path))
+        self.backend = str(changes.get("backend", self.backend))
+        self.threads = int(changes.get("threads", self.threads))
+        self.labels_path = str(changes.get("class_labels_path", self.labels_path))
+        self.top_k = int(changes.get("top_k", self.top_k))
+        self.rate_hz = float(changes.get("rate_hz", self.rate_hz))
+        if any(name in RELOAD_PARAMS for name in changes):
             self._load_model()
 
     def _metadata_path(self, clf: Any) -> str:
@@ -373,7 +344,7 @@ def overlay_msg(pixels: np.ndarray, best: tuple[int, str, float], src: Image) ->
 
 
 def main(argv=None) -> int:
-    return run_node(CnnNode, DESCRIPTION, argv, PARAMETERS_HELP)
+    return run_node(CnnNode, DESCRIPTION, argv, PARAMETERS.help())
 
 
 if __name__ == "__main__":

@@ -373,6 +373,16 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
             req.parameters = bad
             res = _call(setp, req)
             assert not res.results[0].successful and "backend" in res.results[0].reason
+            # a read-only parameter is refused with a reason, not "set" and ignored; a live one out of range too
+            req.parameters = [Parameter(name="topic_mode", value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                                               bool_value=True))]
+            res = _call(setp, req)
+            assert not res.results[0].successful and "read-only" in res.results[0].reason
+            req.parameters = [Parameter(name="top_k", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
+                                                                          integer_value=0))]
+            res = _call(setp, req)
+            assert not res.results[0].successful and "out of range" in res.results[0].reason
+            assert len(_call(client, _request(img)).class_ids) == 1  # top_k still the default, 1
             ros.destroy_client(setp)
         finally:
             diag.close()
