@@ -83,14 +83,17 @@ def accuracy(cam: CameraModel) -> dict[str, float]:
             "residual_max_px": float(resid.max()), "residual_p99_px": float(np.percentile(resid, 99))}
 
 
-def main(argv: list[str]) -> int:
-    quick = "--quick" in argv
-    reps_detect = 1 if quick else 5
-    reps_empty = 1 if quick else 3
-    reps_cal = 3 if quick else 7
-    print(f"calibration benchmark: {W}x{H}, HFOV {CAM.hfov_deg:.0f} deg, k1 {CAM.D[0]}, board "
-          f"{BOARD.inner_cols}x{BOARD.inner_rows} x {BOARD.square_size_m * 1000:.0f} mm, {N_VIEWS} views; "
-          "shared noisy 2-core machine, medians", flush=True)
+BASE_LABEL = "baseline: cv2 classic + subpix 11"
+DETECTORS = {
+    "classic": lambda g: find_corners(g, BOARD, DetectorConfig("classic")),
+    "classic + FAST_CHECK": lambda g: find_corners(g, BOARD, DetectorConfig("classic", fast_check=True)),
+    "SB": lambda g: find_corners(g, BOARD, DetectorConfig("sb")),
+    BASE_LABEL: baseline_detect,
+}
+
+
+def render_frames() -> tuple[list, list[np.ndarray], dict[str, np.ndarray], float]:
+    """(the N_VIEWS rendered board views, their gray images, the two empty frames, render seconds)."""
     sim = SimCamera(CAM, BOARD, effects=Effects(blur_sigma_px=0.6, noise_sigma_dn=2.0, seed=4))
     t0 = time.perf_counter()
     frames = render_set(sim, varied_view_set(sim, N_VIEWS, seed=1))
@@ -102,23 +105,20 @@ def main(argv: list[str]) -> int:
     for kind in ("grey", "noise"):
         esim = SimCamera(CAM, BOARD, effects=Effects(noise_sigma_dn=2.0, seed=5), background=Background(kind, seed=2))
         empties[{"grey": "plain", "noise": "clutter"}[kind]] = to_gray8(esim.frame_at_pose(away).image)
-    print(f"  rendered {N_VIEWS} views in {render_s:.1f} s", flush=True)
+    return frames, grays, empties, render_s
 
-    base_label = "baseline: cv2 classic + subpix 11"
-    cases = {
-        "classic": lambda g: find_corners(g, BOARD, DetectorConfig("classic")),
-        "classic + FAST_CHECK": lambda g: find_corners(g, BOARD, DetectorConfig("classic", fast_check=True)),
-        "SB": lambda g: find_corners(g, BOARD, DetectorConfig("sb")),
-        base_label: baseline_detect,
-    }
-    # interleaved (view by view, case by case) so that every case sees the same machine noise
-    per_view = {k: [] for k in cases}
-    found = {k: [] for k in cases}
+
+def time_detectors(frames: list, grays: list[np.ndarray], empties: dict[str, np.ndarray], reps_detect: int,
+                   reps_empty: int) -> tuple[dict[str, dict], dict[str, list]]:
+    """Per-view detection times of every detector, interleaved (view by view, case by case) so that
+    every case sees the same machine noise; and the views each one found."""
+    per_view = {k: [] for k in DETECTORS}
+    found = {k: [] for k in DETECTORS}
     for i, g in enumerate(grays):
-        ts = {k: [] for k in cases}
+        ts = {k: [] for k in DETECTORS}
         last = {}
         for _ in range(reps_detect):
-            for k, fn in cases.items():
+            for k, fn in DETECTORS.items():
                 t0 = time.perf_counter()
                 last[k] = fn(g)
                 ts[k].append(time.perf_counter() - t0)
@@ -126,23 +126,22 @@ def main(argv: list[str]) -> int:
             per_view[k].append(statistics.median(t))
             if last[k] is not None:
                 found[k].append((frames[i][0], last[k]))
-    detection: dict[str, dict] = {k: {"board": stats(per_view[k]), "found": len(found[k])} for k in cases}
+    detection: dict[str, dict] = {k: {"board": stats(per_view[k]), "found": len(found[k])} for k in DETECTORS}
     for ename, empty in empties.items():
-        ts = {k: [] for k in cases}
+        ts = {k: [] for k in DETECTORS}
         for _ in range(reps_empty):
-            for k, fn in cases.items():
+            for k, fn in DETECTORS.items():
                 t0 = time.perf_counter()
                 det = fn(empty)
                 ts[k].append(time.perf_counter() - t0)
                 assert det is None, f"{k} found a board in the {ename} empty frame"
-        for k in cases:
+        for k in DETECTORS:
             detection[k][f"empty_{ename}"] = stats(ts[k])
-    for k in cases:
-        print(f"  detector {k}: {len(found[k])}/{N_VIEWS} found", flush=True)
-    views_by = found
-    base_views = [d for _, d in found[base_label]]  # (N, 1, 2) float32 arrays
+    return detection, found
 
-    views = views_by["classic"]
+
+def time_calibrations(views: list, base_views: list, reps_cal: int) -> dict[str, dict]:
+    """Ours (pinhole, fisheye) and cv2.calibrateCamera, interleaved, with their accuracy."""
     objp = BOARD.object_points.astype(np.float32)
     cal_cases = {
         "pinhole (plumb_bob, 5 coeffs)": lambda: calibrate(views, BOARD, CalibrationConfig()),
@@ -166,17 +165,25 @@ def main(argv: list[str]) -> int:
         else:
             calibration[k] = {**stats(cal_ts[k]), "rms_px": out.rms_px, "views": len(out.used_views),
                               **(accuracy(out.camera) if out.config.model == "pinhole" else {})}
+    return calibration
 
-    ts, last = timed(lambda: run(((frames[i][0], g) for i, g in enumerate(grays)), BOARD), 1 if quick else 3)
-    calibration["pipeline: detect 20 + calibrate + checks"] = {**stats(ts), "rms_px": last.result.rms_px,
-                                                               "views": len(last.result.used_views),
-                                                               "warnings": [w.code for w in last.warnings]}
+
+def time_pipeline(frames: list, grays: list[np.ndarray], reps: int) -> dict[str, dict]:
+    """The whole pipeline (detect + calibrate + checks) and the report it writes."""
+    ts, last = timed(lambda: run(((frames[i][0], g) for i, g in enumerate(grays)), BOARD), reps)
+    out: dict[str, dict] = {"pipeline: detect 20 + calibrate + checks": {
+        **stats(ts), "rms_px": last.result.rms_px, "views": len(last.result.used_views),
+        "warnings": [w.code for w in last.warnings]}}
     last.collector.images = {frames[i][0]: g for i, g in enumerate(grays)}
     with tempfile.TemporaryDirectory() as tmp:
-        ts, _ = timed(lambda: write_outputs(last, Path(tmp) / "cam.yaml"), 1 if quick else 3)
-    calibration["report: YAML + JSON + 3 PNGs"] = stats(ts)
+        ts, _ = timed(lambda: write_outputs(last, Path(tmp) / "cam.yaml"), reps)
+    out["report: YAML + JSON + 3 PNGs"] = stats(ts)
+    return out
 
-    base_det = detection[base_label]["board"]["median_ms"]
+
+def print_tables(detection: dict[str, dict], calibration: dict[str, dict], n_views: int, reps_detect: int,
+                 reps_empty: int, reps_cal: int) -> None:
+    base_det = detection[BASE_LABEL]["board"]["median_ms"]
     base_cal_ms = calibration["baseline: cv2.calibrateCamera"]["median_ms"]
     print(f"\nDetection per view ({W}x{H}, median of {N_VIEWS} views x {reps_detect}; "
           f"empty frames x {reps_empty}; cases interleaved)")
@@ -186,7 +193,7 @@ def main(argv: list[str]) -> int:
         print(f"{label:38s} {d['found']:>3d}/{N_VIEWS} {d['board']['median_ms']:9.1f} {d['board']['p90_ms']:7.1f} "
               f"{d['board']['median_ms'] / base_det:6.2f} {d['empty_plain']['median_ms']:12.1f} "
               f"{d['empty_clutter']['median_ms']:14.1f}")
-    print(f"\nCalibration ({len(views)} views, median of {reps_cal})")
+    print(f"\nCalibration ({n_views} views, median of {reps_cal})")
     print(f"{'step':42s} {'ms':>8s} {'/base':>6s} {'RMS px':>7s} {'fx err %':>9s} {'resid max px':>12s}")
     for label, c in calibration.items():
         ratio = f"{c['median_ms'] / base_cal_ms:6.2f}" if "views" in c and "pipeline" not in label else "     -"
@@ -194,6 +201,26 @@ def main(argv: list[str]) -> int:
         res = f"{c['residual_max_px']:12.3f}" if "residual_max_px" in c else f"{'-':>12s}"
         rms_txt = f"{c['rms_px']:7.3f}" if "rms_px" in c else f"{'-':>7s}"
         print(f"{label:42s} {c['median_ms']:8.1f} {ratio} {rms_txt} {fx} {res}")
+
+
+def main(argv: list[str]) -> int:
+    quick = "--quick" in argv
+    reps_detect = 1 if quick else 5
+    reps_empty = 1 if quick else 3
+    reps_cal = 3 if quick else 7
+    print(f"calibration benchmark: {W}x{H}, HFOV {CAM.hfov_deg:.0f} deg, k1 {CAM.D[0]}, board "
+          f"{BOARD.inner_cols}x{BOARD.inner_rows} x {BOARD.square_size_m * 1000:.0f} mm, {N_VIEWS} views; "
+          "shared noisy 2-core machine, medians", flush=True)
+    frames, grays, empties, render_s = render_frames()
+    print(f"  rendered {N_VIEWS} views in {render_s:.1f} s", flush=True)
+    detection, found = time_detectors(frames, grays, empties, reps_detect, reps_empty)
+    for k in DETECTORS:
+        print(f"  detector {k}: {len(found[k])}/{N_VIEWS} found", flush=True)
+    views = found["classic"]
+    base_views = [d for _, d in found[BASE_LABEL]]  # (N, 1, 2) float32 arrays
+    calibration = time_calibrations(views, base_views, reps_cal)
+    calibration.update(time_pipeline(frames, grays, 1 if quick else 3))
+    print_tables(detection, calibration, len(views), reps_detect, reps_empty, reps_cal)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({
         "config": {"width": W, "height": H, "hfov_deg": CAM.hfov_deg, "distortion": CAM.D.tolist(),

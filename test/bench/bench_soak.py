@@ -67,30 +67,25 @@ def max_gap(xs: list[float]) -> float:
     return max((b - a for a, b in itertools.pairwise(xs)), default=float("nan"))
 
 
-def main(argv: list[str]) -> int:
+def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--minutes", type=float, default=30.0)
     p.add_argument("--quick", action="store_true", help="3 minutes")
     p.add_argument("--fps", type=float, default=30.0)
     p.add_argument("--warmup-min", type=float, default=2.0)
     p.add_argument("--sample-s", type=float, default=5.0)
-    args = p.parse_args(argv)
-    minutes = 3.0 if args.quick else args.minutes
-    duration_s = minutes * 60.0
-    warmup_s = min(args.warmup_min * 60.0, 0.1 * duration_s)
+    return p.parse_args(argv)
 
-    from rpa_vision_bringup import analysis as an
+
+def run_chain(specs: list, minutes: float, sample_s: float) -> tuple[dict[str, list[tuple[float, int]]], list, dict,
+                                                                     float]:
+    """Start the chain as ``./rpa sim`` does and sample each process's RSS every ``sample_s`` until
+    the flight ends or a process fails: (samples per process, (name, code) of those that died,
+    exit codes, seconds run). Prints the end of the log of each process that failed."""
     from rpa_vision_bringup import sim_flight
-    from rpa_vision_bringup.recording import read_bag
     from rpa_vision_bringup.runner import Runner
 
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 230)))
-    work = Path(tempfile.mkdtemp(prefix="rpa_soak_"))
-    flight = sim_flight.build_parser().parse_args(["--duration", str(duration_s), "--fps", str(args.fps)])
-    specs = sim_flight.plan(flight, work)
-    print(f"soak: full chain for {minutes:g} min at {args.fps:g} fps, sampling RSS every {args.sample_s:g} s; "
-          f"work dir {work}", flush=True)
+    duration_s = minutes * 60.0
     samples: dict[str, list[tuple[float, int]]] = {s.name: [] for s in specs}
     t_start = time.monotonic()
     with Runner(quiet=tuple(s.name for s in specs)) as run:
@@ -114,7 +109,7 @@ def main(argv: list[str]) -> int:
                 cur = ", ".join(f"{n} {s[-1][1] / 1024:.0f}" for n, s in samples.items() if s)
                 print(f"soak: {now / 60:5.1f}/{minutes:g} min, RSS MiB: {cur}", flush=True)
                 next_report += 60.0
-            time.sleep(args.sample_s)
+            time.sleep(sample_s)
         died = run.failed()
         codes = run.stop()
     died = [(n, c) for n, c in died if not (n == "flight_monitor" and c == 0)]
@@ -123,7 +118,11 @@ def main(argv: list[str]) -> int:
         if code not in (0, -2) or name in dict(died):
             tail = "\n".join(f"  [{name}] {x}" for x in run.captured.get(name, [])[-sim_flight.LOG_TAIL_LINES:])
             print(f"soak: {name} exited with code {code}; the end of its log:\n{tail}", flush=True)
+    return samples, died, codes, elapsed
 
+
+def rss_rows(samples: dict[str, list[tuple[float, int]]], warmup_s: float, duration_s: float) -> list[dict]:
+    """Per process: RSS after the warm-up and at the end (medians of 10 % windows), growth, slope."""
     rows = []
     for name, s in samples.items():
         if not s:
@@ -135,21 +134,28 @@ def main(argv: list[str]) -> int:
         rows.append({"process": name, "rss_after_warmup_mib": early / 1024, "rss_end_mib": late / 1024,
                      "growth_pct": growth, "max_mib": max(v for _, v in s) / 1024, "samples": len(s),
                      "late_slope_mib_per_h": late_slope_mib_per_h(s)})
+    return rows
 
-    bag = work / "bag"
+
+def pose_gaps(work: Path) -> dict:
+    """Pose stream gaps from the recorded bag and from what the autopilot stand-in received."""
+    from rpa_common.stamps import header_stamp_s
+
+    from rpa_vision_bringup.recording import read_bag
+
     stamps, rx = [], []
-    for m in read_bag(bag, ["/vps/vehicle/pose"]):
-        stamps.append(an.stamp_s(m.msg))
+    for m in read_bag(work / "bag", ["/vps/vehicle/pose"]):
+        stamps.append(header_stamp_s(m.msg))
         rx.append(m.timestamp_ns * 1e-9)
     ap_path = work / "autopilot.json"
     ap = json.loads(ap_path.read_text()) if ap_path.exists() else {}
-    gaps = {"poses": len(stamps), "max_gap_stamp_s": max_gap(stamps), "max_gap_received_s": max_gap(rx),
+    return {"poses": len(stamps), "max_gap_stamp_s": max_gap(stamps), "max_gap_received_s": max_gap(rx),
             "autopilot_estimates": ap.get("vision_position_estimates", 0),
             "autopilot_max_gap_s": ap.get("max_gap_s", float("nan")),
             "autopilot_gaps_over_300ms": ap.get("gaps_over_300ms")}
 
-    print(f"\nsoak: ran {elapsed / 60:.1f} min (goal {minutes:g}); warm-up {warmup_s:.0f} s; "
-          f"processes that died: {died or 'none'}; exit codes {codes}")
+
+def print_report(rows: list[dict], gaps: dict) -> None:
     print(f"{'process':16} {'RSS after warm-up':>18} {'RSS at the end':>15} {'growth':>8} {'max':>8} "
           f"{'2nd-half slope':>15}")
     for r in rows:
@@ -161,30 +167,57 @@ def main(argv: list[str]) -> int:
           f"time {gaps['max_gap_received_s'] * 1e3:.0f} ms; autopilot got {gaps['autopilot_estimates']} estimates, "
           f"max gap {gaps['autopilot_max_gap_s'] * 1e3:.0f} ms, gaps over 300 ms "
           f"{gaps['autopilot_gaps_over_300ms']} (goal: none over {GAP_GOAL_S * 1e3:.0f} ms)")
+
+
+def plot_rss(samples: dict[str, list[tuple[float, int]]], warmup_s: float, fps: float) -> bool:
+    """soak_rss.png; False when matplotlib is missing."""
+    try:
+        import matplotlib
+    except ImportError:
+        return False
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for name, s in samples.items():
+        if s:
+            ax.plot([t / 60 for t, _ in s], [v / 1024 for _, v in s], label=name)
+    ax.axvline(warmup_s / 60, color="grey", ls=":", label="end of warm-up")
+    ax.set_xlabel("minutes")
+    ax.set_ylabel("RSS (MiB)")
+    ax.set_title(f"soak: full chain at {fps:g} fps")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(PNG, dpi=100)
+    return True
+
+
+def main(argv: list[str]) -> int:
+    args = parse_args(argv)
+    minutes = 3.0 if args.quick else args.minutes
+    duration_s = minutes * 60.0
+    warmup_s = min(args.warmup_min * 60.0, 0.1 * duration_s)
+
+    from rpa_vision_bringup import sim_flight
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 230)))
+    work = Path(tempfile.mkdtemp(prefix="rpa_soak_"))
+    flight = sim_flight.build_parser().parse_args(["--duration", str(duration_s), "--fps", str(args.fps)])
+    specs = sim_flight.plan(flight, work)
+    print(f"soak: full chain for {minutes:g} min at {args.fps:g} fps, sampling RSS every {args.sample_s:g} s; "
+          f"work dir {work}", flush=True)
+    samples, died, codes, elapsed = run_chain(specs, minutes, args.sample_s)
+    rows = rss_rows(samples, warmup_s, duration_s)
+    gaps = pose_gaps(work)
+    print(f"\nsoak: ran {elapsed / 60:.1f} min (goal {minutes:g}); warm-up {warmup_s:.0f} s; "
+          f"processes that died: {died or 'none'}; exit codes {codes}")
+    print_report(rows, gaps)
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"minutes": minutes, "elapsed_min": elapsed / 60, "fps": args.fps,
                                "died": died, "exit_codes": codes, "rss": rows, "gaps": gaps,
                                "samples": samples}, indent=1))
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(9, 4.5))
-        for name, s in samples.items():
-            if s:
-                ax.plot([t / 60 for t, _ in s], [v / 1024 for _, v in s], label=name)
-        ax.axvline(warmup_s / 60, color="grey", ls=":", label="end of warm-up")
-        ax.set_xlabel("minutes")
-        ax.set_ylabel("RSS (MiB)")
-        ax.set_title(f"soak: full chain at {args.fps:g} fps")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(PNG, dpi=100)
-        print(f"wrote {OUT} and {PNG}")
-    except ImportError:
-        print(f"wrote {OUT}")
+    print(f"wrote {OUT} and {PNG}" if plot_rss(samples, warmup_s, args.fps) else f"wrote {OUT}")
     over = [r for r in rows if not r["growth_pct"] <= GROWTH_GOAL_PCT]
     stalled = not (gaps["max_gap_stamp_s"] <= GAP_GOAL_S)
     return 1 if died or over or stalled else 0
