@@ -17,11 +17,6 @@ from rpa_sensor_quality.envelope import Envelope
 from rpa_sensor_quality.errors import SensorQualityError
 
 
-def plot_envelope(env: Envelope, path: str | Path, tasks: tuple[str, ...] = ()) -> Path:
-    """Write a PNG with one panel per task (all tasks of the envelope when ``tasks`` is empty)."""
-    return plot_envelopes([env], path, tasks)
-
-
 def plot_envelopes(envs: list[Envelope], path: str | Path, tasks: tuple[str, ...] = ()) -> Path:
     """Several envelopes side by side: a row per task (the first envelope's when ``tasks`` is empty),
     a column per envelope.

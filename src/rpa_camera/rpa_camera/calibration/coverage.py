@@ -157,9 +157,6 @@ def coverage_mask(quads: Sequence[np.ndarray], image_size: tuple[int, int], scal
     return acc
 
 
-CORNER_NAMES = ("top-left", "top-right", "bottom-right", "bottom-left")
-
-
 def corner_coverage(mask: np.ndarray, box_fraction: float = 0.2) -> dict[str, float]:
     """Fraction of each image-corner box (``box_fraction`` of width and height) that
     some board outline covered."""
