@@ -28,7 +28,7 @@ from rpa_common.diagnostics import OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
-from rpa_common.params import declare
+from rpa_common.params import Param, ParamSpec
 
 from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint, SensorQualitySize
 from rpa_sensor_quality.camera_db import load_database, resolve_camera
@@ -37,23 +37,21 @@ from rpa_sensor_quality.envelope import MAX_GRID_POINTS, envelope, grid_axes, po
 from rpa_sensor_quality.errors import SensorQualityError
 from rpa_sensor_quality.optics import Camera, target_size
 
-PARAMETERS_HELP = """Parameters:
-  camera_db_file (string, default ""): a camera database YAML extending the shipped one
-  max_grid_points (int, default 4000000): largest tasks x altitudes x ground ranges one envelope may ask for
-  max_tasks (int, default 32): most tasks (or custom thresholds) one request may ask for
-
-Services: ~/envelope, ~/point, ~/size (default /sensor_quality/envelope, /point, /size)."""
+PARAMETERS = ParamSpec(
+    Param("camera_db_file", "", "a camera database YAML extending the shipped one"),
+    Param("max_grid_points", MAX_GRID_POINTS, "largest tasks x altitudes x ground ranges one envelope request "
+          "may ask for", 1, 50_000_000, live=True),
+    Param("max_tasks", MAX_TASKS, "most tasks (or custom thresholds) one request may ask for", 1, 1_000_000,
+          live=True),
+    notes="Services: ~/envelope, ~/point, ~/size (default /sensor_quality/envelope, /point, /size).",
+)
 
 
 class SensorQualityNode(Node):
     def __init__(self) -> None:
         super().__init__("sensor_quality")
-        db_file = declare(self, "camera_db_file", "", "camera database YAML that extends the shipped one")
-        self.max_grid_points = declare(self, "max_grid_points", MAX_GRID_POINTS,
-                                       "largest tasks x altitudes x ground ranges per envelope request",
-                                       min_value=1, max_value=50_000_000)
-        self.max_tasks = declare(self, "max_tasks", MAX_TASKS, "most tasks (or custom thresholds) per request",
-                                 min_value=1, max_value=1_000_000)
+        p = PARAMETERS.declare(self)
+        db_file, self.max_grid_points, self.max_tasks = p["camera_db_file"], p["max_grid_points"], p["max_tasks"]
         self.log = SafeLog(self.get_logger)
         self.db = load_database(db_file or None)
         self.diag = Diagnostics(self, "sensor quality")
@@ -64,8 +62,14 @@ class SensorQualityNode(Node):
                                         (SensorQualitySize, "size", self._size)):
             self.create_service(srv_type, f"~/{name}", self._wrap(name, handler),
                                 callback_group=MutuallyExclusiveCallbackGroup())
+        PARAMETERS.watch(self, self._on_parameters)
         self.log.info(f"serving {self.resolve_service_name('~/envelope')} (+ point, size) with "
                       f"{len(self.db.cameras)} cameras", throttle=False)
+
+    def _on_parameters(self, changes: dict) -> None:
+        """The live limits (checked by PARAMETERS.watch); the next request uses them."""
+        self.max_grid_points = int(changes.get("max_grid_points", self.max_grid_points))
+        self.max_tasks = int(changes.get("max_tasks", self.max_tasks))
 
     def _wrap(self, name: str, handler: Callable) -> Callable:
         def callback(request: object, response: object) -> object:
@@ -183,7 +187,7 @@ def _f64(a: np.ndarray) -> array.array:
 
 def main(argv: list[str] | None = None) -> int:
     return run_node(SensorQualityNode, "Sensor-quality services: GSD, Johnson-criteria probabilities and the "
-                    "operational envelope (thesis ch. 4).", argv, parameters_help=PARAMETERS_HELP,
+                    "operational envelope (thesis ch. 4).", argv, parameters_help=PARAMETERS.help(),
                     multithreaded=True)
 
 

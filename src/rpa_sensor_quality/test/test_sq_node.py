@@ -8,10 +8,10 @@ import textwrap
 
 import numpy as np
 import pytest
-from rpa_common.testing import node_process, resolve, ros_context, wait_for
+from rpa_common.testing import node_process, resolve, ros_context, set_parameters, wait_for
 
 from rpa_sensor_quality.criteria import TARGETS, get_criteria
-from rpa_sensor_quality.envelope import envelope, point
+from rpa_sensor_quality.envelope import MAX_GRID_POINTS, envelope, point
 from rpa_sensor_quality.optics import Camera, target_size
 
 pytestmark = pytest.mark.ros
@@ -30,6 +30,7 @@ def _call(client, request, timeout_s: float = 15.0):
 def graph(sq_clients):
     with node_process("rpa_sensor_quality", "sensor_quality_node") as proc, ros_context("sq_client") as node:
         clients = sq_clients(node)
+        clients["node"] = node
         yield proc, clients
         assert proc.poll() is None, "".join(proc.output_lines)
 
@@ -180,3 +181,23 @@ def test_bad_camera_db_parameter_exits_2_with_one_line():
     assert proc.returncode == 2
     err = [line for line in proc.stderr.strip().splitlines() if line]
     assert len(err) == 1 and "camera database not found" in err[0] and "Traceback" not in proc.stderr
+
+
+def test_set_parameters_live_limit_applies_read_only_and_out_of_range_are_refused(graph, envelope_request):
+    """`ros2 param set` through /sensor_quality/set_parameters."""
+    proc, clients = graph
+    node = clients["node"]
+    assert _call(clients["envelope"], envelope_request()).success
+    (r,) = set_parameters(node, "/sensor_quality", {"camera_db_file": "/tmp/other.yaml"})
+    assert not r.successful and "read-only" in r.reason
+    (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": 0})
+    assert not r.successful and "out of range" in r.reason
+    try:
+        (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": 10})
+        assert r.successful, r.reason
+        res = _call(clients["envelope"], envelope_request())  # the default grid is larger than 10 points
+        assert not res.success and "limit of 10 points" in res.message, res.message
+    finally:
+        (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": MAX_GRID_POINTS})
+    assert r.successful and _call(clients["envelope"], envelope_request()).success
+    assert proc.poll() is None
