@@ -11,6 +11,8 @@ process (Fast DDS reads its XML profile once per process):
 * ``isolated_subnet`` the shipped profile, ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
 * ``control``   the profile as it was before issue 10 (no interface list), LOCALHOST
 * ``opened``    the shipped profile opened by RPA_DDS_ALLOW=<that address> (the one switch)
+* ``opened_elsewhere`` (when this host has another non-loopback address) the switch opened to that
+  other network only: it opens what it names and nothing else
 
 ``control`` and ``opened`` must discover the injector and receive its messages: that proves the
 injector works and sets the time window. Only after both have received plenty (and a grace
@@ -75,7 +77,7 @@ def test_render_adds_addresses_to_the_one_whitelist_and_keeps_shared_memory():
     ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
     def whitelist(text):
-        root = ET.fromstring(text.split("?>", 1)[1])
+        root = ET.fromstring(text.encode())  # the whole file, declaration included
         return [a.text for a in root.findall(".//f:interfaceWhiteList/f:address", ns)], \
             [t.text for t in root.findall(".//f:transport_descriptor/f:type", ns)]
 
@@ -194,16 +196,21 @@ def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path, inje
     old = tmp_path / "pre_issue10.xml"
     old.write_text(re.sub(r"\s*<interfaceWhiteList>.*?</interfaceWhiteList>", "", SHIPPED.read_text(), flags=re.S))
     opened = write_profile(ext, tmp_path / "opened.xml", template=SHIPPED)
+    elsewhere = next((a for a in host_ipv4().values() if not a.startswith("127.") and a != ext), None)
     peers: dict[str, Peer] = {}
     try:
         peers["isolated"] = Peer("sub", topic, SHIPPED, "LOCALHOST", domain)
         peers["isolated_subnet"] = Peer("sub", topic, SHIPPED, "SUBNET", domain)
         peers["control"] = Peer("sub", topic, old, "LOCALHOST", domain)
         peers["opened"] = Peer("sub", topic, opened, "SUBNET", domain)
+        if elsewhere:
+            peers["opened_elsewhere"] = Peer(
+                "sub", topic, write_profile(elsewhere, tmp_path / "elsewhere.xml", template=SHIPPED), "SUBNET", domain)
         assert wait_for(lambda: all(p.last for p in peers.values()), 60), {n: p.log for n, p in peers.items()}
         socks = {n: p.last["sockets"] for n, p in peers.items()}
         # Target every non-loopback port the isolated subscribers have open, too (a port scan).
-        scan = sorted({int(s.rsplit(":", 1)[1]) for n in ("isolated", "isolated_subnet") for s in socks[n]
+        closed = [n for n in ("isolated", "isolated_subnet", "opened_elsewhere") if n in peers]
+        scan = sorted({int(s.rsplit(":", 1)[1]) for n in closed for s in socks[n]
                        if not s.startswith(("127.", "239."))})
         inj = _injector_profile(tmp_path / "inj.xml", injector_addr, ext, domain, scan)
         peers["injector"] = Peer("pub", topic, inj, "SUBNET", domain, prefix)
@@ -221,13 +228,18 @@ def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path, inje
     finally:
         for p in peers.values():
             p.stop()
-    for name in ("isolated", "isolated_subnet"):
+    for name in closed:
         assert final[name]["publishers"] == 0 and final[name]["count"] == 0, (name, final)
     assert final["control"]["publishers"] == 1 and final["opened"]["publishers"] == 1
     # Measured, not assumed: what the shipped profile listens on.
     sub_socks = final["isolated_subnet"]["sockets"]
     assert sub_socks and all(s.startswith(("127.0.0.1:", "239.255.0.1:")) for s in sub_socks), sub_socks
-    assert any(s.startswith(f"{ext}:") for s in final["opened"]["sockets"]), final["opened"]["sockets"]
+    opened_socks = final["opened"]["sockets"]
+    assert any(s.startswith(f"{ext}:") for s in opened_socks), opened_socks
+    assert all(s.startswith(("127.0.0.1:", f"{ext}:", "239.255.0.1:")) for s in opened_socks), opened_socks
+    # Every profile was loaded: Fast DDS reports a bad one on stderr and falls back to its defaults.
+    for name, p in peers.items():
+        assert not [x for x in p.log if "XMLPARSER" in x or "Error" in x], (name, p.log[:5])
     assert any(s.startswith(("0.0.0.0:", f"{ext}:")) for s in final["control"]["sockets"])
     # LOCALHOST (rmw adds an any-address unicast locator) leaves sockets off loopback; the scan above
     # sent them the injector's announcements too, and nothing was discovered through them.
