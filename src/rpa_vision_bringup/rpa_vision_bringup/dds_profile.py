@@ -25,6 +25,7 @@ import struct
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from xml.etree import ElementTree
 
 from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
@@ -101,6 +102,10 @@ def write_profile(spec: str, out: Path | None = None, template: Path | None = No
     template = template or shipped_profile()
     addresses = resolve_allow(spec, host_ipv4() if interfaces is None else interfaces)
     text = render(template.read_text(), addresses)
+    try:  # Fast DDS would only log a profile it cannot parse, and listen on every interface
+        ElementTree.fromstring(text.encode())
+    except ElementTree.ParseError as exc:
+        raise UserError(f"the profile made from {template} is not valid XML ({exc})") from None
     if out is None:
         root = Path(os.environ.get("RPA_ROOT", Path.cwd()))
         out = root / "build" / "dds" / f"fastdds_allow-{hashlib.sha256(text.encode()).hexdigest()[:12]}.xml"

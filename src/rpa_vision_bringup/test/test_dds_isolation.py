@@ -92,6 +92,10 @@ def test_cli_writes_atomically_and_refuses_with_one_line(tmp_path, capsys):
     assert dds_profile_main(["--allow", "lo", "-o", str(out), "--template", str(SHIPPED)]) == 0
     assert capsys.readouterr().out.strip() == str(out) and out.read_text().count("<address>") == 1
     assert list(tmp_path.iterdir()) == [out]
+    broken = tmp_path / "broken.xml"
+    broken.write_text(SHIPPED.read_text().replace("</profiles>", ""))
+    assert dds_profile_main(["--allow", "lo", "-o", str(tmp_path / "q.xml"), "--template", str(broken)]) == 2
+    assert "is not valid XML" in capsys.readouterr().err and not (tmp_path / "q.xml").exists()
     assert dds_profile_main(["--allow", "10.255.255.0/30", "-o", str(out), "--template", str(SHIPPED)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("dds_profile: error: RPA_DDS_ALLOW: '10.255.255.0/30' matches no address") and "\n" not in err
