@@ -15,6 +15,7 @@ import pytest
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS
+from rpa_common.stamps import header_stamp_ns
 from rpa_common.testing import node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import VpsStatus
@@ -28,10 +29,6 @@ CAMERA_PARAMS = {
     "sim_distortion": [-0.2, 0.04, 0.0, 0.0, 0.0],
 }
 VPS_PARAMS = {"board_inner_cols": 7, "board_inner_rows": 5, "board_square_size_m": 0.028}
-
-
-def _key(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def _pose(p) -> Pose:
@@ -48,10 +45,11 @@ def test_vps_pose_matches_sim_ground_truth_across_processes():
           node_process("rpa_vps", "vps_node", params=VPS_PARAMS) as vps,
           ros_context("vps_graph") as node):
         node.create_subscription(PoseStamped, "camera/ground_truth/target_pose",
-                                 lambda m: truth.__setitem__(_key(m), m), RELIABLE_QOS)
-        node.create_subscription(PoseStamped, "vps/target/pose", lambda m: est.__setitem__(_key(m), m), RELIABLE_QOS)
+                                 lambda m: truth.__setitem__(header_stamp_ns(m), m), RELIABLE_QOS)
+        node.create_subscription(PoseStamped, "vps/target/pose", lambda m: est.__setitem__(header_stamp_ns(m), m),
+                                 RELIABLE_QOS)
         node.create_subscription(PoseWithCovarianceStamped, "vps/vehicle/pose_cov",
-                                 lambda m: vehicle.__setitem__(_key(m), m), RELIABLE_QOS)
+                                 lambda m: vehicle.__setitem__(header_stamp_ns(m), m), RELIABLE_QOS)
         node.create_subscription(VpsStatus, "vps/status", status.append, RELIABLE_QOS)
         ok = wait_for(lambda: len(set(est) & set(truth)) >= 20, 60.0)
         assert ok, (len(est), len(truth), cam.output_lines[-10:], vps.output_lines[-10:])

@@ -80,6 +80,7 @@ def bench_publish(n: int) -> dict[str, float]:
 def bench_node(name: str, params: dict, seconds: float) -> dict[str, object]:
     from diagnostic_msgs.msg import DiagnosticArray
     from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+    from rpa_common.stamps import header_stamp_ns
     from rpa_common.testing import node_process, ros_context, wait_for
     from sensor_msgs.msg import Image
 
@@ -87,7 +88,7 @@ def bench_node(name: str, params: dict, seconds: float) -> dict[str, object]:
     diags: list[dict[str, str]] = []
 
     def on_image(m: Image) -> None:
-        recv.append((time.time(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, len(recv)))
+        recv.append((time.time(), header_stamp_ns(m), len(recv)))
 
     def on_diag(d: DiagnosticArray) -> None:
         for s in d.status:

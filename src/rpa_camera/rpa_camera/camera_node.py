@@ -38,6 +38,7 @@ from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.params import Param, ParamSpec, Renamed
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.stamps import sec_nanosec
 from rpa_common.workers import Worker
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -109,7 +110,8 @@ PARAMETERS = ParamSpec(
 
 
 def _stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = sec_nanosec(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def resolve_camera_info_url(url: str) -> Path | None:

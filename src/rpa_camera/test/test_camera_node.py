@@ -15,6 +15,7 @@ from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
 from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.stamps import header_stamp_ns, stamp_ns
 from rpa_common.testing import node_process, resolve, ros_context, set_parameters, wait_for
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -22,10 +23,6 @@ from rpa_camera.camera_model import CameraModel
 from rpa_camera.image_codec import image_to_array, to_gray
 
 pytestmark = pytest.mark.ros
-
-
-def _stamp_ns(msg: object) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 def _run_node(*params: str) -> tuple[int, list[str]]:
@@ -93,10 +90,10 @@ def test_folder_source_publishes_image_and_camera_info(tmp_path: Path) -> None:
         seen.append(rgb_refs.index(colour))
     assert set(seen) == {0, 1, 2}
     assert sum((b - a) % 3 == 1 for a, b in itertools.pairwise(seen)) >= len(seen) // 2  # in order
-    stamps = [_stamp_ns(i) for i in images]
+    stamps = [header_stamp_ns(i) for i in images]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
 
-    by_stamp = {_stamp_ns(i): i for i in infos}
+    by_stamp = {header_stamp_ns(i): i for i in infos}
     matched = [by_stamp[s] for s in stamps if s in by_stamp]
     assert matched, "no camera_info shares a stamp with an image"
     info = matched[0]
@@ -128,17 +125,18 @@ def test_sim_source_publishes_ground_truth_that_matches_the_image() -> None:
         node.create_subscription(Clock, "/clock", clocks.append, RELIABLE_QOS)
 
         def matched() -> list[tuple[Image, CameraInfo, PoseStamped]]:
-            info_by = {_stamp_ns(m): m for m in infos}
-            pose_by = {_stamp_ns(m): m for m in poses}
-            return [(i, info_by[s], pose_by[s]) for i in images if (s := _stamp_ns(i)) in info_by and s in pose_by]
+            info_by = {header_stamp_ns(m): m for m in infos}
+            pose_by = {header_stamp_ns(m): m for m in poses}
+            return [(i, info_by[s], pose_by[s]) for i in images
+                    if (s := header_stamp_ns(i)) in info_by and s in pose_by]
 
         with node_process("rpa_camera", "camera_node", params=params) as proc:
             assert wait_for(lambda: len(matched()) >= 2 and clocks, 60.0), "\n".join(proc.output_lines)
 
     img, info, pose = matched()[0]
     assert pose.header.frame_id == "sim_optical_frame" == img.header.frame_id
-    clock_ns = {c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in clocks}
-    assert any(_stamp_ns(i) in clock_ns for i, _, _ in matched())  # /clock carries the sim clock
+    clock_ns = {stamp_ns(c.clock) for c in clocks}
+    assert any(header_stamp_ns(i) in clock_ns for i, _, _ in matched())  # /clock carries the sim clock
     # the sim's true model: 70 deg HFOV, the default plumb_bob lens
     fx = 640 / (2 * math.tan(math.radians(35.0)))
     np.testing.assert_allclose(np.asarray(info.k)[[0, 2, 4, 5]], [fx, 319.5, fx, 239.5])

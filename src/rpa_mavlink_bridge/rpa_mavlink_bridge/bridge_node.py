@@ -37,6 +37,7 @@ from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.qos import RELIABLE_QOS
+from rpa_common.stamps import header_stamp_ns
 from std_msgs.msg import Header
 
 from rpa_common import params
@@ -261,7 +262,7 @@ class BridgeNode(Node):
 
     def _on_status(self, msg: VpsStatus) -> None:
         before = self.bridge.reset.latest if self.bridge.reset.seen else None
-        self.bridge.on_status(conversions.stamp_ns(msg.header.stamp), msg.reset_counter)
+        self.bridge.on_status(header_stamp_ns(msg), msg.reset_counter)
         if before is not None and before != self.bridge.reset.latest:
             self.log.info(f"VPS reset counter {before} -> {self.bridge.reset.latest}", throttle=False)
         if len(self.pairing):

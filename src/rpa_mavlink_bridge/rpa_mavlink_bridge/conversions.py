@@ -5,14 +5,11 @@ from __future__ import annotations
 import math
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rpa_common.stamps import stamp_ns
 
 from rpa_interfaces.msg import AutopilotEkfStatus, AutopilotLocalPosition, AutopilotState, AutopilotStatusText
 from rpa_mavlink_bridge.bridge import PoseSample
 from rpa_mavlink_bridge.messages import EkfStatus, HeartbeatInfo, LocalPosition, StatusText
-
-
-def stamp_ns(stamp: object) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def pose_sample(msg: PoseStamped | PoseWithCovarianceStamped) -> PoseSample:

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+from rpa_common.stamps import sec_nanosec
+
 
 def pose_message(msg_type, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0, 0.0, 1.0), cov=None,
                  frame: str = "map"):
@@ -13,7 +15,7 @@ def pose_message(msg_type, stamp_ns: int, position=(1.0, 2.0, 3.0), q=(0.0, 0.0,
     (6 x 6, row-major) fills the covariance when given."""
     m = msg_type()
     m.header.frame_id = frame
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.header.stamp.sec, m.header.stamp.nanosec = sec_nanosec(stamp_ns)
     p = m.pose.pose if hasattr(m.pose, "pose") else m.pose
     p.position.x, p.position.y, p.position.z = position
     p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
@@ -29,5 +31,5 @@ def vps_status_message(stamp_ns: int, reset_counter: int):
     from rpa_interfaces.msg import VpsStatus
 
     m = VpsStatus(detected=True, track_state="acquired", reset_counter=reset_counter)
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    m.header.stamp.sec, m.header.stamp.nanosec = sec_nanosec(stamp_ns)
     return m

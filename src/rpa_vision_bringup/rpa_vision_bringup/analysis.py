@@ -21,16 +21,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rpa_common.stamps import header_stamp_s
 
 from rpa_vision_bringup.stats import StreamStats
 
 VPS_POSE = "/vps/target/pose"
 GROUND_TRUTH = "/camera/ground_truth/target_pose"
 VPS_STATUS = "/vps/status"
-
-
-def stamp_s(msg: Any) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 def associate(t_a: np.ndarray, t_b: np.ndarray, tol_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -70,8 +67,8 @@ class PoseSeries:
 
     @classmethod
     def from_msgs(cls, msgs: Sequence[Any]) -> PoseSeries:
-        msgs = sorted(msgs, key=stamp_s)
-        t = np.array([stamp_s(m) for m in msgs])
+        msgs = sorted(msgs, key=header_stamp_s)
+        t = np.array([header_stamp_s(m) for m in msgs])
         p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msgs]).reshape(-1, 3)
         q = np.array([[m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w]
                       for m in msgs]).reshape(-1, 4)
@@ -144,7 +141,7 @@ def track_summary(status: Sequence[Any]) -> dict[str, Any]:
     fewer than frames captured; the detection rate here is over the frames it processed, which
     judges the detector apart from the machine's load.
     """
-    status = sorted(status, key=stamp_s)
+    status = sorted(status, key=header_stamp_s)
     n = len(status)
     detected = sum(bool(s.detected) for s in status)
     resets = [int(s.reset_counter) for s in status]
@@ -174,7 +171,7 @@ def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str,
     for topic, t_ns, msg in messages:
         counts[topic] = counts.get(topic, 0) + 1
         if hasattr(msg, "header"):
-            per.setdefault(topic, []).append((stamp_s(msg), t_ns * 1e-9))
+            per.setdefault(topic, []).append((header_stamp_s(msg), t_ns * 1e-9))
     out: dict[str, dict[str, Any]] = {}
     for topic, n in sorted(counts.items()):
         pairs = sorted(per.get(topic, []))

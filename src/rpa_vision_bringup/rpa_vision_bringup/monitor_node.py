@@ -24,13 +24,10 @@ from rpa_common.diagnostics import Diagnostics
 from rpa_common.node_main import NodeFinished, run_node
 from rpa_common.params import declare
 from rpa_common.qos import SENSOR_QOS
+from rpa_common.stamps import header_stamp_s, stamp_s
 from sensor_msgs.msg import Image
 
 from rpa_vision_bringup.stats import StreamStats
-
-
-def stamp_s(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
 class FlightMonitor(Node):
@@ -55,10 +52,10 @@ class FlightMonitor(Node):
         steady_timer(self, period, self._report)
 
     def _on_clock(self, msg) -> None:
-        self._sim_lag_s = time.time() - (msg.clock.sec + msg.clock.nanosec * 1e-9)
+        self._sim_lag_s = time.time() - stamp_s(msg.clock)
 
     def _on_image(self, msg: Image) -> None:
-        rx, st = time.time(), stamp_s(msg)
+        rx, st = time.time(), header_stamp_s(msg)
         self.image.add(st, rx, None if self._sim_lag_s is None else rx - st - self._sim_lag_s)
 
     def _report(self) -> None:

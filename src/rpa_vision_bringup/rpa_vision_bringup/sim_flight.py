@@ -56,6 +56,7 @@ from pathlib import Path
 
 from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
+from rpa_common.stamps import header_stamp_s
 
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
@@ -277,8 +278,8 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
     if ref:
         # The recorder discovers the camera's topics only once the camera runs, so the first frames
         # may have no ground truth in the bag: judge the VPS over the window the reference covers.
-        t0, t1 = min(map(an.stamp_s, ref)), max(map(an.stamp_s, ref))
-        status = [s for s in status if t0 - 1e-3 <= an.stamp_s(s) <= t1 + 1e-3]
+        t0, t1 = min(map(header_stamp_s, ref)), max(map(header_stamp_s, ref))
+        status = [s for s in status if t0 - 1e-3 <= header_stamp_s(s) <= t1 + 1e-3]
     if status:
         summary["vps_track"] = trk = an.track_summary(status)
         print(f"sim_flight: VPS: processed {trk['processed_frames']}/{len(ref)} frames (skipping stale ones), "
