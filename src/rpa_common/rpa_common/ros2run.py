@@ -11,9 +11,32 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
+
+
+def ros_value(v: Any) -> str:
+    """A parameter value as ``--ros-args -p name:=value`` expects it (rcl reads it as YAML).
+
+    A string that YAML would read as something else ("0", "true", "1e3", "", "a: b")
+    is single-quoted, so a string parameter stays a string. The one home for it: the
+    bring-up runner and the test helpers both build ``-p`` arguments with it.
+    """
+    import yaml
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (list, tuple)):
+        return "[" + ",".join(ros_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        try:
+            plain = yaml.safe_load(v) == v and not any(c in v for c in ",[]{}")
+        except yaml.YAMLError:
+            plain = False
+        return v if plain else "'" + v.replace("'", "''") + "'"
+    return str(v)
 
 
 def resolve_executable(package: str, executable: str) -> Path:

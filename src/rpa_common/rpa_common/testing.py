@@ -28,9 +28,11 @@ def node_process(package: str, executable: str, args: Sequence[str] = (),
                  params: dict[str, Any] | None = None, env: dict[str, str] | None = None,
                  stop_timeout_s: float = 10.0) -> Iterator[subprocess.Popen]:
     """Start a node in its own process; SIGINT and reap it on exit (kill if it hangs)."""
+    from rpa_common.ros2run import ros_value
+
     cmd = [resolve(package, executable), *args]
     if params:
-        cmd += ["--ros-args"] + [x for k, v in params.items() for x in ("-p", f"{k}:={_param(v)}")]
+        cmd += ["--ros-args"] + [x for k, v in params.items() for x in ("-p", f"{k}:={ros_value(v)}")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, **(env or {})})
     lines: list[str] = []
@@ -48,14 +50,6 @@ def node_process(package: str, executable: str, args: Sequence[str] = (),
                 proc.kill()
                 proc.wait(5)
         reader.join(2)
-
-
-def _param(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(_param(x) for x in v) + "]"
-    return str(v)
 
 
 @contextmanager

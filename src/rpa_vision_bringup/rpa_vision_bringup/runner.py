@@ -35,7 +35,7 @@ class ProcessSpec:
     ros_args: Sequence[str] = ()  # extra ROS arguments, e.g. ("--params-file", "x.yaml")
 
     def command(self) -> list[str]:
-        from rpa_common.ros2run import resolve_executable
+        from rpa_common.ros2run import resolve_executable, ros_value
 
         cmd = [str(resolve_executable(self.package, self.executable)), *self.args]
         ros: list[str] = ["-r", f"__node:={self.name}", *self.ros_args]
@@ -44,27 +44,6 @@ class ProcessSpec:
         for a, b in self.remaps.items():
             ros += ["-r", f"{a}:={b}"]
         return [*cmd, "--ros-args", *ros]
-
-
-def ros_value(v: Any) -> str:
-    """A parameter value as ``-p name:=value`` expects it (YAML syntax).
-
-    A string that YAML would read as something else ("0", "true", "1e3", "", "a: b")
-    is single-quoted, so a string parameter stays a string.
-    """
-    import yaml
-
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (list, tuple)):
-        return "[" + ",".join(ros_value(x) for x in v) + "]"
-    if isinstance(v, str):
-        try:
-            plain = yaml.safe_load(v) == v and not any(c in v for c in ",[]{}")
-        except yaml.YAMLError:
-            plain = False
-        return v if plain else "'" + v.replace("'", "''") + "'"
-    return str(v)
 
 
 def _libc_prctl():

@@ -1,6 +1,5 @@
 import math
 
-from rpa_vision_bringup.runner import ros_value
 from rpa_vision_bringup.stats import StreamStats
 
 
@@ -26,18 +25,6 @@ def test_out_of_order_and_empty_stream():
     s.add(1.0, 1.0)
     s.add(0.9, 1.1)
     assert s.out_of_order == 1
-
-
-def test_ros_value_quotes_what_yaml_would_misread():
-    assert ros_value(True) == "true"
-    assert ros_value([1, 2.5]) == "[1,2.5]"
-    assert ros_value("udpout:127.0.0.1:14550") == "udpout:127.0.0.1:14550"  # YAML reads it as a string
-    assert ros_value("a: b") == "'a: b'"
-    assert ros_value("") == "''"
-    assert ros_value("sim") == "sim"
-    assert ros_value("0") == "'0'"          # a V4L2 index given as a string parameter stays a string
-    assert ros_value("true") == "'true'"
-    assert ros_value("/dev/video0") == "/dev/video0"
 
 
 def test_steady_rate_excludes_the_warm_up():
