@@ -36,6 +36,7 @@ from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
+from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
 from rpa_common.params import Param, ParamSpec, Renamed
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from rpa_common.stamps import sec_nanosec
@@ -119,14 +120,11 @@ def resolve_camera_info_url(url: str) -> Path | None:
     url = url.strip()
     if not url:
         return None
-    if url.startswith("package://"):
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        pkg, _, rel = url.removeprefix("package://").partition("/")
+    if is_package_url(url):
         try:
-            return Path(get_package_share_directory(pkg)) / rel
-        except PackageNotFoundError:
-            raise CameraInfoError(f"camera_info_url {url}: package '{pkg}' not found") from None
+            return resolve_package_url(url)
+        except PackageNotFound as exc:
+            raise CameraInfoError(f"camera_info_url {url}: {exc}") from None
     if url.startswith("file://"):
         return Path(url.removeprefix("file://"))
     if "://" in url:

@@ -27,7 +27,7 @@ def test_ros_value_quotes_what_yaml_would_misread():
     assert ros_value("/dev/video0") == "/dev/video0"
 
 
-@pytest.mark.parametrize("value", TRICKY + [7, -2.5, False, [1, 2], [0.5, -1.0], ["a", "0"]])
+@pytest.mark.parametrize("value", [*TRICKY, 7, -2.5, False, [1, 2], [0.5, -1.0], ["a", "0"]])
 def test_yaml_reads_back_the_value_given(value):
     got = yaml.safe_load(ros_value(value))
     assert got == (list(value) if isinstance(value, tuple) else value) and type(got) is type(value)

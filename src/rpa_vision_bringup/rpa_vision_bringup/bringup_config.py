@@ -28,6 +28,7 @@ from typing import Any
 
 import yaml
 from rpa_common.errors import UserError
+from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
 
 from rpa_vision_bringup.runner import ProcessSpec
 
@@ -45,14 +46,11 @@ class Bringup:
 
 
 def resolve_path(path: str, base: Path) -> Path:
-    if path.startswith("package://"):
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        pkg, _, rest = path[len("package://"):].partition("/")
+    if is_package_url(path):
         try:
-            return Path(get_package_share_directory(pkg)) / rest
-        except PackageNotFoundError:
-            raise BringupError(f"{path}: package '{pkg}' not found") from None
+            return resolve_package_url(path)
+        except PackageNotFound as exc:
+            raise BringupError(f"{path}: {exc}") from None
     p = Path(path).expanduser()
     return p if p.is_absolute() else base / p
 

@@ -80,3 +80,17 @@ def test_bringup_cli_check_and_missing_file(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2
     assert bad.stderr.strip() == f"bringup: error: bring-up file not found: {tmp_path / 'none.yaml'}"
+
+
+def test_package_paths_resolve_through_the_ament_index_and_name_a_missing_package(tmp_path):
+    from pathlib import Path
+
+    from ament_index_python.packages import get_package_share_directory
+
+    from rpa_vision_bringup.bringup_config import resolve_path
+
+    share = Path(get_package_share_directory("rpa_vision_bringup"))
+    assert resolve_path("package://rpa_vision_bringup/config/pi_vps.yaml", tmp_path) == share / "config/pi_vps.yaml"
+    assert resolve_path("rel.yaml", tmp_path) == tmp_path / "rel.yaml"
+    with pytest.raises(BringupError, match=r"^package://nope/b.yaml: package 'nope' not found$"):
+        resolve_path("package://nope/b.yaml", tmp_path)
