@@ -485,16 +485,19 @@ def check_model_set(classes: Sequence[str], items: Sequence[Item], meta_path: st
                        f"model's classes ({', '.join(classes)}) in {meta_path}")
 
 
-def check_grid_reaches(grid: np.ndarray, items: Sequence[Item], input_hw: Sequence[int], channels: int) -> float:
+def input_caps(items: Sequence[Item], input_hw: Sequence[int], channels: int) -> list[float]:
+    """Per image, the N at which the model sees it at its full input resolution (:func:`n_cap`)."""
+    return [n_cap(read_image(it.path, channels).shape, it.critical_px, input_hw) for it in items]
+
+
+def check_grid_reaches(grid: np.ndarray, items: Sequence[Item], caps: Sequence[float], input_hw: Sequence[int]) -> None:
     """The grid must reach the N at which every image is seen at the model's full input resolution."""
-    caps = [n_cap(read_image(it.path, channels).shape, it.critical_px, input_hw) for it in items]
     need = max(caps)
     if float(grid[-1]) < need * (1 - 1e-9):
         worst = items[int(np.argmax(caps))]
         raise CnnError(f"the N grid (max {grid[-1]:.4g} cycles) never reaches the model's input resolution "
                        f"({input_hw[0]}x{input_hw[1]}): {Path(worst.path).name} is seen at full resolution only at "
                        f"N = {need:.4g}; raise --n-max to at least that (or leave it out)")
-    return need
 
 
 def file_sha256(path: str | os.PathLike) -> str:

@@ -87,10 +87,9 @@ def run(a: argparse.Namespace) -> int:
              n50.load_tasks(a.tasks, clf.classes) if a.tasks else n50.default_tasks(clf.classes))
     if len({t.name for t in tasks}) != len(tasks):
         raise CnnError("task names are repeated")
-    need = max(n50.n_cap(n50.read_image(it.path, clf.channels).shape, it.critical_px, clf.input_size)
-               for it in items)
-    grid = n50.n_grid(a.n_min, need if a.n_max is None else a.n_max, a.n_points)
-    n50.check_grid_reaches(grid, items, clf.input_size, clf.channels)
+    caps = n50.input_caps(items, clf.input_size, clf.channels)
+    grid = n50.n_grid(a.n_min, max(caps) if a.n_max is None else a.n_max, a.n_points)
+    n50.check_grid_reaches(grid, items, caps, clf.input_size)
     fits = n50.measure(clf, items, tasks, grid, progress=not a.no_progress, seed=a.seed)
     for f in fits:
         n50.fit(f, a.bootstrap, a.seed)
