@@ -22,23 +22,28 @@ from rclpy.node import Node
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import Diagnostics
 from rpa_common.node_main import NodeFinished, run_node
-from rpa_common.params import declare
+from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import SENSOR_QOS
 from rpa_common.stamps import header_stamp_s, stamp_s
 from sensor_msgs.msg import Image
 
 from rpa_vision_bringup.stats import StreamStats
 
+PARAMETERS = ParamSpec(
+    Param("image_topic", "camera/image_raw", "Image topic to watch"),
+    Param("expected_fps", 30.0, "Camera rate, for counting missing frames", 0.1, 1000.0),
+    Param("report_period_s", 1.0, "Seconds between report lines", 0.1, 60.0),
+    Param("summary_path", "", "Write the final summary here as JSON ('' = don't)"),
+    Param("duration_s", 0.0, "Stop this long after the first frame, in stream time (0 = run until stopped)", min=0.0),
+)
+
 
 class FlightMonitor(Node):
     def __init__(self) -> None:
         super().__init__("flight_monitor")
-        self.image_topic = declare(self, "image_topic", "camera/image_raw", "Image topic to watch")
-        fps = declare(self, "expected_fps", 30.0, "Camera rate, for counting missing frames", 0.1, 1000.0)
-        period = declare(self, "report_period_s", 1.0, "Seconds between report lines", 0.1, 60.0)
-        self.summary_path = declare(self, "summary_path", "", "Write the final summary here as JSON ('' = don't)")
-        self.duration_s = declare(self, "duration_s", 0.0,
-                                  "Stop this long after the first frame (0 = run until stopped)", 0.0)
+        p = PARAMETERS.declare(self)
+        self.image_topic, fps, period = p["image_topic"], p["expected_fps"], p["report_period_s"]
+        self.summary_path, self.duration_s = p["summary_path"], p["duration_s"]
         self.image = StreamStats(expected_period_s=1.0 / fps)
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self._sim_lag_s: float | None = None
@@ -83,7 +88,8 @@ class FlightMonitor(Node):
 
 
 def main(argv=None) -> int:
-    return run_node(FlightMonitor, "Watch the camera stream: rate, latency, missing frames.", argv)
+    return run_node(FlightMonitor, "Watch the camera stream: rate, latency, missing frames.", argv,
+                    parameters_help=PARAMETERS.help())
 
 
 if __name__ == "__main__":

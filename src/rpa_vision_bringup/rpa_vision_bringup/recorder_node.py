@@ -44,7 +44,7 @@ from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
-from rpa_common.params import declare
+from rpa_common.params import Param, ParamSpec
 
 from rpa_vision_bringup.recording import BagWriter, normalize_type, reindex
 
@@ -75,8 +75,25 @@ DEFAULT_TOPIC_TYPES = [
 EARLY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 
-PARAMETERS_HELP = """Repair a bag that was not closed (kill -9, a crash, a full disk), like `ros2 bag reindex`:
+REINDEX_HELP = """Repair a bag that was not closed (kill -9, a crash, a full disk), like `ros2 bag reindex`:
   recorder --reindex BAG [BAG ...]"""
+
+PARAMETERS = ParamSpec(
+    Param("topics", DEFAULT_TOPICS, "Topics to record (relative names resolve in the node's namespace)"),
+    Param("all_topics", False, "Record every topic that appears"),
+    Param("topic_types", DEFAULT_TOPIC_TYPES, "Types of topics known up front, as 'topic:pkg/msg/Type'; a recorded "
+          "topic listed here is subscribed at start (best effort: matches any publisher) and recorded from its "
+          "first message"),
+    Param("output", "bags/rpa_%Y%m%d_%H%M%S", "Bag folder to create; strftime fields (%Y, %H ...) are filled "
+          "with the start time"),
+    Param("storage", "mcap", "Bag storage plugin", choices=("mcap", "sqlite3")),
+    Param("discovery_period_s", 0.5, "How often to look for new topics", 0.05, 10.0),
+    Param("flush_period_s", 1.0, "Flush to disk and rewrite metadata.yaml this often: what a kill -9 can lose",
+          0.05, 60.0),
+    Param("fsync", True, "fsync at each flush (survives a power cut, not only a crash)"),
+    Param("no_data_warn_s", 10.0, "Diagnostics WARN when nothing was recorded this long", 0.1, 3600.0),
+    notes=REINDEX_HELP,
+)
 
 
 def message_class(type_name: str) -> type:
@@ -102,21 +119,10 @@ class Recorder(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
         self.log = SafeLog(self.get_logger)
-        topics = declare(self, "topics", DEFAULT_TOPICS,
-                         "Topics to record (relative names resolve in the node's namespace)")
-        self.all_topics = declare(self, "all_topics", False, "Record every topic that appears")
-        types = declare(self, "topic_types", DEFAULT_TOPIC_TYPES,
-                        "Types of topics known up front, as 'topic:pkg/msg/Type'; a recorded topic listed here is "
-                        "subscribed at start (best effort: matches any publisher) and recorded from its first message")
-        out = declare(self, "output", "bags/rpa_%Y%m%d_%H%M%S",
-                      "Bag folder to create; strftime fields (%Y, %H ...) are filled with the start time")
-        storage = declare(self, "storage", "mcap", "Bag storage plugin", choices=("mcap", "sqlite3"))
-        period = declare(self, "discovery_period_s", 0.5, "How often to look for new topics", 0.05, 10.0)
-        flush = declare(self, "flush_period_s", 1.0,
-                        "Flush to disk and rewrite metadata.yaml this often: what a kill -9 can lose", 0.05, 60.0)
-        fsync = declare(self, "fsync", True, "fsync at each flush (survives a power cut, not only a crash)")
-        no_data = declare(self, "no_data_warn_s", 10.0, "Diagnostics WARN when nothing was recorded this long",
-                          0.1, 3600.0)
+        p = PARAMETERS.declare(self)
+        topics, self.all_topics, types, out = p["topics"], p["all_topics"], p["topic_types"], p["output"]
+        storage, period, flush, fsync = p["storage"], p["discovery_period_s"], p["flush_period_s"], p["fsync"]
+        no_data = p["no_data_warn_s"]
         self.wanted = {self.resolve_topic_name(t) for t in topics}
         self.known_types = {self.resolve_topic_name(t): ty for t, ty in parse_topic_types(types).items()}
         path = Path(datetime.now().strftime(out)).expanduser()
@@ -224,7 +230,7 @@ class Recorder(Node):
 
 
 def _reindex(argv: Sequence[str] | None) -> int:
-    p = argparse.ArgumentParser(prog="recorder --reindex", description=PARAMETERS_HELP.split("\n", maxsplit=1)[0])
+    p = argparse.ArgumentParser(prog="recorder --reindex", description=REINDEX_HELP.split("\n", maxsplit=1)[0])
     p.add_argument("--reindex", nargs="+", type=Path, required=True, metavar="BAG")
     for bag in p.parse_args(argv).reindex:
         print(f"recorder: {reindex(bag).line()}", flush=True)
@@ -241,7 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         nodes.append(Recorder())
         return nodes[-1]
 
-    rc = run_node(factory, "Record topics to a rosbag2 bag (MCAP or sqlite3).", args, parameters_help=PARAMETERS_HELP)
+    rc = run_node(factory, "Record topics to a rosbag2 bag (MCAP or sqlite3).", args,
+                  parameters_help=PARAMETERS.help())
     if rc == 0 and nodes and nodes[0].failed:
         rc = 1
     return rc
