@@ -14,8 +14,8 @@ import sys
 from collections.abc import Sequence
 
 import numpy as np
-
 from rpa_common.cli import cli_main
+
 from rpa_sensor_quality.camera_db import CameraDatabase, load_camera_info, load_database, resolve_camera
 from rpa_sensor_quality.criteria import (
     CNN_PREFIX,
