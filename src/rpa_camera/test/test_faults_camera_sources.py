@@ -123,6 +123,30 @@ def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity() ->
         src.close()
 
 
+def test_sim_drop_warnings_are_throttled_and_the_count_stays_exact() -> None:
+    """Dropped ticks are all counted; the "cannot keep up" event comes once per period (rpa_common's
+    Throttle, on a fake clock here), each one with the running total."""
+    from rpa_common.log import Throttle
+
+    from rpa_camera.camera_sources.sim import DROP_WARNING_PERIOD_S
+
+    events: list[tuple[str, str]] = []
+    src = _sim(lambda level, message: events.append((level, message)))
+    try:
+        t = [0.0]
+        src._drop_warnings = Throttle(DROP_WARNING_PERIOD_S, clock=lambda: t[0])
+        n0 = len(events)
+        for k in range(12):  # one drop every second for 12 s: warnings at 0, 5 and 10 s
+            t[0] = float(k)
+            src._count_drops(1, "test: skipped")
+        warned = [m for _, m in events[n0:] if "cannot keep up" in m]
+        assert len(warned) == 3 and src.snapshot().drops >= 12
+        totals = [int(m.split(" dropped so far")[0].rsplit(" ", 1)[1]) for m in warned]
+        assert [n - totals[0] for n in totals] == [0, 5, 10]
+    finally:
+        src.close()
+
+
 def test_sim_render_thread_restarts_after_an_exception_and_says_why() -> None:
     sink = RclpyLikeSink()
     src = _sim(sink)

@@ -30,6 +30,7 @@ import threading
 import time
 from collections.abc import Sequence
 
+from rpa_common.log import Throttle
 from rpa_common.workers import Worker
 
 from rpa_camera.camera_model import CameraModel
@@ -40,6 +41,7 @@ TRAJECTORIES = ("hover", "approach", "circle", "static")
 TIMINGS = ("auto", "realtime", "sim_time")
 DEFAULT_SIZE = (1280, 720)
 RENDER_AHEAD = 2  # frames rendered ahead of their tick (a render thread beside the publishing one)
+DROP_WARNING_PERIOD_S = 5.0  # at most one "cannot keep up" event per this many seconds
 
 
 class SimSource(CameraSource):
@@ -96,7 +98,7 @@ class SimSource(CameraSource):
         self._t0_mono: float | None = None
         self._t0_ns = 0
         self._render_s = 0.0
-        self._last_warn = -math.inf
+        self._drop_warnings = Throttle(DROP_WARNING_PERIOD_S)
         self._behind_until = -math.inf
 
     @property
@@ -233,8 +235,7 @@ class SimSource(CameraSource):
             self.stats.drops += n
             total = self.stats.drops
         self._behind_until = now + 2.0
-        if now - self._last_warn >= 5.0:
-            self._last_warn = now
+        if self._drop_warnings.allow("behind"):
             self.timing_message = (f"sim: rendering ({self._render_s * 1e3:.1f} ms/frame) cannot keep up with "
                                    f"{self.fps:g} fps: {why} ticks, {total} dropped so far (no late frame is "
                                    "published; use sim_timing:=sim_time to render every tick)")
