@@ -24,7 +24,7 @@ pytestmark = pytest.mark.ros
 
 CAMERA_PARAMS = {
     "source": "sim", "fps": 15.0, "width": 640, "height": 360, "encoding": "mono8", "frame_id": "cam0_optical",
-    "sim_board_cols": 7, "sim_board_rows": 5, "sim_square_size_m": 0.028, "sim_trajectory": "hover",
+    "board_inner_cols": 7, "board_inner_rows": 5, "board_square_size_m": 0.028, "sim_trajectory": "hover",
     "sim_distance_m": 0.8, "sim_noise_sigma_dn": 1.0, "sim_blur_sigma_px": 0.5,
     "sim_distortion": [-0.2, 0.04, 0.0, 0.0, 0.0],
 }

@@ -64,7 +64,8 @@ STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
 MIN_REALTIME_FACTOR = 0.2  # on simulated time, give up (and judge what arrived) below this
 MIN_DETECTION_RATE = 0.9   # of the frames the VPS processed
 LOG_TAIL_LINES = 15        # of a child that died
-BOARD = {"cols": 9, "rows": 6, "square_m": 0.04}  # the pad the sim renders and the VPS looks for
+# the pad the sim renders and the VPS looks for, as the parameters both nodes share
+BOARD = {"board_inner_cols": 9, "board_inner_rows": 6, "board_square_size_m": 0.04}
 WIFI_CAMERA = {"sim_blur_sigma_px": 0.8, "sim_noise_sigma_dn": 2.0, "sim_jpeg_quality": 80}  # a cheap streamed camera
 
 
@@ -98,8 +99,7 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
         "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
-        "sim_board_cols": BOARD["cols"], "sim_board_rows": BOARD["rows"], "sim_square_size_m": BOARD["square_m"],
-        "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
+        **BOARD, "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
     # The camera is the clock on simulated time; every other ROS node follows /clock.
     clock = {"use_sim_time": True} if args.timing == "sim_time" else {}
     monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
@@ -110,8 +110,7 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
 
     port = free_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
-        "board_inner_cols": BOARD["cols"], "board_inner_rows": BOARD["rows"],
-        "board_square_size_m": BOARD["square_m"], **clock})
+        **BOARD, **clock})
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True,
         "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0, **clock})

@@ -3,7 +3,7 @@
 vps_node:
   ros__parameters:
     # The chessboard: inner corners and square size (the thesis board: 7 x 5, 28 mm).
-    # Prefer a board with inner_cols + inner_rows odd (e.g. 8 x 5): its colouring is not
+    # Prefer a board with board_inner_cols + board_inner_rows odd (e.g. 8 x 5): its colouring is not
     # symmetric under a half turn, so its yaw is never ambiguous by 180 deg.
     board_inner_cols: 7
     board_inner_rows: 5
