@@ -10,15 +10,31 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
+import socket
+import struct
 import sys
 import time
 
 
 def _sockets() -> list[str]:
-    """Local addresses of this process's UDP sockets (``ss -ulpn``)."""
-    out = subprocess.run(["ss", "-ulpnH"], capture_output=True, text=True).stdout
-    return sorted(line.split()[3] for line in out.splitlines() if f"pid={os.getpid()}," in line)
+    """Local ``address:port`` of this process's IPv4 UDP sockets (what ``ss -ulpn`` shows, read from /proc)."""
+    inodes = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    out = []
+    with open("/proc/net/udp") as f:
+        for line in f.readlines()[1:]:
+            cols = line.split()
+            if cols[9] in inodes:
+                addr_hex, port_hex = cols[1].split(":")
+                addr = socket.inet_ntoa(struct.pack("<I", int(addr_hex, 16)))
+                out.append(f"{addr}:{int(port_hex, 16)}")
+    return sorted(out)
 
 
 def main(argv: list[str]) -> int:
