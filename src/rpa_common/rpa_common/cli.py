@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -48,3 +49,20 @@ def strip_ros_args(argv: Sequence[str]) -> list[str]:
         elif not in_ros:
             out.append(a)
     return out
+
+
+class SignalStop:
+    """A stop request that SIGINT and SIGTERM raise instead of ending the process: for a CLI whose
+    loop then stops its children and reports (``while not stop.requested: ...``).
+
+    A plain attribute, not a threading.Event: setting an Event takes a lock, which a signal handler
+    must not do while the interrupted main thread may hold it. Construct it in the main thread.
+    """
+
+    def __init__(self, signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        self.requested = False
+        for s in signals:
+            signal.signal(s, self._on_signal)
+
+    def _on_signal(self, *_: object) -> None:
+        self.requested = True

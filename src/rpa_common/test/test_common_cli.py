@@ -61,3 +61,28 @@ def test_strip_ros_args_matches_the_rclpy_rule():
     for argv in (["x", "--duration", "1", "--ros-args", "-r", "__node:=a", "-p", "x:=1"],
                  ["x", "--ros-args", "-p", "a:=1", "--", "--url", "u"], ["x", "--json"]):
         assert strip_ros_args(argv) == remove_ros_args(argv)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_signal_stop_turns_the_signal_into_a_request_and_the_loop_ends_cleanly(sig):
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import sys, time\n"
+            "from rpa_common.cli import SignalStop\n"
+            "stop = SignalStop()\n"
+            "print('ready', flush=True)\n"
+            "t0 = time.monotonic()\n"
+            "while not stop.requested and time.monotonic() - t0 < 30:\n"
+            "    time.sleep(0.01)\n"
+            "print('stopped' if stop.requested else 'timed out', flush=True)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        proc.send_signal(getattr(signal, sig))
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert out.strip() == "stopped"
+    assert proc.returncode == 0  # not killed by the signal, no KeyboardInterrupt traceback

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main
+from rpa_common.cli import SignalStop, cli_main
 
 from rpa_vision_bringup.bringup_config import load, resolve_path
 from rpa_vision_bringup.runner import Runner
@@ -35,13 +34,7 @@ def _run(argv: Sequence[str] | None) -> int:
             print(f"{spec.name}: {' '.join(spec.command())}" + ("  [respawn]" if b.respawn[spec.name] else ""))
         return 0
     os.environ.update(b.env)
-    stop = {"now": False}
-
-    def _stop(*_: object) -> None:
-        stop["now"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop = SignalStop()
     t0 = time.monotonic()
     rc = 0
     with Runner() as run:
@@ -49,7 +42,7 @@ def _run(argv: Sequence[str] | None) -> int:
         backoff = dict.fromkeys(live, 1.0)
         pending: dict[str, float] = {}
         print(f"bringup: started {', '.join(live)}", flush=True)
-        while not stop["now"] and not (args.duration and time.monotonic() - t0 >= args.duration):
+        while not stop.requested and not (args.duration and time.monotonic() - t0 >= args.duration):
             time.sleep(0.2)
             now = time.monotonic()
             for name, (_spec, proc) in list(live.items()):
@@ -58,14 +51,14 @@ def _run(argv: Sequence[str] | None) -> int:
                     continue
                 if not b.respawn[name]:
                     print(f"bringup: {name} exited with code {code}; stopping", flush=True)
-                    stop["now"] = True
+                    stop.requested = True
                     rc = 1
                     break
                 pending[name] = now + backoff[name]
                 print(f"bringup: {name} exited with code {code}; restarting in {backoff[name]:g} s", flush=True)
                 backoff[name] = min(MAX_BACKOFF_S, backoff[name] * 2)
             for name, when in list(pending.items()):
-                if now >= when and not stop["now"]:
+                if now >= when and not stop.requested:
                     spec = live[name][0]
                     live[name] = (spec, run.start(spec))
                     del pending[name]

@@ -15,13 +15,12 @@ import argparse
 import itertools
 import json
 import math
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main, strip_ros_args
+from rpa_common.cli import SignalStop, cli_main, strip_ros_args
 from rpa_common.errors import UserError
 
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
@@ -118,13 +117,7 @@ def _run(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
     if args.duration < 0:
         raise UserError("--duration must be >= 0")
-    stop = {"now": False}
-
-    def _stop(*_: object) -> None:
-        stop["now"] = True
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
+    stop = SignalStop()
     stats = VpeStats()
     counts = {"HEARTBEAT": 0, "SET_GPS_GLOBAL_ORIGIN": 0}
 
@@ -142,7 +135,7 @@ def _run(argv: Sequence[str] | None) -> int:
         raise UserError(f"cannot open {args.url}: {exc.strerror or exc}") from None
     print(f"sim_autopilot: ArduCopter stand-in on {args.url}, mode {args.mode}", flush=True)
     with peer:
-        _echo_until(peer, stats, lambda: stop["now"], args.duration)
+        _echo_until(peer, stats, lambda: stop.requested, args.duration)
     summary = stats.summary()
     summary["bridge_heartbeats"] = counts["HEARTBEAT"]
     summary["origin_set"] = bool(counts["SET_GPS_GLOBAL_ORIGIN"])
