@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import yaml
+from rpa_common.errors import read_user_file
 
 from rpa_camera.errors import CameraInfoError
 
@@ -255,13 +256,7 @@ class CameraModel:
     @classmethod
     def load(cls, path: str | Path) -> CameraModel:
         path = Path(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise CameraInfoError(f"camera_info file not found: {path}") from None
-        except OSError as exc:
-            raise CameraInfoError(f"cannot read camera_info file {path}: {exc.strerror}") from None
-        return cls.loads(text, str(path))
+        return cls.loads(read_user_file(path, "camera_info file", CameraInfoError), str(path))
 
     # ---- sensor_msgs/CameraInfo fields (duck-typed: no ROS import here) --------------------
     def to_msg_fields(self) -> dict[str, Any]:

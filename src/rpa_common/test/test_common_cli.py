@@ -86,3 +86,18 @@ def test_signal_stop_turns_the_signal_into_a_request_and_the_loop_ends_cleanly(s
         proc.kill()
     assert out.strip() == "stopped"
     assert proc.returncode == 0  # not killed by the signal, no KeyboardInterrupt traceback
+
+
+def test_read_user_file_gives_the_text_or_one_line_in_the_callers_error_class(tmp_path):
+    from rpa_common.errors import read_user_file
+
+    class ToolError(UserError):
+        pass
+
+    f = tmp_path / "cam.yaml"
+    f.write_text("a: 1\n")
+    assert read_user_file(f, "camera file", ToolError) == "a: 1\n"
+    with pytest.raises(ToolError, match=rf"^camera file not found: {tmp_path}/nope\.yaml$"):
+        read_user_file(tmp_path / "nope.yaml", "camera file", ToolError)
+    with pytest.raises(ToolError, match=rf"^cannot read camera file {tmp_path}: Is a directory$"):
+        read_user_file(tmp_path, "camera file", ToolError)

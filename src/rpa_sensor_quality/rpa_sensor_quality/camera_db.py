@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rpa_common.errors import read_user_file
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError
@@ -46,12 +47,7 @@ def builtin_database_path() -> Path:
 
 
 def _read_yaml(path: Path, what: str) -> Any:
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise SensorQualityError(f"{what} not found: {path}") from None
-    except OSError as exc:
-        raise SensorQualityError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    text = read_user_file(path, what, SensorQualityError)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
