@@ -119,6 +119,15 @@ def _plt():
     return plt
 
 
+def _save(plt: Any, fig: Any, path: Path) -> Path:
+    """Lay out ``fig``, write it to ``path`` (its folder made) and close it."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_coverage(result: CalibrationResult, path: Path, thresholds: CheckThresholds | None = None) -> Path:
     th = thresholds or CheckThresholds()
     plt = _plt()
@@ -184,11 +193,7 @@ def plot_coverage(result: CalibrationResult, path: Path, thresholds: CheckThresh
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title("Distances and sizes")
     fig.suptitle(f"Calibration coverage: {len(result.used_views)} views, {w}x{h}")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_errors(result: CalibrationResult, path: Path) -> Path:
@@ -208,11 +213,7 @@ def plot_errors(result: CalibrationResult, path: Path) -> Path:
     ax.set_ylabel("RMS reprojection error (px)")
     ax.set_title("Reprojection error per image (red = rejected as an outlier)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def undistort_image(result: CalibrationResult, image: np.ndarray) -> np.ndarray:
