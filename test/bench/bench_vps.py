@@ -49,6 +49,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from rpa_common.geometry import Pose, look_at
+from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera
@@ -56,7 +57,6 @@ from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
 from rpa_vps.vps.baseline import thesis_pose
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG
-from rpa_vps.vps.pose import so3_exp
 
 ROOT = Path(__file__).resolve().parents[2]
 FPS = 30.0

@@ -8,14 +8,8 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.errors import GeometryError
-from rpa_common.geometry import (
-    Pose,
-    interpolate,
-    look_at,
-    matrix_from_quaternion,
-    quaternion_from_matrix,
-    slerp,
-)
+from rpa_common.geometry import Pose, interpolate, look_at
+from rpa_common.rotations import matrix_from_quaternion, quaternion_from_matrix, slerp
 
 from rpa_camera.errors import TargetError
 from rpa_camera.target import ChessboardTarget

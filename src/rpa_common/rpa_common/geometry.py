@@ -1,4 +1,4 @@
-"""Rigid transforms: the :class:`Pose` type and quaternion helpers (numpy only).
+"""Rigid transforms: the :class:`Pose` type, pose interpolation and ``look_at`` (numpy only).
 
 Naming: ``T_a_in_b`` is the pose of frame ``a`` expressed in frame ``b``; it maps points
 from ``a`` to ``b``::
@@ -9,16 +9,17 @@ from ``a`` to ``b``::
 
 ``cv2.solvePnP`` returns ``T_target_in_cam`` (``Pose.from_rvec_tvec(rvec, tvec)``).
 Quaternions are ``(x, y, z, w)`` as in ``geometry_msgs/Quaternion``, normalised, ``w >= 0``.
+The rotation math itself (quaternions, Euler angles, so(3)) lives in :mod:`rpa_common.rotations`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from rpa_common.errors import GeometryError
+from rpa_common.rotations import matrix_from_quaternion, quaternion_from_matrix, rotation_angle, slerp
 
 _ORTHO_TOL = 1e-6
 
@@ -106,8 +107,7 @@ class Pose:
 
     def rotation_angle_to(self, other: Pose) -> float:
         """Angle (rad) of the rotation between this pose's and ``other``'s orientation."""
-        c = (np.trace(self.R.T @ other.R) - 1.0) / 2.0
-        return math.acos(min(1.0, max(-1.0, c)))
+        return rotation_angle(self.R, other.R)
 
     def distance_to(self, other: Pose) -> float:
         """Distance (m) between the two translations."""
@@ -118,63 +118,7 @@ class Pose:
         return f"Pose(t={np.round(self.t, 6).tolist()}, q_xyzw={np.round(q, 6).tolist()})"
 
 
-# ---- quaternions --------------------------------------------------------------------------------
-def _unit_quaternion(q: np.ndarray | Sequence) -> np.ndarray:
-    q = np.asarray(q, dtype=np.float64).reshape(-1)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise GeometryError(f"a quaternion is 4 finite numbers (x, y, z, w), got {q.tolist()}")
-    n = float(np.linalg.norm(q))
-    if n < 1e-9:
-        raise GeometryError("a zero quaternion is not a rotation")
-    return q / n
-
-
-def matrix_from_quaternion(q_xyzw: np.ndarray | Sequence) -> np.ndarray:
-    """Rotation matrix of a quaternion ``(x, y, z, w)`` (normalised first; zero raises GeometryError)."""
-    x, y, z, w = _unit_quaternion(q_xyzw)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(R, dtype=np.float64)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = np.array([(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s])
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = np.array([0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s])
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = np.array([(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s])
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = np.array([(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s])
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def slerp(q0_xyzw: np.ndarray | Sequence, q1_xyzw: np.ndarray | Sequence, s: float) -> np.ndarray:
-    """Spherical linear interpolation (shortest arc) from ``q0`` (s=0) to ``q1`` (s=1)."""
-    q0 = _unit_quaternion(q0_xyzw)
-    q1 = _unit_quaternion(q1_xyzw)
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 0.9995:
-        q = q0 + s * (q1 - q0)
-    else:
-        theta = math.acos(d)
-        q = (math.sin((1.0 - s) * theta) * q0 + math.sin(s * theta) * q1) / math.sin(theta)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
+# ---- interpolation and construction ------------------------------------------------------
 def interpolate(p0: Pose, p1: Pose, s: float) -> Pose:
     """Pose between ``p0`` (s=0) and ``p1`` (s=1): linear in translation, slerp in rotation."""
     q = slerp(p0.to_quaternion(), p1.to_quaternion(), s)

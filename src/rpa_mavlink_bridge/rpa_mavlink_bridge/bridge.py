@@ -48,6 +48,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from rpa_common import rotations
 from rpa_mavlink_bridge import frames
 
 
@@ -319,8 +320,8 @@ class VisionBridge:
         if reason is not None:
             return self._drop(reason, _RANGE_DETAIL.format(where="position") if reason == DropReason.OUT_OF_RANGE
                               else "")
-        p_ned = frames.enu_to_ned(pose.position)
-        roll, pitch, yaw = frames.attitude_enu_to_ned(pose.orientation)
+        p_ned = rotations.enu_to_ned(pose.position)
+        roll, pitch, yaw = rotations.attitude_enu_to_ned(pose.orientation)
         cov, source, note = self._covariance(pose, (roll, pitch, yaw))
         packed = (math.nan,) + (0.0,) * 20 if cov is None else tuple(frames.pack_upper_triangle(cov))
         if _beyond_float32((*p_ned, roll, pitch, yaw, *packed)):

@@ -14,8 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from rpa_common.rotations import ned_to_enu
 
-from rpa_mavlink_bridge import frames
 from rpa_mavlink_bridge.bridge import Origin, VisionPosition, VisionSpeed
 
 _COPTER_TYPES = frozenset({
@@ -149,8 +149,8 @@ class LocalPosition:
 def local_position(msg: object) -> LocalPosition:
     """LOCAL_POSITION_NED converted to ENU (so it compares directly with the VPS pose)."""
     m = msg
-    p = frames.ned_to_enu((m.x, m.y, m.z))
-    v = frames.ned_to_enu((m.vx, m.vy, m.vz))
+    p = ned_to_enu((m.x, m.y, m.z))
+    v = ned_to_enu((m.vx, m.vy, m.vz))
     return LocalPosition(m.time_boot_ms, (float(p[0]), float(p[1]), float(p[2])),
                          (float(v[0]), float(v[1]), float(v[2])))
 

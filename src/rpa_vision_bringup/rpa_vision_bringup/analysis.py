@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rpa_common.rotations import quaternion_angle
 from rpa_common.stamps import header_stamp_s
 
 from rpa_vision_bringup.stats import StreamStats
@@ -49,14 +50,6 @@ def associate(t_a: np.ndarray, t_b: np.ndarray, tol_s: float) -> tuple[np.ndarra
     _, first = np.unique(ib[order], return_index=True)
     keep = np.sort(order[first])
     return ia[keep], ib[keep]
-
-
-def quat_angle_rad(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """Rotation angle between unit quaternions (rows, any component order as long as both agree)."""
-    q1 = q1 / np.linalg.norm(q1, axis=1, keepdims=True)
-    q2 = q2 / np.linalg.norm(q2, axis=1, keepdims=True)
-    dot = np.clip(np.abs(np.sum(q1 * q2, axis=1)), 0.0, 1.0)
-    return 2.0 * np.arccos(dot)
 
 
 @dataclass
@@ -112,7 +105,7 @@ def accuracy(est: PoseSeries, ref: PoseSeries, tol_s: float = 1e-3, bin_m: float
     pe, pr = est.p[ia], ref.p[ib]
     rng = np.linalg.norm(pr, axis=1)
     err = np.linalg.norm(pe - pr, axis=1)
-    rot = np.degrees(quat_angle_rad(est.q[ia], ref.q[ib])) if ia.size else np.zeros(0)
+    rot = np.degrees(quaternion_angle(est.q[ia], ref.q[ib])) if ia.size else np.zeros(0)
     bins = []
     if ref.t.size:
         ref_rng = np.linalg.norm(ref.p, axis=1)

@@ -27,14 +27,6 @@ def test_associate_matches_a_brute_force_reference():
     assert an.associate(np.array([]), tb, 1)[0].size == 0
 
 
-def test_quaternion_angle():
-    q = np.array([[0, 0, 0, 1.0]])
-    half = math.radians(10) / 2
-    r = np.array([[0, 0, math.sin(half), math.cos(half)]])
-    assert math.isclose(np.degrees(an.quat_angle_rad(q, r))[0], 10.0, rel_tol=1e-9)
-    assert math.isclose(an.quat_angle_rad(r, -r)[0], 0.0, abs_tol=1e-7)  # q and -q are one rotation
-
-
 def _pose_msg(store, t, xyz, q=(0, 0, 0, 1)):
     m = store.types
     stamp = m["builtin_interfaces/msg/Time"](sec=int(t), nanosec=round((t % 1) * 1e9))

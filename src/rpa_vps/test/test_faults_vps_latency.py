@@ -12,12 +12,12 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.geometry import Pose
+from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, adversarial, pose_from_xyz_rpy_deg
-from rpa_vps.vps.pose import so3_exp
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 BOUND_MS = 300.0

@@ -18,6 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.rotations import so3_exp
 from rpa_common.testing import node_process, ros_context, wait_for
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -27,7 +28,6 @@ from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_interfaces.msg import VpsStatus
 from rpa_vps.vps import DetectorPath
-from rpa_vps.vps.pose import so3_exp
 
 pytestmark = pytest.mark.ros
 

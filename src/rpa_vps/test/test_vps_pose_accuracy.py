@@ -8,13 +8,14 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.geometry import Pose
+from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import ChessboardDetector, CovarianceModel, nees, orient_corners, pose_error, solve_pose
 from rpa_vps.vps.baseline import thesis_pose
-from rpa_vps.vps.pose import reprojection_jacobian, so3_exp
+from rpa_vps.vps.pose import reprojection_jacobian
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 CAMERA = CameraModel.from_fov(800, 450, 70.0, D=(-0.25, 0.07, 0.0005, -0.0004, -0.01))

@@ -15,12 +15,12 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.geometry import Pose
+from rpa_common.rotations import rotation_angle, so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg, solve_pose
-from rpa_vps.vps.pose import rotation_angle_deg, so3_exp
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 CAMERA = CameraModel.from_fov(800, 450, 70.0, D=(-0.2, 0.04, 0.0, 0.0, 0.0))
@@ -45,8 +45,8 @@ def test_without_a_prior_the_mirror_solution_wins_often_with_the_track_almost_ne
         free = solve_pose(BOARD.object_points, img, CAMERA)
         tracked = solve_pose(BOARD.object_points, img, CAMERA, prior_R=truth.R)
         # the mirror mode lies about twice the tilt away from the truth
-        wrong_free += rotation_angle_deg(free.R, truth.R) > TILT_DEG
-        wrong_tracked += rotation_angle_deg(tracked.R, truth.R) > TILT_DEG
+        wrong_free += math.degrees(rotation_angle(free.R, truth.R)) > TILT_DEG
+        wrong_tracked += math.degrees(rotation_angle(tracked.R, truth.R)) > TILT_DEG
         nees_free.append(nees(pose_error(free.R, free.t, truth.R, truth.t), free.cov))
         nees_tracked.append(nees(pose_error(tracked.R, tracked.t, truth.R, truth.t), tracked.cov))
     assert wrong_free >= 0.1 * n, wrong_free
@@ -80,7 +80,7 @@ def test_rendered_sequence_keeps_one_mode(seed):
         detected += 1
         ambiguous += r.estimate.ambiguous
         contender += r.estimate.alternative_rms_px < 1.5 * r.estimate.rms_px
-        assert rotation_angle_deg(r.target_in_cam.R, truth.R) < TILT_DEG, k
+        assert math.degrees(rotation_angle(r.target_in_cam.R, truth.R)) < TILT_DEG, k
     assert detected >= 16
     # the case is really ambiguous: the mirror mode fits within 1.5x the RMS error in most
     # frames, and within the noise (so the track decided) in some

@@ -13,13 +13,13 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.geometry import Pose
+from rpa_common.rotations import matrix_from_euler_zyx, so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, pose_from_xyz_rpy_deg
-from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG, propagation_jacobian, rotation_from_rpy
-from rpa_vps.vps.pose import so3_exp
+from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG, propagation_jacobian
 
 # 8 x 5 inner corners: not symmetric under a half turn, so the corner order (and the yaw) is
 # fixed by the colours; the 7 x 5 thesis board's 180 deg ambiguity is tested in test_vps_track_detector.py
@@ -110,7 +110,7 @@ def test_forward_camera_and_wall_board():
     # by hand: board z (face normal) must point back at the vehicle, i.e. along -y_map
     assert (board_in_map.R @ [0, 0, 1]).tolist() == pytest.approx((0, -1, 0), abs=1e-12)
     # vehicle at map (0, 1, 1.45) facing +y (yaw 90): camera 0.1 m ahead, 0.05 m up -> (0, 1.1, 1.5)
-    base = Pose(rotation_from_rpy(0, 0, math.pi / 2), [0.0, 1.0, 1.45])
+    base = Pose(matrix_from_euler_zyx(0, 0, math.pi / 2), [0.0, 1.0, 1.45])
     cam_in_map = base @ fwd
     assert cam_in_map.t == pytest.approx((0.0, 1.1, 1.5), abs=1e-12)
     assert (cam_in_map.R @ [0, 0, 1]).tolist() == pytest.approx((0, 1, 0), abs=1e-12)  # optical axis along +y

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 from rpa_common.geometry import Pose
+from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
@@ -21,7 +22,6 @@ from rpa_vps.vps import (
     VpsResult,
     pose_from_xyz_rpy_deg,
 )
-from rpa_vps.vps.pose import so3_exp
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 CAMERA = CameraModel.from_fov(640, 360, 70.0, D=(-0.2, 0.04, 0.0, 0.0, 0.0))

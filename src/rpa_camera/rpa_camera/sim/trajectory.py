@@ -14,9 +14,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-import cv2
 import numpy as np
 from rpa_common.geometry import Pose, interpolate, look_at
+from rpa_common.rotations import so3_exp
 
 from rpa_camera.errors import SimError
 from rpa_camera.target import ChessboardTarget
@@ -151,8 +151,7 @@ def hover(target: ChessboardTarget, distance_m: float, wobble_m: float = 0.01, w
         d = wobble_m * np.array([math.sin(w * t), math.sin(1.3 * w * t + 1.0), 0.5 * math.sin(0.7 * w * t + 2.0)])
         a = math.radians(wobble_deg) * np.array([math.sin(1.1 * w * t + 0.5), math.sin(0.9 * w * t + 1.5),
                                                  math.sin(0.6 * w * t)])
-        R, _ = cv2.Rodrigues(a.reshape(3, 1))
-        return Pose(R, c + np.array([0.0, 0.0, -distance_m]) + d)
+        return Pose(so3_exp(a), c + np.array([0.0, 0.0, -distance_m]) + d)
 
     return FunctionTrajectory(fn)
 

@@ -29,9 +29,10 @@ from collections.abc import Sequence
 
 import numpy as np
 from rpa_common.geometry import Pose
+from rpa_common.rotations import matrix_from_euler_zyx, so3_exp
 
 from rpa_camera.target import ChessboardTarget
-from rpa_vps.vps.pose import pose_error, so3_exp
+from rpa_vps.vps.pose import pose_error
 
 CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)
 """Optical frame in base_link for a camera looking straight down, image top = vehicle front."""
@@ -39,28 +40,10 @@ CAMERA_FORWARD_RPY_DEG = (-90.0, 0.0, -90.0)
 """Optical frame in base_link for a camera looking forward along base_link x, image up = vehicle up."""
 
 
-def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` (radians): roll, pitch, yaw about fixed x, y, z (REP-103)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
-def rpy_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
-    """Inverse of :func:`rotation_from_rpy` (radians, pitch in [-pi/2, pi/2])."""
-    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
-    roll = math.atan2(R[2, 1], R[2, 2])
-    yaw = math.atan2(R[1, 0], R[0, 0])
-    return roll, pitch, yaw
-
-
 def pose_from_xyz_rpy_deg(xyz: Sequence[float], rpy_deg: Sequence[float]) -> Pose:
+    """Pose from a position and REP-103 roll, pitch, yaw in degrees (``Rz(yaw) @ Ry(pitch) @ Rx(roll)``)."""
     r, p, y = (math.radians(float(a)) for a in rpy_deg)
-    return Pose(rotation_from_rpy(r, p, y), [float(v) for v in xyz])
+    return Pose(matrix_from_euler_zyx(r, p, y), [float(v) for v in xyz])
 
 
 def target_in_board(target: ChessboardTarget) -> Pose:

@@ -36,12 +36,13 @@ from enum import StrEnum
 
 import numpy as np
 from rpa_common.geometry import Pose
+from rpa_common.rotations import rotation_angle
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, DetectorPath, orient_corners
 from rpa_vps.vps.frames import FrameChain
-from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, rotation_angle_deg, solve_pose
+from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, solve_pose
 
 
 class TrackState(StrEnum):
@@ -209,7 +210,7 @@ class VpsPipeline:
         dt = max(stamp_s - self._last_stamp, 0.0)
         if np.linalg.norm(est.t - self._last.t) > g.max_jump_m + g.max_speed_mps * dt:
             return Rejection.POSITION_JUMP
-        if rotation_angle_deg(est.R, self._last.R) > g.max_jump_deg + g.max_rate_dps * dt:
+        if math.degrees(rotation_angle(est.R, self._last.R)) > g.max_jump_deg + g.max_rate_dps * dt:
             return Rejection.ROTATION_JUMP
         return None
 

@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from rpa_common.rotations import rotation_angle, so3_log
 
 from rpa_camera.camera_model import CameraModel
 
@@ -94,32 +95,6 @@ class PoseEstimate:
     @property
     def range_m(self) -> float:
         return float(np.linalg.norm(self.t))
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def so3_exp(w: np.ndarray) -> np.ndarray:
-    return cv2.Rodrigues(np.asarray(w, dtype=np.float64).reshape(3, 1))[0]
-
-
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of ``R``, accurate for tiny angles too (cv2.Rodrigues returns 0 below 1e-5 rad)."""
-    R = np.asarray(R, dtype=np.float64)
-    c = (np.trace(R) - 1.0) / 2.0
-    if c < -0.9:  # near a half turn the antisymmetric part vanishes; OpenCV handles it
-        return cv2.Rodrigues(R)[0].reshape(3)
-    v = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = float(np.linalg.norm(v))  # sin(theta)
-    return v if s < 1e-15 else v * (math.atan2(s, c) / s)
-
-
-def rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    """The angle of the rotation between ``Ra`` and ``Rb`` in degrees."""
-    c = (np.trace(Ra @ Rb.T) - 1.0) / 2.0
-    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
 
 
 def pose_error(R_est: np.ndarray, t_est: np.ndarray, R_true: np.ndarray, t_true: np.ndarray) -> np.ndarray:
@@ -236,7 +211,7 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
     ambiguous = flipped = False
     if other is not None and other.rms <= ambiguity_ratio * max(best.rms, 1e-3) and gap < ambiguity_gap:
         ambiguous = True
-        if prior_R is not None and rotation_angle_deg(other.R, prior_R) < rotation_angle_deg(best.R, prior_R):
+        if prior_R is not None and rotation_angle(other.R, prior_R) < rotation_angle(best.R, prior_R):
             best, other, flipped = other, best, True
     R, t, res = best.R, best.t, best.res
     cov, sigma = pose_covariance(obj, R, t, camera, res, cov_model)
