@@ -165,31 +165,8 @@ class CameraNode(Node):
             self.info_from = "the simulated camera's true model"
         self._info_checked = False
 
-        self.image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)
-        self.gt_pub = None
-        self.clock_pub = None
-        if self.kind == "sim":
-            from geometry_msgs.msg import PoseStamped
-
-
-            self._PoseStamped = PoseStamped
-            self.gt_pub = self.create_publisher(PoseStamped, "camera/ground_truth/target_pose", RELIABLE_QOS)
-            if getattr(self.source, "timing", "") == "sim_time":
-                from rosgraph_msgs.msg import Clock
-
-                self._Clock = Clock
-                self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
-
-        for key in ("frames", "captured", "drops", "reconnects", "read failures", "published unmatched",
-                    "capture errors", "capture thread errors"):
-            self.diag.count(key, 0)  # listed from the start, not only once they happen
-        self.diag.set("source", self.source.description)
-        self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
-        self.diag.set("encoding", encoding)
-        self.diag.set("camera_info", self.info_from or "none (uncalibrated)")
-        if self.kind == "sim":
-            self.diag.set("sim timing", self.source.timing)
+        self._create_publishers()
+        self._list_diagnostics(fps, encoding)
         self._last_stats = self.source.snapshot()
         self._rate_frames = 0
         self._rate_t = time.monotonic()
@@ -212,6 +189,35 @@ class CameraNode(Node):
         size = f"{width or 'native'}x{height or 'native'}"
         self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
                       f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+
+    def _create_publishers(self) -> None:
+        """camera/image_raw and camera/camera_info; in sim mode the ground truth, and /clock with sim time."""
+        self.image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)
+        self.gt_pub = None
+        self.clock_pub = None
+        if self.kind == "sim":
+            from geometry_msgs.msg import PoseStamped
+
+            self._PoseStamped = PoseStamped
+            self.gt_pub = self.create_publisher(PoseStamped, "camera/ground_truth/target_pose", RELIABLE_QOS)
+            if getattr(self.source, "timing", "") == "sim_time":
+                from rosgraph_msgs.msg import Clock
+
+                self._Clock = Clock
+                self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
+
+    def _list_diagnostics(self, fps: float, encoding: str) -> None:
+        """The counters (listed from the start, not only once they happen) and the fixed values."""
+        for key in ("frames", "captured", "drops", "reconnects", "read failures", "published unmatched",
+                    "capture errors", "capture thread errors"):
+            self.diag.count(key, 0)
+        self.diag.set("source", self.source.description)
+        self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
+        self.diag.set("encoding", encoding)
+        self.diag.set("camera_info", self.info_from or "none (uncalibrated)")
+        if self.kind == "sim":
+            self.diag.set("sim timing", self.source.timing)
 
     def _set_stall_timeout(self, stall_s: float) -> None:
         self.stall_s = max(float(stall_s), self._stall_floor_s)
