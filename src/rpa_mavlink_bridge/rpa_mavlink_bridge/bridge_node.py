@@ -36,11 +36,11 @@ from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
+from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import RELIABLE_QOS
 from rpa_common.stamps import header_stamp_ns
 from std_msgs.msg import Header
 
-from rpa_common import params
 from rpa_interfaces.msg import (
     AutopilotEkfStatus,
     AutopilotLocalPosition,
@@ -64,67 +64,58 @@ from rpa_mavlink_bridge.signing import load_signing_key
 
 DEFAULT_TOPICS = {"pose_cov": "vps/vehicle/pose_cov", "pose": "vps/vehicle/pose"}
 
-# name, default, description, extra arguments of rpa_common.params.declare
-PARAMETERS: tuple[tuple[str, object, str, dict], ...] = (
-    ("input_type", "pose_cov", "input message type: pose_cov (PoseWithCovarianceStamped) or pose (PoseStamped)",
-     {"choices": ("pose_cov", "pose")}),
-    ("pose_topic", "", "input topic; empty = vps/vehicle/pose_cov or vps/vehicle/pose by input_type", {}),
-    ("status_topic", "vps/status", "rpa_interfaces/VpsStatus topic giving reset_counter; empty = none", {}),
-    ("status_wait_s", 0.1, "hold a pose at most this long for the VpsStatus of its stamp (its reset_counter); "
-     "0 = never wait", {"min_value": 0.0, "max_value": 1.0}),
-    ("url", "udpin:127.0.0.1:14550", "link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyAMA0", {}),
-    ("baud", 921600, "serial baud rate (ArduPilot SERIALn_BAUD 921 = 921600)",
-     {"min_value": 1200, "max_value": 4000000}),
-    ("system_id", 1, "our MAVLink system id (usually the vehicle's own, 1)", {"min_value": 1, "max_value": 255}),
-    ("component_id", MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, "our MAVLink component id (197 = VISUAL_INERTIAL_ODOMETRY)",
-     {"min_value": 1, "max_value": 255}),
-    ("autopilot_system_id", 0, "system id of the autopilot to follow; 0 = the first one heard",
-     {"min_value": 0, "max_value": 255}),
-    ("heartbeat_rate_hz", 1.0, "HEARTBEAT rate", {"min_value": 0.1, "max_value": 10.0}),
-    ("autopilot_timeout_s", 3.0, "autopilot counts as lost after this long without its heartbeat (then reconnect)",
-     {"min_value": 0.5, "max_value": 60.0}),
-    ("reconnect_period_s", 1.0, "first wait before re-opening the link after an error (then doubling)",
-     {"min_value": 0.01, "max_value": 60.0}),
-    ("reconnect_max_period_s", 5.0, "longest wait between attempts to re-open the link",
-     {"min_value": 0.01, "max_value": 600.0}),
-    ("signing_key_file", "", "MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase); empty = off", {}),
-    ("require_autopilot", True, "send poses only while an autopilot heartbeat is current", {}),
-    ("rate_cap_hz", 30.0, "maximum VISION_POSITION_ESTIMATE rate (ArduPilot needs >= 4 Hz, fuses <= 50 Hz)",
-     {"min_value": 1.0, "max_value": 100.0}),
-    ("pose_timeout_s", 0.3, "poses older than this (header stamp vs node clock) are dropped, never sent",
-     {"min_value": 0.01, "max_value": 5.0}),
-    ("expected_frame_id", "map", "frame_id a pose must have; empty = accept any", {}),
-    ("covariance_source", "message", "message (fallback: configured), configured, or unknown (NaN)",
-     {"choices": COVARIANCE_SOURCES}),
-    ("position_noise_m", 0.05, "1-sigma position noise used when the message has no usable covariance",
-     {"min_value": 1e-4, "max_value": 100.0}),
-    ("roll_pitch_noise_deg", 2.0, "1-sigma roll/pitch noise used when the message has none",
-     {"min_value": 0.01, "max_value": 90.0}),
-    ("yaw_noise_deg", 3.0, "1-sigma yaw noise used when the message has none", {"min_value": 0.01, "max_value": 180.0}),
-    ("send_speed", False, "also send VISION_SPEED_ESTIMATE from successive poses", {}),
-    ("set_origin", False, "send SET_GPS_GLOBAL_ORIGIN and SET_HOME_POSITION once the autopilot is seen", {}),
-    ("origin_latitude_deg", 0.0, "EKF origin latitude (WGS84)", {"min_value": -90.0, "max_value": 90.0}),
-    ("origin_longitude_deg", 0.0, "EKF origin longitude (WGS84)", {"min_value": -180.0, "max_value": 180.0}),
-    ("origin_altitude_m", 0.0, "EKF origin altitude (AMSL)", {"min_value": -1000.0, "max_value": 10000.0}),
-    ("origin_retry_period_s", 5.0, "repeat the origin until GPS_GLOBAL_ORIGIN comes back, this often",
-     {"min_value": 0.1, "max_value": 600.0}),
-    ("origin_max_attempts", 10, "give up repeating the origin after this many sends",
-     {"min_value": 1, "max_value": 1000}),
-    ("local_position_rate_hz", 5.0, "request LOCAL_POSITION_NED at this rate; 0 = do not request",
-     {"min_value": 0.0, "max_value": 50.0}),
-    ("ekf_status_rate_hz", 2.0, "request EKF_STATUS_REPORT at this rate; 0 = do not request",
-     {"min_value": 0.0, "max_value": 50.0}),
-    ("autopilot_frame_id", "map", "frame_id of autopilot/local_position (ENU)", {}),
+PARAMETERS = ParamSpec(
+    Param("input_type", "pose_cov", "input message type: pose_cov (PoseWithCovarianceStamped) or pose "
+          "(PoseStamped)", choices=("pose_cov", "pose")),
+    Param("pose_topic", "", "input topic; empty = vps/vehicle/pose_cov or vps/vehicle/pose by input_type"),
+    Param("status_topic", "vps/status", "rpa_interfaces/VpsStatus topic giving reset_counter; empty = none"),
+    Param("status_wait_s", 0.1, "hold a pose at most this long for the VpsStatus of its stamp (its reset_counter); "
+          "0 = never wait", 0.0, 1.0),
+    Param("url", "udpin:127.0.0.1:14550", "link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyAMA0"),
+    Param("baud", 921600, "serial baud rate (ArduPilot SERIALn_BAUD 921 = 921600)", 1200, 4000000),
+    Param("system_id", 1, "our MAVLink system id (usually the vehicle's own, 1)", 1, 255),
+    Param("component_id", MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, "our MAVLink component id (197 = "
+          "VISUAL_INERTIAL_ODOMETRY)", 1, 255),
+    Param("autopilot_system_id", 0, "system id of the autopilot to follow; 0 = the first one heard", 0, 255),
+    Param("heartbeat_rate_hz", 1.0, "HEARTBEAT rate", 0.1, 10.0),
+    Param("autopilot_timeout_s", 3.0, "autopilot counts as lost after this long without its heartbeat (then "
+          "reconnect)", 0.5, 60.0),
+    Param("reconnect_period_s", 1.0, "first wait before re-opening the link after an error (then doubling)",
+          0.01, 60.0),
+    Param("reconnect_max_period_s", 5.0, "longest wait between attempts to re-open the link", 0.01, 600.0),
+    Param("signing_key_file", "", "MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase); empty = "
+          "off"),
+    Param("require_autopilot", True, "send poses only while an autopilot heartbeat is current"),
+    Param("rate_cap_hz", 30.0, "maximum VISION_POSITION_ESTIMATE rate (ArduPilot needs >= 4 Hz, fuses <= 50 Hz)",
+          1.0, 100.0),
+    Param("pose_timeout_s", 0.3, "poses older than this (header stamp vs node clock) are dropped, never sent",
+          0.01, 5.0),
+    Param("expected_frame_id", "map", "frame_id a pose must have; empty = accept any"),
+    Param("covariance_source", "message", "message (fallback: configured), configured, or unknown (NaN)",
+          choices=COVARIANCE_SOURCES),
+    Param("position_noise_m", 0.05, "1-sigma position noise used when the message has no usable covariance",
+          1e-4, 100.0),
+    Param("roll_pitch_noise_deg", 2.0, "1-sigma roll/pitch noise used when the message has none", 0.01, 90.0),
+    Param("yaw_noise_deg", 3.0, "1-sigma yaw noise used when the message has none", 0.01, 180.0),
+    Param("send_speed", False, "also send VISION_SPEED_ESTIMATE from successive poses"),
+    Param("set_origin", False, "send SET_GPS_GLOBAL_ORIGIN and SET_HOME_POSITION once the autopilot is seen"),
+    Param("origin_latitude_deg", 0.0, "EKF origin latitude (WGS84)", -90.0, 90.0),
+    Param("origin_longitude_deg", 0.0, "EKF origin longitude (WGS84)", -180.0, 180.0),
+    Param("origin_altitude_m", 0.0, "EKF origin altitude (AMSL)", -1000.0, 10000.0),
+    Param("origin_retry_period_s", 5.0, "repeat the origin until GPS_GLOBAL_ORIGIN comes back, this often",
+          0.1, 600.0),
+    Param("origin_max_attempts", 10, "give up repeating the origin after this many sends", 1, 1000),
+    Param("local_position_rate_hz", 5.0, "request LOCAL_POSITION_NED at this rate; 0 = do not request", 0.0, 50.0),
+    Param("ekf_status_rate_hz", 2.0, "request EKF_STATUS_REPORT at this rate; 0 = do not request", 0.0, 50.0),
+    Param("autopilot_frame_id", "map", "frame_id of autopilot/local_position (ENU)"),
 )
-
-PARAMETERS_HELP = "Parameters:\n" + "\n".join(f"  {n:<24} {d!r:<24} {desc}" for n, d, desc, _ in PARAMETERS)
 
 
 class BridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("mavlink_bridge")
         self.log = SafeLog(self.get_logger)
-        p = {name: params.declare(self, name, default, desc, **kw) for name, default, desc, kw in PARAMETERS}
+        p = PARAMETERS.declare(self)
         self.p = p
         try:
             self.bridge = VisionBridge(BridgeConfig(
@@ -415,7 +406,7 @@ class BridgeNode(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     return run_node(BridgeNode, "Forward VPS poses to an ArduPilot autopilot as MAVLink VISION_POSITION_ESTIMATE.",
-                    argv, parameters_help=PARAMETERS_HELP)
+                    argv, parameters_help=PARAMETERS.help())
 
 
 if __name__ == "__main__":

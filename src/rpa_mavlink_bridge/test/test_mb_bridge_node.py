@@ -249,10 +249,9 @@ def test_shipped_params_file_loads_and_matches_the_declared_parameters():
 
     path = Path(__file__).resolve().parents[1] / "config" / "bridge_node.yaml"
     values = yaml.safe_load(path.read_text())["mavlink_bridge"]["ros__parameters"]
-    defaults = {name: default for name, default, _desc, _kw in PARAMETERS}
-    assert set(values) <= set(defaults)
+    assert set(values) <= {p.name for p in PARAMETERS}
     for k, v in values.items():
-        assert type(v) is type(defaults[k]), k  # rclpy refuses a value of another type
+        PARAMETERS.check(k, v)  # its type (rclpy refuses another), range and choices
     # and the node starts from it (the serial port swapped for a peer)
     with AutopilotPeer() as peer, node_process("rpa_mavlink_bridge", "bridge_node",
                                                args=["--ros-args", "--params-file", str(path)],
