@@ -94,6 +94,24 @@ def set_parameters(node: Any, target: str, values: dict[str, Any], timeout_s: fl
         node.destroy_client(client)
 
 
+def watch_diagnostics(node: Any, name: str) -> dict[str, str]:
+    """The key/values of the /diagnostics status called ``name`` (``"<node>: <name>"``, e.g.
+    ``"recorder: recorder"``), kept up to date from ``node``'s executor: a node's state as the
+    graph shows it, for tests that wait until something is ready (never its log text)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from rpa_common.qos import RELIABLE_QOS
+
+    values: dict[str, str] = {}
+
+    def on_diagnostics(msg: Any) -> None:
+        for st in msg.status:
+            if st.name == name:
+                values.update({kv.key: kv.value for kv in st.values})  # keys only ever added: safe to read
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE_QOS)
+    return values
+
+
 def free_port(kind: int | None = None) -> int:
     """A loopback port (UDP by default; ``socket.SOCK_STREAM`` for TCP) that was free a moment ago:
     bind to 0, read it, release it."""

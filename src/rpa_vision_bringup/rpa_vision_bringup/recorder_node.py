@@ -16,7 +16,9 @@ Which topics, and from when:
   matching its publishers' reliability (best effort if any publisher is best effort, as
   images are); what it published before that is not in the bag.
 
-``recording <topic> [<type>]`` is logged once the topic's subscription has a publisher.
+``recording <topic> [<type>]`` is logged once the topic's subscription has a publisher, and the
+topic joins the ``recording`` value of ``/diagnostics`` (comma-separated): that value, not the
+log line, is the interface for whoever waits until a topic is recorded.
 
 Crash safety (see :mod:`rpa_vision_bringup.recording`): every ``flush_period_s`` the data is
 flushed to the file and ``metadata.yaml`` rewritten, so ``kill -9`` loses at most that
@@ -32,7 +34,7 @@ import argparse
 import importlib
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 
@@ -115,6 +117,11 @@ def parse_topic_types(entries: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def recording_topics(diagnostics: Mapping[str, str]) -> set[str]:
+    """The topics a recorder's /diagnostics values say it records (the ``recording`` value read back)."""
+    return set(diagnostics.get("recording", "").split(", ")) - {""}
+
+
 class Recorder(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
@@ -135,6 +142,8 @@ class Recorder(Node):
         self.diag.expect_flow("messages", no_data, "recorded messages", level=WARN)
         self._subs: dict[str, object] = {}
         self._early: dict[str, str] = {}  # topic -> type, subscribed at start, not yet announced
+        self._recording: set[str] = set()  # announced: in the log line and the "recording" diagnostics value
+        self.diag.set("recording", "")
         for topic, msgtype in sorted(self.known_types.items()):
             if self.all_topics or topic in self.wanted:
                 self._subscribe(topic, msgtype, EARLY_QOS, announce=False)
@@ -158,9 +167,16 @@ class Recorder(Node):
         self._subs[topic] = self.create_subscription(
             cls, topic, lambda data, t=topic: self._on_msg(t, data), qos, raw=True)
         if announce:
-            self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
+            self._announce(topic, msgtype)
         else:
             self._early[topic] = msgtype
+
+    def _announce(self, topic: str, msgtype: str) -> None:
+        """Say a topic is being recorded: once in the log, and in /diagnostics (``recording``: the
+        topics, comma-separated), which is what tools and tests wait on."""
+        self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
+        self._recording.add(topic)
+        self.diag.set("recording", ", ".join(sorted(self._recording)))
 
     def _discover(self) -> None:
         graph = dict(self.get_topic_names_and_types())
@@ -172,7 +188,7 @@ class Recorder(Node):
                 self.log.warning(f"{topic} is published as {', '.join(types)} but topic_types says {msgtype}: "
                                  "nothing of it is recorded", key=f"mismatch {topic}", period_s=30.0)
             if sub is not None and sub.get_publisher_count() > 0:
-                self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
+                self._announce(topic, msgtype)
                 del self._early[topic]
         for topic, types in graph.items():
             if topic in self._subs or not (self.all_topics or topic in self.wanted):

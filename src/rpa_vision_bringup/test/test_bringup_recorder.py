@@ -5,8 +5,9 @@ import time
 import numpy as np
 import pytest
 import yaml
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import node_process, ros_context, wait_for, watch_diagnostics
 
+from rpa_vision_bringup.recorder_node import recording_topics
 from rpa_vision_bringup.recording import BagWriter, RecordingError, read_bag
 
 pytestmark = pytest.mark.ros
@@ -22,14 +23,18 @@ def test_recorder_node_records_poses_images_and_our_own_types(tmp_path):
     bag = tmp_path / "flight"
     img = (np.arange(48 * 64 * 3) % 251).astype(np.uint8).reshape(48, 64, 3)
     with ros_context("rec_src") as node:
+        diag = watch_diagnostics(node, "recorder: recorder")
         pose_pub = node.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
         st_pub = node.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
         img_pub = node.create_publisher(type(to_msg(img, "bgr8")), "camera/image_raw", SENSOR_QOS)
         params = {"output": str(bag), "topics": ["vps/target/pose", "vps/status", "camera/image_raw"],
                   "discovery_period_s": 0.1}
         with node_process("rpa_vision_bringup", "recorder", params=params) as rec:
-            assert wait_for(lambda: sum("]: recording /" in x for x in rec.output_lines) >= 3, 20), rec.output_lines
-            time.sleep(0.5)
+            # Ready from the graph: the recorder says (in /diagnostics) it records the three topics, and each
+            # of our publishers has matched its subscription.
+            pubs = (pose_pub, st_pub, img_pub)
+            assert wait_for(lambda: recording_topics(diag) >= {"/vps/target/pose", "/vps/status", "/camera/image_raw"}
+                            and all(p.get_subscription_count() > 0 for p in pubs), 20), (diag, rec.output_lines)
             for i in range(20):
                 p = PoseStamped()
                 p.header.frame_id = "camera_optical_frame"
@@ -40,7 +45,8 @@ def test_recorder_node_records_poses_images_and_our_own_types(tmp_path):
                 st_pub.publish(s)
                 img_pub.publish(to_msg(img, "bgr8", frame_id="cam"))
                 time.sleep(0.03)
-            time.sleep(0.5)
+            # all 40 reliable messages (and most images) counted as recorded before the recorder is stopped
+            assert wait_for(lambda: int(diag.get("messages", "0")) >= 55, 20), diag
         assert rec.returncode == 0, rec.output_lines
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["storage_identifier"] == "mcap"

@@ -9,8 +9,9 @@ import time
 
 import pytest
 import yaml
-from rpa_common.testing import node_process, resolve, ros_context, wait_for
+from rpa_common.testing import node_process, resolve, ros_context, wait_for, watch_diagnostics
 
+from rpa_vision_bringup.recorder_node import recording_topics
 from rpa_vision_bringup.recording import BagWriter, read_bag, reindex, scan_mcap
 
 pytestmark = pytest.mark.ros
@@ -42,11 +43,12 @@ def test_kill_9_leaves_a_readable_bag_that_lost_at_most_the_last_second(tmp_path
     bag = tmp_path / "flight"
     sent = []  # (monotonic time, index)
     with ros_context("crash_src") as node:
+        diag = watch_diagnostics(node, "recorder: recorder")
         pub = node.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
         with node_process("rpa_vision_bringup", "recorder",
                           params={"output": str(bag), "topics": ["vps/target/pose"]}) as rec:
-            assert wait_for(lambda: any("recording /vps/target/pose " in x for x in rec.output_lines), 20), \
-                rec.output_lines
+            assert wait_for(lambda: "/vps/target/pose" in recording_topics(diag) and pub.get_subscription_count() > 0,
+                            20), (diag, rec.output_lines)
             t_end = time.monotonic() + 3.5
             i = 0
             while time.monotonic() < t_end:
@@ -178,15 +180,18 @@ def test_topics_with_known_types_are_recorded_from_their_first_message(tmp_path)
     # The defaults: the suite's topics come with their types, no parameters needed.
     with ros_context("early_src") as node, \
             node_process("rpa_vision_bringup", "recorder", params={"output": str(bag)}) as rec:
+        diag = watch_diagnostics(node, "recorder: recorder")
         # Subscribed before any publisher exists: nothing to discover first.
         for topic in ("/vps/target/pose", "/camera/camera_info", "/camera/ground_truth/target_pose",
                       "/vps/status", "/vps/vehicle/pose_cov"):
             assert wait_for(lambda t=topic: node.count_subscribers(t) > 0, 20), (topic, rec.output_lines)
         pose_pub = node.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)      # reliable
         info_pub = node.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)      # best effort
-        # Matched both ways (the recorder says so once its reader has the publisher), then publish at once.
+        # Matched both ways (the recorder's /diagnostics names a topic once its reader has the publisher),
+        # then publish at once.
         assert wait_for(lambda: pose_pub.get_subscription_count() > 0 and info_pub.get_subscription_count() > 0
-                        and sum("recording /" in x for x in rec.output_lines) >= 2, 20), rec.output_lines
+                        and recording_topics(diag) >= {"/vps/target/pose", "/camera/camera_info"}, 20), \
+            (diag, rec.output_lines)
         for i in range(20):
             p = PoseStamped()
             p.header.stamp.sec = i
@@ -256,7 +261,7 @@ def test_diagnostics_warn_when_nothing_is_recorded(tmp_path):
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, RELIABLE_QOS)
         with node_process("rpa_vision_bringup", "recorder",
                           params={"output": str(tmp_path / "d"), "topics": ["nothing/here"],
-                                  "topic_types": ["'nothing/here:std_msgs/msg/String'"], "no_data_warn_s": 1.0}):
+                                  "topic_types": ["nothing/here:std_msgs/msg/String"], "no_data_warn_s": 1.0}):
             assert wait_for(lambda: any(lv == DiagnosticStatus.WARN and "no recorded messages" in msg
                                         for lv, msg in list(seen)), 20), seen
     assert os.path.isfile(tmp_path / "d" / "metadata.yaml")
