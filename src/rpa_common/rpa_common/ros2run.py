@@ -17,22 +17,25 @@ from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
 
 
-def ros_value(v: Any) -> str:
+def ros_value(v: Any, _in_list: bool = False) -> str:
     """A parameter value as ``--ros-args -p name:=value`` expects it (rcl reads it as YAML).
 
     A string that YAML would read as something else ("0", "true", "1e3", "", "a: b")
-    is single-quoted, so a string parameter stays a string. The one home for it: the
-    bring-up runner and the test helpers both build ``-p`` arguments with it.
+    is single-quoted, so a string parameter stays a string; inside a list (YAML's flow
+    context, where rcl's libyaml refuses ``[topic:pkg/msg/Type]``) so is any string with
+    a ``:`` or ``#``. The one home for it: the bring-up runner and the test helpers both
+    build ``-p`` arguments with it.
     """
     import yaml
 
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (list, tuple)):
-        return "[" + ",".join(ros_value(x) for x in v) + "]"
+        return "[" + ",".join(ros_value(x, _in_list=True) for x in v) + "]"
     if isinstance(v, str):
+        special = ",[]{}" + (":#" if _in_list else "")
         try:
-            plain = yaml.safe_load(v) == v and not any(c in v for c in ",[]{}")
+            plain = yaml.safe_load(v) == v and not any(c in v for c in special)
         except yaml.YAMLError:
             plain = False
         return v if plain else "'" + v.replace("'", "''") + "'"

@@ -25,9 +25,12 @@ def test_ros_value_quotes_what_yaml_would_misread():
     assert ros_value("0") == "'0'"          # a V4L2 index given as a string parameter stays a string
     assert ros_value("true") == "'true'"
     assert ros_value("/dev/video0") == "/dev/video0"
+    # in a list (YAML flow context) a ':' is quoted: rcl refused -p 'topic_types:=[a:std_msgs/msg/String]'
+    assert ros_value(["nothing/here:std_msgs/msg/String", "x"]) == "['nothing/here:std_msgs/msg/String',x]"
+    assert ros_value("udpout:127.0.0.1:14550") == "udpout:127.0.0.1:14550"  # alone it stays plain
 
 
-@pytest.mark.parametrize("value", [*TRICKY, 7, -2.5, False, [1, 2], [0.5, -1.0], ["a", "0"]])
+@pytest.mark.parametrize("value", [*TRICKY, 7, -2.5, False, [1, 2], [0.5, -1.0], ["a", "0"], TRICKY])
 def test_yaml_reads_back_the_value_given(value):
     got = yaml.safe_load(ros_value(value))
     assert got == (list(value) if isinstance(value, tuple) else value) and type(got) is type(value)
