@@ -284,19 +284,3 @@ def _override(node: Any, name: str) -> Any:
     value = node.declare_parameter(name, None, ParameterDescriptor(dynamic_typing=True)).value
     node.undeclare_parameter(name)
     return list(value) if isinstance(value, (tuple, list)) else value
-
-
-def declare(node: Any, name: str, default: Any, description: str,
-            min_value: float | None = None, max_value: float | None = None,
-            choices: tuple[str, ...] | None = None, read_only: bool = True) -> Any:
-    """Declare one parameter (a one-row :class:`ParamSpec`); prefer a table per node."""
-    p = Param(name, default, description, min_value, max_value, choices, live=not read_only)
-    return ParamSpec(p).declare(node)[name]
-
-
-def check(name: str, value: Any, min_value: float | None = None, max_value: float | None = None,
-          choices: tuple[str, ...] | None = None) -> None:
-    """Validate one parameter value; raise :class:`UserError` naming the parameter."""
-    if choices is not None and value not in choices:
-        raise UserError(f"parameter '{name}' is {value!r}; expected one of {', '.join(choices)}")
-    _check_number(name, value, min_value, max_value)

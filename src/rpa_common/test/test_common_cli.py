@@ -1,7 +1,6 @@
 import pytest
 from rpa_common.cli import cli_main, strip_ros_args
 from rpa_common.errors import UserError
-from rpa_common.params import check
 
 
 def test_user_error_is_one_line_and_exit_2(capsys):
@@ -35,24 +34,6 @@ def test_keyboard_interrupt_exits_130():
         raise KeyboardInterrupt
 
     assert cli_main(fn, []) == 130
-
-
-@pytest.mark.parametrize(("value", "kw", "msg"), [
-    (float("nan"), {}, "must be finite"),
-    (-1.0, {"min_value": 0.0}, ">= 0.0"),
-    (31, {"max_value": 30}, "<= 30"),
-    ("fast", {"choices": ("iterative", "ippe")}, "one of iterative, ippe"),
-])
-def test_param_check_names_the_parameter(value, kw, msg):
-    with pytest.raises(UserError, match="parameter 'x'") as e:
-        check("x", value, **kw)
-    assert msg in str(e.value)
-
-
-def test_param_check_accepts_valid_values():
-    check("x", 0.0, min_value=0.0, max_value=1.0)
-    check("x", True, min_value=5)  # bools are not range-checked
-    check("x", "ippe", choices=("ippe",))
 
 
 def test_strip_ros_args_matches_the_rclpy_rule():

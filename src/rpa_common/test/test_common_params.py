@@ -19,8 +19,13 @@ SPEC = ParamSpec(
 )
 
 
+def test_check_accepts_the_bounds_and_the_choices():
+    for name, value in (("rate_hz", 1.0), ("rate_hz", 120.0), ("count", 1), ("count", 10), ("mode", "exact"),
+                        ("xyz_m", [1.0, -2.0, 3.5])):
+        SPEC.check(name, value)
+
+
 def test_check_gives_one_line_reasons():
-    SPEC.check("rate_hz", 120.0)
     cases = [
         ("rate_hz", 500.0, "parameter 'rate_hz' is 500.0; it must be <= 120.0"),
         ("rate_hz", 0.5, "parameter 'rate_hz' is 0.5; it must be >= 1.0"),

@@ -1,31 +1,9 @@
 """rpa_common's ROS helpers in a real rclpy graph."""
 
 import pytest
-from rpa_common.errors import UserError
 from rpa_common.testing import ros_context, wait_for
 
 pytestmark = pytest.mark.ros
-
-
-def test_declare_sets_descriptor_and_rejects_out_of_range():
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rpa_common.params import declare
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = rclpy.create_node("p", context=ctx, parameter_overrides=[Parameter("fps", value=500.0)])
-        assert declare(node, "rate", 30.0, "camera rate", 1.0, 120.0) == 30.0
-        desc = node.describe_parameter("rate")
-        assert desc.description == "camera rate"
-        assert desc.floating_point_range[0].from_value == 1.0
-        assert desc.floating_point_range[0].to_value == 120.0
-        with pytest.raises(UserError, match=r"parameter .fps.*(out of range|<= 120)"):
-            declare(node, "fps", 30.0, "camera rate", 1.0, 120.0)
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def test_diagnostics_publish_counters_rates_and_values():
