@@ -1,7 +1,7 @@
 """rpa_common.params: the spec table declares, range-checks, refuses renamed names, generates
 --help and applies live parameters; checked through rclpy's own parameter API and services."""
 
-import threading
+from contextlib import contextmanager
 
 import pytest
 from rpa_common.errors import UserError
@@ -70,12 +70,21 @@ def test_a_table_with_a_twice_listed_or_dangling_name_is_refused():
         ParamSpec(Param("a", 1, "x"), Renamed("b", "c"))
 
 
-def _node(ctx, overrides):
+@contextmanager
+def _node(overrides: dict | None = None):
+    """A node (not spinning) given ``-p`` overrides, in its own rclpy context."""
     import rclpy
     from rclpy.parameter import Parameter
 
-    return rclpy.create_node("p", context=ctx,
-                             parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("p", context=ctx,
+                             parameter_overrides=[Parameter(k, value=v) for k, v in (overrides or {}).items()])
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
 
 
 @pytest.mark.ros
@@ -88,93 +97,52 @@ def _node(ctx, overrides):
     ({"board_cols": 9}, "parameter 'board_cols' was renamed to 'board_inner_cols': use -p board_inner_cols:=..."),
 ])
 def test_declare_refuses_a_bad_override_in_one_line(overrides, message):
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = _node(ctx, overrides)
-        with pytest.raises(UserError) as err:
-            SPEC.declare(node)
-        assert str(err.value) == message
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
+    with _node(overrides) as node, pytest.raises(UserError) as err:
+        SPEC.declare(node)
+    assert str(err.value) == message
 
 
 @pytest.mark.ros
 def test_declare_returns_values_and_announces_descriptors():
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = _node(ctx, {"count": 9, "xyz_m": [1.0, 2.0, 3.0]})
+    with _node({"count": 9, "xyz_m": [1.0, 2.0, 3.0]}) as node:
         values = SPEC.declare(node)
         assert values == {"rate_hz": 30.0, "count": 9, "mode": "fast", "xyz_m": [1.0, 2.0, 3.0],
                           "board_inner_cols": 7}
         desc = node.describe_parameter("count")
         assert desc.read_only and desc.integer_range[0].to_value == 10
         assert not node.has_parameter("board_cols")  # the renamed name is not left declared
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 @pytest.mark.ros
 def test_set_parameters_service_refuses_read_only_applies_live_and_refuses_out_of_range():
     """A second node calls /<node>/set_parameters, as `ros2 param set` does."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("spec_target", context=ctx)
-    applied: list[dict] = []
-    values = SPEC.declare(node)
-    SPEC.watch(node, applied.append)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    t = threading.Thread(target=ex.spin, daemon=True)
-    t.start()
-    try:
-        with ros_context("spec_client") as client:
-            (r,) = set_parameters(client, "/spec_target", {"count": 3})
-            assert not r.successful and "read-only" in r.reason
-            assert node.get_parameter("count").value == values["count"] == 5
-            (r,) = set_parameters(client, "/spec_target", {"rate_hz": 60.0})
-            assert r.successful, r.reason
-            assert wait_for(lambda: applied == [{"rate_hz": 60.0}], 5), applied
-            (r,) = set_parameters(client, "/spec_target", {"rate_hz": 500.0})
-            assert not r.successful and "out of range" in r.reason
-            (r,) = set_parameters(client, "/spec_target", {"mode": "slow"})
-            assert not r.successful and r.reason == "parameter 'mode' is 'slow'; expected one of fast, exact"
-            assert node.get_parameter("rate_hz").value == 60.0 and node.get_parameter("mode").value == "fast"
-            assert applied == [{"rate_hz": 60.0}]
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        t.join(5)
+    with ros_context("spec_target") as node, ros_context("spec_client") as client:
+        applied: list[dict] = []
+        values = SPEC.declare(node)
+        SPEC.watch(node, applied.append)
+        (r,) = set_parameters(client, "/spec_target", {"count": 3})
+        assert not r.successful and "read-only" in r.reason
+        assert node.get_parameter("count").value == values["count"] == 5
+        (r,) = set_parameters(client, "/spec_target", {"rate_hz": 60.0})
+        assert r.successful, r.reason
+        assert wait_for(lambda: applied == [{"rate_hz": 60.0}], 5), applied
+        (r,) = set_parameters(client, "/spec_target", {"rate_hz": 500.0})
+        assert not r.successful and "out of range" in r.reason
+        (r,) = set_parameters(client, "/spec_target", {"mode": "slow"})
+        assert not r.successful and r.reason == "parameter 'mode' is 'slow'; expected one of fast, exact"
+        assert node.get_parameter("rate_hz").value == 60.0 and node.get_parameter("mode").value == "fast"
+        assert applied == [{"rate_hz": 60.0}]
 
 
 @pytest.mark.ros
 def test_watch_validate_hook_can_refuse_a_combination():
-    import rclpy
+    from rclpy.parameter import Parameter
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = rclpy.create_node("p", context=ctx)
+    with _node() as node:
         SPEC.declare(node)
         applied: list[dict] = []
         SPEC.watch(node, applied.append,
                    validate=lambda ch: "exact needs rate_hz <= 50" if ch.get("mode") == "exact" else None)
-        from rclpy.parameter import Parameter
-
         (r,) = node.set_parameters([Parameter("mode", value="exact")])
         assert not r.successful and r.reason == "exact needs rate_hz <= 50"
         assert node.get_parameter("mode").value == "fast" and applied == []
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=ctx)
