@@ -23,6 +23,7 @@ setup(
         "console_scripts": [
             "bridge_node = rpa_mavlink_bridge.bridge_node:main",
             "sim_autopilot = rpa_mavlink_bridge.sim.sim_autopilot:main",
+            "mavlink_keygen = rpa_mavlink_bridge.keygen:main",
         ],
     },
 )

@@ -14,7 +14,8 @@ mavlink_bridge:
     autopilot_timeout_s: 3.0
     reconnect_period_s: 1.0           # first wait before re-opening after a link error, then doubling
     reconnect_max_period_s: 5.0       # up to this
-    signing_key_file: ""              # e.g. /etc/rpa/mavlink.key (chmod 600); "" = unsigned
+    signing_key_file: ""              # e.g. /etc/rpa-vision/mavlink.key from mavlink_keygen (mode 600); "" = unsigned
+    pose_publisher_node: vps_node     # poses only while this node is the pose topic's one publisher (README: Security)
     rate_cap_hz: 30.0                 # ArduPilot needs >= 4 Hz and fuses at most one every 20 ms
     pose_timeout_s: 0.3               # ArduPilot calls the sensor unhealthy after 300 ms
     expected_frame_id: map

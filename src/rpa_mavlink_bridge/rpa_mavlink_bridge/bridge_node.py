@@ -59,6 +59,7 @@ from rpa_mavlink_bridge.bridge import (
     StatusPairing,
     VisionBridge,
 )
+from rpa_mavlink_bridge.feeders import Publisher, PublisherGate, fully_qualified, gid_hex
 from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
 from rpa_mavlink_bridge.signing import load_signing_key
 
@@ -77,6 +78,8 @@ PARAMETERS = ParamSpec(
     Param("component_id", MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, "our MAVLink component id (197 = "
           "VISUAL_INERTIAL_ODOMETRY)", 1, 255),
     Param("autopilot_system_id", 0, "system id of the autopilot to follow; 0 = the first one heard", 0, 255),
+    Param("autopilot_component_id", 0, "component id of the autopilot to follow (1 = AUTOPILOT1); 0 = the first "
+          "one heard", 0, 255),
     Param("heartbeat_rate_hz", 1.0, "HEARTBEAT rate", 0.1, 10.0),
     Param("autopilot_timeout_s", 3.0, "autopilot counts as lost after this long without its heartbeat (then "
           "reconnect)", 0.5, 60.0),
@@ -85,6 +88,8 @@ PARAMETERS = ParamSpec(
     Param("reconnect_max_period_s", 5.0, "longest wait between attempts to re-open the link", 0.01, 600.0),
     Param("signing_key_file", "", "MAVLink 2 signing key file (32 bytes, 64 hex digits or a passphrase); empty = "
           "off"),
+    Param("pose_publisher_node", "", "accept poses only while this node (e.g. vps_node, relative to our namespace) "
+          "is the pose topic's one publisher; empty = from any publisher"),
     Param("require_autopilot", True, "send poses only while an autopilot heartbeat is current"),
     Param("rate_cap_hz", 30.0, "maximum VISION_POSITION_ESTIMATE rate (ArduPilot needs >= 4 Hz, fuses <= 50 Hz)",
           1.0, 100.0),
@@ -138,7 +143,8 @@ class BridgeNode(Node):
             url=p["url"], baud=p["baud"], system_id=p["system_id"], component_id=p["component_id"],
             heartbeat_rate_hz=p["heartbeat_rate_hz"], autopilot_timeout_s=p["autopilot_timeout_s"],
             reconnect_period_s=p["reconnect_period_s"], reconnect_max_period_s=p["reconnect_max_period_s"],
-            signing_key=key, autopilot_system_id=p["autopilot_system_id"]))
+            signing_key=key, autopilot_system_id=p["autopilot_system_id"],
+            autopilot_component_id=p["autopilot_component_id"]))
         self.url = str(self.link.endpoint)
         self.announcer = OriginAnnouncer(p["origin_retry_period_s"], p["origin_max_attempts"])
         self.statustext = messages.StatusTextAssembler()
@@ -166,6 +172,8 @@ class BridgeNode(Node):
         self.pub_text = self.create_publisher(AutopilotStatusText, "autopilot/statustext", RELIABLE_QOS)
         topic = p["pose_topic"] or DEFAULT_TOPICS[p["input_type"]]
         msg_type = PoseWithCovarianceStamped if p["input_type"] == "pose_cov" else PoseStamped
+        self.gate = PublisherGate(topic, fully_qualified(p["pose_publisher_node"], self.get_namespace()),
+                                  lambda: self._pose_publishers(topic), lambda: self.count_publishers(topic))
         self.create_subscription(msg_type, topic, self._guard(self._on_pose), RELIABLE_QOS)
         if p["status_topic"]:
             self.create_subscription(VpsStatus, p["status_topic"], self._guard(self._on_status), RELIABLE_QOS)
@@ -206,7 +214,15 @@ class BridgeNode(Node):
             self._status_publishers = self.count_publishers(topic)
         return self._status_publishers > 0
 
+    def _pose_publishers(self, topic: str) -> list[Publisher]:
+        return [Publisher(fully_qualified(i.node_name, i.node_namespace), gid_hex(i.endpoint_gid))
+                for i in self.get_publishers_info_by_topic(topic)]
+
     def _on_pose(self, msg: PoseStamped | PoseWithCovarianceStamped) -> None:
+        if not self.gate.admits():
+            self.diag.count("dropped_foreign_publisher")
+            self.log.warning(f"pose refused: {self.gate.refusal()}", key="drop:foreign_publisher")
+            return
         sample = conversions.pose_sample(msg)
         if not self._waits_for_status():
             self._forward(sample)
@@ -300,6 +316,7 @@ class BridgeNode(Node):
             self._publish_text(st)
         if self.p["status_topic"]:
             self._status_publishers = self.count_publishers(self.p["status_topic"])
+        self.gate.refresh()
         self._mirror_counters(state)
 
     def _mirror_counters(self, state: LinkState) -> None:
@@ -316,8 +333,11 @@ class BridgeNode(Node):
             d.status(WARN, "waiting for autopilot heartbeat")
         else:
             d.status(OK, "forwarding poses")  # the heartbeat and pose flows judge the rest
+        if self.gate.problem:  # a second publisher, or the wrong one, on the pose topic
+            d.status(ERROR, self.gate.problem)
         for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "tx_errors",
-                  "rx_messages", "rx_bad", "rx_bad_signature", "opens", "open_failures", "autopilot_losses",
+                  "rx_messages", "rx_bad", "rx_bad_signature", "rx_unsigned", "rx_replayed", "rx_foreign",
+                  "peer_locks", "opens", "open_failures", "autopilot_losses",
                   "autopilot_heartbeats", "thread_restarts"):
             d.counters[f"link_{k}"] = getattr(st, k)
         for kind, n in st.errors.items():
@@ -384,6 +404,10 @@ class BridgeNode(Node):
         state = self.link.state
         d.set("link_state", str(state))
         d.set("autopilot_heartbeat_age_s", self.link.heartbeat_age_s())
+        peer = self.link.peer
+        d.set("autopilot_address", f"{peer[0]}:{peer[1]}" if peer else "none (UDP: not locked yet)"
+              if self.link.endpoint.kind in ("udpin", "udpout") else "point to point")
+        d.set("pose_publishers", self.gate.describe())
         hb = self._heartbeat
         if hb is not None and self.link.connected:
             d.set("autopilot", f"{hb.system_id}/{hb.component_id} {hb.mode} {'armed' if hb.armed else 'disarmed'}")

@@ -44,8 +44,8 @@ from rpa_common.errors import UserError
 from rpa_common.workers import Worker
 
 from rpa_mavlink_bridge.endpoint import parse_url
-from rpa_mavlink_bridge.signing import setup_signing, signing_timestamp
-from rpa_mavlink_bridge.transports import Transport, open_transport
+from rpa_mavlink_bridge.signing import SignatureCheck, Verdict, sign_outgoing, signing_timestamp
+from rpa_mavlink_bridge.transports import Address, Transport, open_transport
 
 MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 
@@ -83,6 +83,7 @@ class LinkConfig:
     signing_key: bytes | None = None
     signing_link_id: int = 0
     autopilot_system_id: int = 0  # 0: lock onto the first autopilot heard
+    autopilot_component_id: int = 0  # 0: whichever component of that system sends the autopilot's heartbeat
     rx_queue_size: int = 1024
 
 
@@ -95,7 +96,11 @@ class LinkStats:
     tx_dropped: int = 0        # not sent: transport closed, or a stream's buffer full
     rx_messages: int = 0       # decoded messages, all sources
     rx_bad: int = 0            # bad CRC / prefix / unknown framing
-    rx_bad_signature: int = 0  # rejected by signature checks (wrong key, unsigned, replay)
+    rx_bad_signature: int = 0  # rejected by signature checks (wrong key, unsigned, replay): all of them
+    rx_unsigned: int = 0       # of which unsigned while signing is on
+    rx_replayed: int = 0       # of which validly signed but not newer than their stream (a replay)
+    rx_foreign: int = 0        # datagrams from an address other than the autopilot's, dropped unread
+    peer_locks: int = 0        # times the link locked onto the autopilot's address (once per open)
     opens: int = 0
     open_failures: int = 0
     autopilot_losses: int = 0
@@ -128,6 +133,7 @@ class _Shared:
     generation: int = 0  # +1 each time an autopilot is (re)detected
     last_error: str = ""
     local_address: tuple[str, int] | None = None
+    peer: Address | None = None  # UDP: the autopilot's address, the only one read from and replied to
     stats: LinkStats = field(default_factory=LinkStats)
 
 
@@ -157,6 +163,8 @@ class MavlinkLink:
         self._failures = 0  # consecutive open/transport failures, for the back-off
         self._next_open = 0.0  # when the link thread may open the transport again
         self._enc = self._new_mav(for_decoding=False)
+        # One for the link's life: a replay stays a replay across re-opens.
+        self._sig = SignatureCheck(config.signing_key) if config.signing_key is not None else None
 
     # ------------------------------------------------------------ public API
     def start(self) -> MavlinkLink:
@@ -242,6 +250,11 @@ class MavlinkLink:
     def local_address(self) -> tuple[str, int] | None:
         return self._shared.local_address
 
+    @property
+    def peer(self) -> Address | None:
+        """UDP: the address locked onto (the autopilot's first valid heartbeat since the transport opened)."""
+        return self._shared.peer
+
     def stats(self) -> LinkStats:
         with self._lock:
             st = self._shared.stats
@@ -309,15 +322,16 @@ class MavlinkLink:
     def _new_mav(self, for_decoding: bool) -> mavlink2.MAVLink:
         mav = mavlink2.MAVLink(None, srcSystem=self.config.system_id, srcComponent=self.config.component_id)
         mav.robust_parsing = True
-        if self.config.signing_key is not None:
-            setup_signing(mav, self.config.signing_key, self.config.signing_link_id, for_decoding)
+        if self.config.signing_key is not None and not for_decoding:  # the decoder's checks are self._sig's
+            sign_outgoing(mav, self.config.signing_key, self.config.signing_link_id)
         return mav
 
     def _pack(self, msg: object) -> bytes:
         enc = self._enc
         if self.config.signing_key is not None:
             # Follow the wall clock, so a restarted peer never sees timestamps from the past.
-            enc.signing.timestamp = max(enc.signing.timestamp, signing_timestamp())
+            # and never fall behind a timestamp the autopilot sent (the spec's rule).
+            enc.signing.timestamp = max(enc.signing.timestamp, signing_timestamp(), self._sig.newest)
         buf = msg.pack(enc)  # type: ignore[attr-defined]
         enc.seq = (enc.seq + 1) % 256
         return buf
@@ -357,6 +371,7 @@ class MavlinkLink:
             sh = self._shared
             sh.stats.opens += 1
             sh.local_address = t.local_address()
+            sh.peer = None  # a new transport locks afresh
             if sh.state != LinkState.LOST:
                 sh.state = LinkState.WAITING
         return t
@@ -459,18 +474,24 @@ class MavlinkLink:
 
     def _read(self, transport: Transport, dec: mavlink2.MAVLink) -> None:
         for _ in range(64):  # bounded, so a flood cannot starve the writer
-            data = transport.read()
+            data, source = transport.read_from()
             if not data:
                 return
-            msgs = dec.parse_buffer(data) or []
-            for m in msgs:
-                self._handle(m)
+            peer = self._shared.peer
+            if peer is not None and source != peer:
+                self._count("rx_foreign")  # never parsed: it can neither move the lock nor feed the node
+                continue
+            if transport.datagram:
+                _reset_parser(dec)  # a datagram holds whole packets: nothing carries over from another sender
+            for m in dec.parse_buffer(data) or []:
+                self._handle(m, transport, source)
 
-    def _handle(self, m: object) -> None:
+    def _handle(self, m: object, transport: Transport, source: Address | None) -> None:
         mtype = m.get_type()  # type: ignore[attr-defined]
         if mtype == "BAD_DATA":
-            reason = str(getattr(m, "reason", ""))
-            self._count("rx_bad_signature" if "signature" in reason.lower() else "rx_bad")
+            self._count("rx_bad")
+            return
+        if not self._signature_ok(m):
             return
         self._count("rx_messages")
         src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()  # type: ignore[attr-defined]
@@ -478,8 +499,11 @@ class MavlinkLink:
         with self._lock:
             sh = self._shared
             ap = sh.autopilot
-            if (mtype == "HEARTBEAT" and self._is_autopilot(m, src_sys, ap)
-                    and (ap is None or ap.component_id == src_comp)):
+            if mtype == "HEARTBEAT" and self._is_autopilot(m, src_sys, src_comp, ap):
+                if source is not None and sh.peer is None:  # UDP: the autopilot's address, from now on
+                    transport.lock(source)
+                    sh.peer = source
+                    sh.stats.peer_locks += 1
                 sh.autopilot = Autopilot(src_sys, src_comp, m, now)
                 if ap is None:  # the heartbeat's content is in place before the state says connected
                     sh.generation += 1
@@ -490,10 +514,35 @@ class MavlinkLink:
         if ap is not None and src_sys == ap.system_id:
             self._rx.append((now, m))
 
-    def _is_autopilot(self, m: object, src_sys: int, ap: Autopilot | None) -> bool:
+    def _signature_ok(self, m: object) -> bool:
+        """With signing on: count and refuse what is unsigned, wrongly signed or replayed."""
+        if self._sig is None:
+            return True
+        verdict = self._sig.check(m)
+        if verdict == Verdict.OK:
+            return True
+        with self._lock:
+            st = self._shared.stats
+            st.rx_bad_signature += 1
+            if verdict == Verdict.UNSIGNED:
+                st.rx_unsigned += 1
+            elif verdict == Verdict.REPLAYED:
+                st.rx_replayed += 1
+        return False
+
+    def _is_autopilot(self, m: object, src_sys: int, src_comp: int, ap: Autopilot | None) -> bool:
+        """A vehicle's autopilot heartbeat, from the configured (or the already followed) system and component."""
         if getattr(m, "autopilot", mavlink2.MAV_AUTOPILOT_INVALID) == mavlink2.MAV_AUTOPILOT_INVALID:
             return False
         if getattr(m, "type", None) in _NOT_A_VEHICLE:
             return False
-        want = self.config.autopilot_system_id or (ap.system_id if ap is not None else 0)
-        return want in (0, src_sys)
+        want_sys = self.config.autopilot_system_id or (ap.system_id if ap is not None else 0)
+        want_comp = self.config.autopilot_component_id or (ap.component_id if ap is not None else 0)
+        return want_sys in (0, src_sys) and want_comp in (0, src_comp)
+
+
+def _reset_parser(dec: mavlink2.MAVLink) -> None:
+    """Forget a partial packet (pymavlink keeps it for the next bytes, right on a stream, wrong across datagrams)."""
+    dec.buf = bytearray()
+    dec.buf_index = 0
+    dec.expected_length = mavlink2.HEADER_LEN_V1 + 2

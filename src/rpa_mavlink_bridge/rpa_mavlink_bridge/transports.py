@@ -25,16 +25,32 @@ class TransportClosed(OSError):
     """The far end went away (TCP EOF, serial hang-up)."""
 
 
+Address = tuple[str, int]
+
+
 class Transport:
-    """Non-blocking byte pipe. ``read`` returns b"" when nothing is waiting."""
+    """Non-blocking byte pipe. ``read`` returns b"" when nothing is waiting.
+
+    A datagram transport (UDP) also says where each datagram came from (:meth:`read_from`);
+    a stream (TCP, serial) has one far end by construction and says None.
+    """
 
     stream = False
+    datagram = False
 
     def fileno(self) -> int:
         raise NotImplementedError
 
     def read(self) -> bytes:
-        raise NotImplementedError
+        return self.read_from()[0]
+
+    def read_from(self) -> tuple[bytes, Address | None]:
+        """One read (a whole datagram on UDP) and its source address (None on a stream)."""
+        return self.read(), None
+
+    def lock(self, peer: Address) -> None:
+        """Reply to ``peer`` from now on (udpin; the others have a fixed far end)."""
+        return None
 
     def write(self, data: bytes) -> bool:
         """Queue ``data``; False when there is no peer to send to (nothing written)."""
@@ -49,7 +65,7 @@ class Transport:
     def close(self) -> None:
         raise NotImplementedError
 
-    def local_address(self) -> tuple[str, int] | None:
+    def local_address(self) -> Address | None:
         return None
 
 
@@ -64,7 +80,7 @@ class _Socket(Transport):
     def close(self) -> None:
         self._sock.close()
 
-    def local_address(self) -> tuple[str, int] | None:
+    def local_address(self) -> Address | None:
         return self._sock.getsockname()
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
@@ -78,7 +94,7 @@ class _Socket(Transport):
             raise
         return True
 
-    def _recvfrom(self) -> tuple[bytes, tuple[str, int] | None]:
+    def _recvfrom(self) -> tuple[bytes, Address | None]:
         try:
             return self._sock.recvfrom(_UDP_MAX)
         except (BlockingIOError, ConnectionRefusedError):
@@ -90,31 +106,40 @@ class _Socket(Transport):
 
 
 class UdpOut(_Socket):
+    """Sends to a fixed HOST:PORT; reads whatever reaches its own (ephemeral) port."""
+
+    datagram = True
+
     def __init__(self, host: str, port: int) -> None:
         self._dest = (socket.gethostbyname(host), port)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setblocking(False)
 
-    def read(self) -> bytes:
-        return self._recvfrom()[0]
+    def read_from(self) -> tuple[bytes, Address | None]:
+        return self._recvfrom()
 
     def write(self, data: bytes) -> bool:
         return self._sendto(data, self._dest)
 
 
 class UdpIn(_Socket):
+    """Listens on HOST:PORT and replies to the peer it was locked onto (:meth:`lock`), never to
+    whoever sent last: reading never changes the destination."""
+
+    datagram = True
+
     def __init__(self, host: str, port: int) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._sock.bind((host, port))
         self._sock.setblocking(False)
-        self._peer: tuple[str, int] | None = None
+        self._peer: Address | None = None
 
-    def read(self) -> bytes:
-        data, addr = self._recvfrom()
-        if addr is not None:
-            self._peer = addr
-        return data
+    def read_from(self) -> tuple[bytes, Address | None]:
+        return self._recvfrom()
+
+    def lock(self, peer: Address) -> None:
+        self._peer = peer
 
     def write(self, data: bytes) -> bool:
         return self._peer is not None and self._sendto(data, self._peer)

@@ -214,6 +214,7 @@ def test_pose_input_configured_noise_origin_and_link_loss():
 def test_signed_node_talks_to_a_signed_autopilot(tmp_path):
     key_file = tmp_path / "mavlink.key"
     key_file.write_text("rpa vision test passphrase\n")
+    key_file.chmod(0o600)  # a key others may read is refused
     key = hashlib.sha256(b"rpa vision test passphrase").digest()
     with AutopilotPeer(signing_key=key) as peer, node_process("rpa_mavlink_bridge", "bridge_node", params={
             "url": f"udpout:127.0.0.1:{peer.port}", "signing_key_file": str(key_file)}) as proc, \

@@ -249,8 +249,11 @@ def test_signing_key_file_formats(tmp_path):
     hexfile.write_text(KEY.hex().upper() + "\n")
     phrase = tmp_path / "phrase.key"
     phrase.write_text("correct horse battery staple\n")
+    for f in (raw, hexfile, phrase):
+        f.chmod(0o600)  # a key others may read is refused (test_mb_security.py)
     assert load_signing_key(raw) == load_signing_key(hexfile) == load_signing_key(phrase) == KEY
     (tmp_path / "empty.key").write_text("  \n")
+    (tmp_path / "empty.key").chmod(0o600)
     with pytest.raises(UserError, match="empty"):
         load_signing_key(tmp_path / "empty.key")
     with pytest.raises(UserError, match="signing key file"):
