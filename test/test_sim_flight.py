@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from rpa_common.testing import wait_for
+from rpa_common.testing import ros_context, wait_for
 
 pytestmark = pytest.mark.ros
 
@@ -95,8 +95,15 @@ def test_a_child_that_dies_fails_the_flight_and_its_log_tail_is_printed(tmp_path
     reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
     reader.start()
     try:
-        # Once the monitor reports frames, the camera is up and has logged its start-up lines.
-        assert wait_for(lambda: any("camera/image_raw:" in x and " 0 frames" not in x for x in lines), 90), lines
+        # Ready from the graph: once an image arrives here, the camera is up (and has logged its start-up lines).
+        from rpa_common.qos import SENSOR_QOS
+        from sensor_msgs.msg import Image
+
+        with ros_context("flight_watch", domain_id=int(domain)) as node:
+            images: list = []
+            node.create_subscription(Image, "/camera/image_raw", images.append, SENSOR_QOS)
+            assert wait_for(lambda: bool(images) or proc.poll() is not None, 90), lines
+        assert images, lines
         pids = _pids_in_domain(domain, "__node:=camera")
         assert pids, "no camera process found"
         for pid in pids:

@@ -53,13 +53,14 @@ def node_process(package: str, executable: str, args: Sequence[str] = (),
 
 
 @contextmanager
-def ros_context(name: str = "rpa_test") -> Iterator[Any]:
-    """An rclpy context + node + executor spinning in a background thread."""
+def ros_context(name: str = "rpa_test", domain_id: int | None = None) -> Iterator[Any]:
+    """An rclpy context + node + executor spinning in a background thread (in ``domain_id`` when given,
+    e.g. to watch processes started with their own ``ROS_DOMAIN_ID``)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node(name, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
