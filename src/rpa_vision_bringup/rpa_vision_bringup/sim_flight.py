@@ -112,7 +112,7 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
         **BOARD, **clock})
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
-        "url": f"udpin:127.0.0.1:{port}", "set_origin": True,
+        "url": f"udpin:127.0.0.1:{port}", "set_origin": True, "pose_publisher_node": "vps_node",
         "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0, **clock})
     autopilot = ProcessSpec("sim_autopilot", "rpa_mavlink_bridge", "sim_autopilot", args=[
         "--url", f"udpout:127.0.0.1:{port}", "--mode", "GUIDED_NOGPS", "--armed",
