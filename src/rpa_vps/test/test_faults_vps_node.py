@@ -11,7 +11,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rpa_common.geometry import Pose
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import node_process, ros_context, wait_for, watch_diagnostics
 from sensor_msgs.msg import CameraInfo, Image
 
 from rpa_camera.camera_model import CameraModel
@@ -76,10 +76,8 @@ def test_a_gated_pose_is_counted_under_its_rejection_and_said_in_the_status():
         img_pub = node.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
         info_pub = node.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)
         statuses: list[VpsStatus] = []
-        counters: dict[str, str] = {}
         node.create_subscription(VpsStatus, "vps/status", statuses.append, RELIABLE_QOS)
-        node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: counters.update(
-            {kv.key: kv.value for s in m.status if s.name == "vps_node: vps" for kv in s.values}), RELIABLE_QOS)
+        counters = watch_diagnostics(node, "vps_node: vps")
         assert wait_for(lambda: node.count_subscribers("camera/image_raw") > 0, 20.0), proc.output_lines
         info = CameraInfo()
         CAMERA.fill_msg(info)
