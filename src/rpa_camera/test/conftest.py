@@ -6,6 +6,7 @@ from __future__ import annotations
 import http.server
 import socketserver
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -86,3 +87,20 @@ def mjpeg_server():
     yield make
     for server in made:
         server.stop()
+
+
+def _take_frames(src, n: int, timeout_s: float = 20.0) -> list:
+    """Up to ``n`` frames from a camera source within ``timeout_s`` (fewer only when they stopped coming)."""
+    got: list = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < deadline:
+        f = src.next_frame(0.2)
+        if f is not None:
+            got.append(f)
+    return got
+
+
+@pytest.fixture
+def take_frames():
+    """``take_frames(src, n, timeout_s=20.0)``: see :func:`_take_frames`."""
+    return _take_frames

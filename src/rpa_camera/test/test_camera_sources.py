@@ -200,24 +200,14 @@ def _wait(pred: Callable[[], bool], timeout_s: float = 10.0) -> bool:
     return pred()
 
 
-def _frames(src: CameraSource, n: int, timeout_s: float = 10.0) -> list:
-    got: list = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < n and time.monotonic() < deadline:
-        f = src.next_frame(0.2)
-        if f is not None:
-            got.append(f)
-    return got
-
-
-def test_stream_drops_and_reconnects_with_backoff(mjpeg_server) -> None:
+def test_stream_drops_and_reconnects_with_backoff(mjpeg_server, take_frames) -> None:
     server = mjpeg_server(fps=100.0).start()
     ev = Events()
     src = StreamSource(server.url, fps=0, output=OutputFormat(encoding="mono8"), on_event=ev,
                        reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
     try:
         src.open()
-        before = _frames(src, 5)
+        before = take_frames(src, 5)
         assert len(before) == 5 and before[0].image.shape == (48, 64)
         assert src.snapshot().connected and src.snapshot().reconnects == 0
 
@@ -229,7 +219,7 @@ def test_stream_drops_and_reconnects_with_backoff(mjpeg_server) -> None:
         assert time.monotonic() - t < 5.0
 
         server.start()  # same port
-        after = _frames(src, 5)
+        after = take_frames(src, 5)
         s = src.snapshot()
         assert len(after) == 5 and s.connected
         assert s.reconnects == 1 and s.read_failures >= 1
@@ -240,12 +230,12 @@ def test_stream_drops_and_reconnects_with_backoff(mjpeg_server) -> None:
         server.stop()
 
 
-def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer(mjpeg_server) -> None:
+def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer(mjpeg_server, take_frames) -> None:
     server = mjpeg_server(fps=200).start()
     src = StreamSource(server.url, timeout_s=2.0)
     try:
         src.open()
-        assert _frames(src, 1)
+        assert take_frames(src, 1)
         got = []
         for _ in range(4):
             time.sleep(0.15)  # a consumer slower than the stream
@@ -260,7 +250,7 @@ def test_stream_keeps_only_the_newest_frame_for_a_slow_consumer(mjpeg_server) ->
         server.stop()
 
 
-def test_stream_not_up_at_start_is_retried_in_the_background(mjpeg_server) -> None:
+def test_stream_not_up_at_start_is_retried_in_the_background(mjpeg_server, take_frames) -> None:
     server = mjpeg_server(fps=100.0)
     server.start()
     port = server.port
@@ -271,7 +261,7 @@ def test_stream_not_up_at_start_is_retried_in_the_background(mjpeg_server) -> No
         src.open()  # does not raise: a drone's camera may come up later
         assert _wait(lambda: src.snapshot().reconnect_attempts >= 1)
         mjpeg_server(port=port, fps=100.0).start()
-        assert len(_frames(src, 3)) == 3
+        assert len(take_frames(src, 3)) == 3
         assert src.snapshot().reconnects == 0  # the first connection is not a re-connection
     finally:
         src.close()

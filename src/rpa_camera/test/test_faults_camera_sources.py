@@ -9,7 +9,6 @@ logger, which needs no ``rclpy.init``), so these tests reproduce the fault itsel
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import cv2
@@ -99,24 +98,14 @@ def _sim(sink, **sim) -> object:
     return open_source(cfg, on_event=sink)
 
 
-def _take(src, n: int, timeout_s: float = 20.0) -> list:
-    got: list = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < n and time.monotonic() < deadline:
-        f = src.next_frame(0.5)
-        if f is not None:
-            got.append(f)
-    return got
-
-
-def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity() -> None:
+def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity(take_frames) -> None:
     sink = RclpyLikeSink()
     src = _sim(sink)
     try:
-        assert len(_take(src, 3)) == 3
+        assert len(take_frames(src, 3)) == 3
         src._count_drops(1, "test: skipped")  # a warning from the render side after open()'s info
         src._error("sim: a test error", "error")
-        got = _take(src, 5)
+        got = take_frames(src, 5)
         assert len(got) == 5 and src.snapshot().thread_errors == 0
         assert sink.raised >= 1 and src.on_event.failures >= 1  # raised, and was contained
     finally:
@@ -147,7 +136,7 @@ def test_sim_drop_warnings_are_throttled_and_the_count_stays_exact() -> None:
         src.close()
 
 
-def test_sim_render_thread_restarts_after_an_exception_and_says_why() -> None:
+def test_sim_render_thread_restarts_after_an_exception_and_says_why(take_frames) -> None:
     sink = RclpyLikeSink()
     src = _sim(sink)
     calls = {"n": 0}
@@ -161,7 +150,7 @@ def test_sim_render_thread_restarts_after_an_exception_and_says_why() -> None:
 
     src._queue.put = put_failing_once
     try:
-        got = _take(src, 8)
+        got = take_frames(src, 8)
         assert len(got) == 8, "frames stopped after the render thread raised"
         s = src.snapshot()
         assert s.thread_errors == 1 and not s.failed

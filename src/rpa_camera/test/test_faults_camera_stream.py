@@ -5,8 +5,6 @@ health must follow the frames: 0 fps with ``connected True`` is ERROR, not OK.""
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import pytest
 from rpa_common.testing import wait_for
@@ -36,33 +34,23 @@ class RclpyLikeSink:
             raise
 
 
-def _frames(src: StreamSource, n: int, timeout_s: float = 15.0) -> list:
-    got: list = []
-    deadline = time.monotonic() + timeout_s
-    while len(got) < n and time.monotonic() < deadline:
-        f = src.next_frame(0.2)
-        if f is not None:
-            got.append(f)
-    return got
-
-
 def _stream(url: str, sink) -> StreamSource:
     return StreamSource(url, fps=0, output=OutputFormat(encoding="mono8"), on_event=sink,
                         reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
 
 
 # ---- the source alone ----------------------------------------------------------------------------------
-def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server) -> None:
+def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server, take_frames) -> None:
     server = mjpeg_server().start()
     sink = RclpyLikeSink()
     src = _stream(server.url, sink)
     try:
         src.open()
-        assert len(_frames(src, 5)) == 5
+        assert len(take_frames(src, 5)) == 5
         server.stop()  # "lost (read failed)": a warning through the sink
         assert wait_for(lambda: not src.snapshot().connected, 10.0)
         server.start()  # "reconnected": an info through the same call site -> ValueError in the sink
-        after = _frames(src, 10)
+        after = take_frames(src, 10)
         s = src.snapshot()
         assert len(after) == 10, f"no frames after the reconnect: {s}"
         assert s.reconnects >= 1 and s.connected and not s.failed
@@ -89,15 +77,15 @@ class _FailingCapture:
         self.cap.release()
 
 
-def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server) -> None:
+def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server, take_frames) -> None:
     server = mjpeg_server().start()
     sink = RclpyLikeSink()
     src = _stream(server.url, sink)
     try:
         src.open()
-        assert len(_frames(src, 3)) == 3
+        assert len(take_frames(src, 3)) == 3
         src._cap = _FailingCapture(src._cap, 1)
-        after = _frames(src, 10)
+        after = take_frames(src, 10)
         s = src.snapshot()
         assert len(after) == 10, f"no frames after the reader raised: {s}"
         assert s.thread_errors == 1 and "injected backend failure" in s.last_error and not s.failed
@@ -107,13 +95,13 @@ def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_ser
         server.stop()
 
 
-def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server) -> None:
+def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server, take_frames) -> None:
     server = mjpeg_server().start()
     src = _stream(server.url, RclpyLikeSink())
     src.MAX_THREAD_RESTARTS = 0
     try:
         src.open()
-        assert len(_frames(src, 2)) == 2
+        assert len(take_frames(src, 2)) == 2
         src._cap = _FailingCapture(src._cap, 100)
 
         def raised() -> bool:
