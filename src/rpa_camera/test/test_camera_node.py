@@ -177,7 +177,7 @@ def test_set_parameters_refuses_read_only_and_applies_stall_timeout_live(tmp_pat
                     for kv in s.values if kv.key == "stall timeout s"]
 
         with node_process("rpa_camera", "camera_node", params={"source": str(folder), "fps": 10.0}) as proc:
-            assert wait_for(lambda: stall_timeouts(), 40.0), "\n".join(proc.output_lines)
+            assert wait_for(stall_timeouts, 40.0), "\n".join(proc.output_lines)
             assert float(stall_timeouts()[-1]) == 2.0
             (r,) = set_parameters(node, "/camera_node", {"fps": 20.0})
             assert not r.successful and "read-only" in r.reason and "fps" in r.reason
