@@ -10,8 +10,8 @@ While any other publisher is in the graph, every pose is refused, because none c
 told apart. With it empty, poses from anyone are forwarded. In both cases a second
 publisher is an error in the diagnostics.
 
-Each pose costs one publisher count (about 20 us). The full look-up (node names and
-GIDs, about 0.2 ms) runs when that count changes, and at every poll.
+With a node set, each pose costs one publisher count (about 20 us). The full look-up
+(node names and GIDs, about 0.2 ms) runs when that count changes, and at every poll.
 """
 
 from __future__ import annotations
@@ -59,9 +59,11 @@ class PublisherGate:
 
     def admits(self) -> bool:
         """May the pose that just arrived be forwarded? (refreshes first if the publisher count moved)"""
+        if not self.allowed_node:
+            return True  # any publisher: nothing to look up per pose (the poll still reports a second one)
         if self._count() != self._seen_count:
             self.refresh()
-        return not self.allowed_node or (not self.problem and len(self.publishers) == 1)
+        return not self.problem and len(self.publishers) == 1
 
     def refusal(self) -> str:
         """Why :meth:`admits` said no."""
