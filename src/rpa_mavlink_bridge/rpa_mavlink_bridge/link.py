@@ -303,6 +303,7 @@ class MavlinkLink:
         elif sh.state != LinkState.LOST:
             sh.state = LinkState.OPENING
         sh.autopilot = None
+        sh.peer = None  # the socket is gone, and its lock with it
         sh.last_error = f"{self.endpoint}: {why}"
 
     def _backoff_s(self) -> float:

@@ -107,3 +107,37 @@ def test_by_default_any_publisher_feeds_it_but_a_second_one_is_an_error():
         assert wait_for(lambda: goes_out(peer, a, pa), 5)   # forwarded all the same, as configured
         assert wait_for(lambda: goes_out(peer, c, pc), 5), str({k: v for k, v in b.values.items() if "(1/s)" not in k})
         assert b.counter("dropped_foreign_publisher") == 0
+
+
+# ---------------------------------------------------------------- the rule itself, without a graph
+def _gate(allowed: str, pubs: list):
+    from rpa_mavlink_bridge.feeders import PublisherGate
+
+    return PublisherGate("/vps/vehicle/pose_cov", allowed, lambda: list(pubs), lambda: len(pubs))
+
+
+def test_gate_rule_names_resolve_as_ros_does_and_only_a_lone_allowed_publisher_passes():
+    from rpa_mavlink_bridge.feeders import Publisher, fully_qualified
+
+    assert fully_qualified("vps_node", "/") == "/vps_node"
+    assert fully_qualified("vps_node", "/drone1") == "/drone1/vps_node"
+    assert fully_qualified("/other/vps_node", "/drone1") == "/other/vps_node"
+    vps, twin = Publisher("/vps_node", "aa"), Publisher("/vps_node", "bb")
+    unknown = Publisher("/_NODE_NAME_UNKNOWN_", "cc")  # discovery has the endpoint, not yet its node
+    pubs: list = []
+    g = _gate("/vps_node", pubs)
+    assert not g.admits() and g.problem == ""           # nobody publishes: refused, but not an intruder
+    pubs.append(vps)
+    assert g.admits() and g.problem == ""
+    for other in (twin, unknown):                       # a second endpoint, even of a node of the same name
+        pubs.append(other)
+        assert not g.admits() and g.problem.startswith("2 publishers") and "gid aa" in g.problem
+        pubs.remove(other)
+        assert g.admits()
+    pubs[:] = [unknown]   # swapped, same count: the next poll (every 50 ms) sees it (README: what is left)
+    g.refresh()
+    assert not g.admits() and "not /vps_node" in g.problem
+    anyone = _gate("", [vps, twin])
+    assert anyone.admits()                              # accept-any mode forwards, and the poll reports it
+    anyone.refresh()
+    assert anyone.problem.startswith("2 publishers") and "refused" not in anyone.problem
