@@ -277,3 +277,41 @@ def test_keygen_writes_a_600_key_refuses_to_overwrite_and_the_key_signs_a_link(t
             assert peer.wait_for("HEARTBEAT") and peer.conn.mav.signing.badsig_count == 0
         finally:
             link.close()
+
+
+@pytest.mark.ros
+def test_bridge_node_on_udpin_keeps_its_pose_rate_under_both_attacks():
+    """The issue's measurement through the node: 30 Hz of poses to the real autopilot (issue: 29.2/s fell to
+    0.2/s), while garbage every 10 ms and a fake autopilot's heartbeats come from other ports."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rpa_common.qos import RELIABLE_QOS
+    from rpa_common.testing import node_process, ros_context
+
+    from rpa_mavlink_bridge.testing import pose_message
+
+    port = free_port()
+    with node_process("rpa_mavlink_bridge", "bridge_node", params={"url": f"udpin:127.0.0.1:{port}"}) as proc, \
+            ros_context("mb_attack") as node:
+        peer = AutopilotPeer(f"udpout:127.0.0.1:{port}", heartbeat_rate_hz=2.0).start()
+        garbage, fake = Attacker(), None
+        try:
+            pub = node.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov", RELIABLE_QOS)
+            assert wait_for(lambda: pub.get_subscription_count() > 0 and peer.messages("HEARTBEAT"), 20), \
+                "\n".join(proc.output_lines)
+            garbage.flood(("127.0.0.1", port), b"\x00")
+            fake = AutopilotPeer(f"udpout:127.0.0.1:{port}", heartbeat_rate_hz=20.0).start()
+            t_end = time.monotonic() + 3.0
+            while time.monotonic() < t_end:
+                pub.publish(pose_message(PoseWithCovarianceStamped, node.get_clock().now().nanoseconds))
+                time.sleep(1 / 30)
+            time.sleep(0.3)
+            times = [r.t_mono for r in peer.timed("VISION_POSITION_ESTIMATE") if r.t_mono > t_end - 2.5]
+            rate = len(times) / 2.5
+        finally:
+            garbage.close()
+            if fake is not None:
+                fake.stop()
+            peer.stop()
+    print(f"bridge_node under attack: {rate:.1f} poses/s reached the real autopilot, attackers got 0")
+    assert rate > 20.0, f"{rate:.1f} poses/s reached the autopilot"
+    assert garbage.received == [] and fake.snapshot() == []
