@@ -20,6 +20,9 @@
   <exec_depend>rpa_camera</exec_depend>
   <exec_depend>rpa_vps</exec_depend>
   <exec_depend>rpa_mavlink_bridge</exec_depend>
+  <!-- launch/*.launch.py (ros2 launch on an apt install; not on PyPI, unused by ./rpa) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

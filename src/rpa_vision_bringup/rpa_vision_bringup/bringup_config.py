@@ -113,3 +113,44 @@ def parse(data: Any, base: Path, source: str = "bring-up") -> Bringup:
         procs.append(spec)
         respawn[spec.name] = bool(p.get("respawn", False))
     return Bringup(procs, respawn, ns, env)
+
+
+RESPAWN_DELAY_S = 1.0  # launch_ros respawns after a fixed delay; the runner's first backoff step
+
+
+def node_kwargs(b: Bringup) -> list[dict[str, Any]]:
+    """Each process as the keyword arguments of ``launch_ros.actions.Node`` (no ``launch`` import).
+
+    The launch files (``launch/*.launch.py``, through :mod:`rpa_vision_bringup.launch_file`) start
+    exactly what the ``bringup`` runner starts: the same node name, ``--params-file`` (first) then
+    the ``params`` (so they override it, as ``-p`` does), the remaps, the extra arguments and the
+    environment. The file's namespace is given as ``namespace`` rather than the ``__ns`` remap the
+    runner uses, so that a launch argument or a ``PushRosNamespace`` around it can change it.
+    """
+    out: list[dict[str, Any]] = []
+    own_ns = ("__ns", "/" + b.namespace) if b.namespace else None
+    for spec in b.processes:
+        files: list[str] = []
+        ros: list[str] = []
+        it = iter(spec.ros_args)
+        for a in it:
+            if a == "--params-file":
+                files.append(next(it))
+            else:
+                ros.append(a)
+        kw: dict[str, Any] = {
+            "package": spec.package, "executable": spec.executable, "name": spec.name,
+            "namespace": b.namespace,
+            "parameters": [*files, *([dict(spec.params)] if spec.params else [])],
+            "remappings": [(k, v) for k, v in spec.remaps.items() if (k, v) != own_ns],
+            "arguments": list(spec.args),
+            "respawn": b.respawn[spec.name],
+            "additional_env": {**b.env, **spec.env},
+            "output": "screen",
+        }
+        if ros:
+            kw["ros_arguments"] = ros
+        if kw["respawn"]:
+            kw["respawn_delay"] = RESPAWN_DELAY_S
+        out.append(kw)
+    return out
