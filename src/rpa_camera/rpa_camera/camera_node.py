@@ -1,11 +1,17 @@
 """``camera_node``: camera ingest. A thin ROS shell around :mod:`rpa_camera.camera_sources`.
 
-Publishes (relative names, sensor-data QoS for images):
+Publishes (relative names; images and camera_info reliable, volatile, keep last 5 as REP-2003 has a
+driver publish, ``rpa_common.qos.DRIVER_QOS``: a default-QoS subscriber such as RViz receives them,
+and the suite's consumers subscribe best effort):
 
 - ``camera/image_raw`` (sensor_msgs/Image): stamp = capture time, frame_id = ``frame_id``;
 - ``camera/camera_info`` (sensor_msgs/CameraInfo): same header, from ``camera_info_url``
   (a camera_calibration_parsers YAML), or in sim mode the simulated camera's true model;
   without either, an uncalibrated CameraInfo (size only, K = 0) as camera drivers do;
+- ``camera/image_raw/compressed`` (sensor_msgs/CompressedImage): the same frame as JPEG
+  (``jpeg_quality``, live), ``format`` as image_transport's compressed plugin writes it
+  (``"bgr8; jpeg compressed bgr8"``); encoded only while the topic has subscribers (the
+  ``jpeg frames`` counter in /diagnostics counts the encodings);
 - sim mode only: ``camera/ground_truth/target_pose`` (geometry_msgs/PoseStamped, reliable):
   the TARGET frame's pose expressed in the camera optical frame, same stamp and frame_id as
   the image; the motion-capture reference for the VPS;
@@ -38,16 +44,16 @@ from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
 from rpa_common.params import Param, ParamSpec, Renamed
-from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.qos import DRIVER_QOS, RELIABLE_QOS
 from rpa_common.stamps import sec_nanosec
 from rpa_common.workers import Worker
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.camera_sources import EndOfStream, Frame, SourceConfig, open_source, source_kind
 from rpa_camera.camera_sources.sim import TIMINGS, TRAJECTORIES
 from rpa_camera.errors import CameraError, CameraInfoError, CameraSourceError
-from rpa_camera.image_codec import ENCODINGS, to_msg
+from rpa_camera.image_codec import ENCODINGS, to_compressed_msg, to_msg
 
 DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
                "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
@@ -99,6 +105,8 @@ PARAMETERS = ParamSpec(
           "0: wait as long as it takes", 0.0, 86400.0),
     Param("stall_timeout_s", 2.0, "no frame for this long turns /diagnostics ERROR (s); at least three frame "
           "periods", 0.05, 3600.0, live=True),
+    Param("jpeg_quality", 80, "JPEG quality of camera/image_raw/compressed (encoded only while it has "
+          "subscribers)", 1, 100, live=True),
     Param("capture_max_restarts", 5, "restarts of a failing capture before the node exits 1 (so a supervisor "
           "respawns it)", 0, 1000),
     *SIM_PARAMETERS,
@@ -144,6 +152,7 @@ class CameraNode(Node):
         self.wait_subscribers = int(p["wait_for_subscribers"])
         self.wait_timeout_s = float(p["wait_for_subscribers_timeout_s"])
         stall_s, max_restarts = float(p["stall_timeout_s"]), int(p["capture_max_restarts"])
+        self.jpeg_quality = int(p["jpeg_quality"])
         sim = {q.name.removeprefix("sim_"): p[q.name] for q in SIM_PARAMETERS}
 
         self.kind = source_kind(self.source_name)
@@ -191,9 +200,11 @@ class CameraNode(Node):
                       f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
 
     def _create_publishers(self) -> None:
-        """camera/image_raw and camera/camera_info; in sim mode the ground truth, and /clock with sim time."""
-        self.image_pub = self.create_publisher(Image, "camera/image_raw", SENSOR_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", SENSOR_QOS)
+        """camera/image_raw, its JPEG and camera/camera_info (REP-2003: a driver publishes reliable);
+        in sim mode the ground truth, and /clock with sim time."""
+        self.image_pub = self.create_publisher(Image, "camera/image_raw", DRIVER_QOS)
+        self.jpeg_pub = self.create_publisher(CompressedImage, "camera/image_raw/compressed", DRIVER_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", DRIVER_QOS)
         self.gt_pub = None
         self.clock_pub = None
         if self.kind == "sim":
@@ -210,7 +221,7 @@ class CameraNode(Node):
     def _list_diagnostics(self, fps: float, encoding: str) -> None:
         """The counters (listed from the start, not only once they happen) and the fixed values."""
         for key in ("frames", "captured", "drops", "reconnects", "read failures", "published unmatched",
-                    "capture errors", "capture thread errors"):
+                    "jpeg frames", "capture errors", "capture thread errors"):
             self.diag.count(key, 0)
         self.diag.set("source", self.source.description)
         self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
@@ -226,7 +237,10 @@ class CameraNode(Node):
             self.diag.expect_flow("frames", self.stall_s, "frames")
 
     def _on_parameters(self, changes: dict) -> None:
-        """The live parameters (checked by PARAMETERS.watch): only stall_timeout_s."""
+        """The live parameters (checked by PARAMETERS.watch): stall_timeout_s, jpeg_quality."""
+        if "jpeg_quality" in changes:
+            self.jpeg_quality = int(changes["jpeg_quality"])
+            self.log.info(f"jpeg_quality: now {self.jpeg_quality}", throttle=False)
         if "stall_timeout_s" in changes:
             self._set_stall_timeout(changes["stall_timeout_s"])
             self.log.info(f"stall_timeout_s: now {self.stall_s:g} s", throttle=False)
@@ -343,6 +357,9 @@ class CameraNode(Node):
             self.diag.count("published unmatched")  # nobody could receive it: not a drop, but lost
         self.image_pub.publish(img)
         self.info_pub.publish(info)
+        if self.jpeg_pub.get_subscription_count() > 0:  # nobody listening: no encoding cost
+            self.jpeg_pub.publish(to_compressed_msg(frame.image, frame.encoding, self.jpeg_quality, img.header))
+            self.diag.count("jpeg frames")
         gt = frame.ground_truth
         if self.gt_pub is not None and gt is not None:
             self.gt_pub.publish(self._pose_msg(gt, img.header))

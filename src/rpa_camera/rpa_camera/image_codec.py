@@ -205,3 +205,37 @@ def convert(array: np.ndarray, src_encoding: str, dst_encoding: str) -> np.ndarr
     if dst_encoding == "mono16":
         return to_gray(bgr, "bgr8").astype(np.uint16) * 257
     raise ImageCodecError(f"cannot convert {src_encoding} to {dst_encoding}")
+
+
+def jpeg_format(encoding: str) -> str:
+    """``CompressedImage.format`` for a JPEG of an ``encoding`` image, as image_transport's
+    ``compressed`` plugin writes it: ``"<raw encoding>; jpeg compressed <bgr8|mono8>"`` (colour
+    is compressed as bgr8, grey as mono8; a subscriber reads the raw encoding from the first field)."""
+    return f"{encoding}; jpeg compressed {'mono8' if encoding_info(encoding).channels == 1 else 'bgr8'}"
+
+
+def encode_jpeg(array: np.ndarray, encoding: str, quality: int) -> bytes:
+    """JPEG bytes of a decoded image (colour as BGR, grey as 8-bit), ``quality`` 1..100."""
+    import cv2
+
+    if not 1 <= int(quality) <= 100:
+        raise ImageCodecError(f"JPEG quality {quality} is outside 1..100")
+    img = to_gray(array, encoding) if encoding_info(encoding).channels == 1 else to_bgr(array, encoding)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ImageCodecError(f"JPEG encoding of a {img.shape} {encoding} image failed")
+    return buf.tobytes()
+
+
+def to_compressed_msg(array: np.ndarray, encoding: str, quality: int, header: Any = None) -> Any:
+    """Build a ``sensor_msgs/CompressedImage`` (JPEG, image_transport's ``format``) from ``array``."""
+    from sensor_msgs.msg import CompressedImage
+
+    msg = CompressedImage()
+    if header is not None:
+        msg.header = header
+    msg.format = jpeg_format(encoding)
+    data = _array.array("B")
+    data.frombytes(encode_jpeg(array, encoding, quality))
+    msg.data = data
+    return msg

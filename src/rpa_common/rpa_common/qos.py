@@ -1,7 +1,13 @@
 """QoS profiles of the suite, in one place.
 
-- Images and camera_info: sensor-data QoS (best effort, keep last 5, volatile):
-  a late frame is worthless, and a slow subscriber must never stall the camera.
+- Images and camera_info, as REP-2003 has them: the driver (camera_node) *publishes* reliable,
+  volatile (:data:`DRIVER_QOS`, the system default's policies, so RViz, image_proc and
+  ``ros2 topic echo`` at their defaults receive them); every consumer (vps_node, cnn_node,
+  monitor, recorder, live calibration) *subscribes* with sensor-data QoS (:data:`SENSOR_QOS`,
+  best effort, keep last 5): a late frame is worthless, and a best-effort reader never makes
+  the camera wait or resend. A reliable writer matches a best-effort reader (best effort is
+  what that pair gets). Measured: test/bench/bench_image_qos.py, table in
+  src/rpa_camera/docs/camera_node.md.
 - Poses, status and commands: reliable, keep last 10, volatile.
 - Latched configuration (e.g. camera_info for late joiners is *not* latched here,
   it is republished with every image, as camera drivers do).
@@ -18,7 +24,18 @@ from rclpy.qos import (
 )
 
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
-"""Images, camera_info: best effort, keep last 5."""
+"""Subscribing to images and camera_info (and publishing derived images): best effort, keep last 5."""
+
+DRIVER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""Publishing raw sensor data (camera_node's images, camera_info, compressed images), REP-2003:
+the system default's reliable, volatile policies, with the history spelled out rather than left
+to the RMW: keep last 5, as deep as a :data:`SENSOR_QOS` reader, so that a slow reliable reader
+is sent the newest frames and a keep-last writer never blocks on it."""
 
 RELIABLE_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
