@@ -9,18 +9,31 @@ What it answers, in the spirit of evo (core metrics apart from I/O and plotting)
   carry the stamp of the image they describe, so association is exact; a tolerance
   handles a reference with its own clock. Position error, rotation error, percent of
   range, binned by range (the thesis's Table 6.8 analogue);
+- vehicle accuracy: ``vps/vehicle/pose`` (base_link in map) against the vehicle truth
+  derived from the ground-truth target pose and vps_node's frame chain (board placement and
+  camera extrinsics, :func:`vehicle_truth`);
+- statistics per axis (x, y, z of estimate - reference) and in 3-D: mean, RMSE, std
+  (population, as evo), median, max (:func:`error_stats`), at full precision;
+- the thesis-style table (:func:`thesis_table`): mean difference per axis, update rate and
+  percent of range per 50 cm bin, beside the thesis's figures (Table 6.8; 1 / 12 / 42 Hz);
+- TUM and CSV export (:func:`write_tum`, :func:`write_csv`) for evo;
+- a run compared with another (a replay with new parameters against the recorded flight,
+  :func:`compare`), frame by frame by header stamp;
+- sim time (:func:`time_base`): a bag on simulated time has no meaningful receive latency;
 - VPS track: detections, resets (``vps/status``).
 """
 
 from __future__ import annotations
 
+import csv
 import itertools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rpa_common.geometry import Pose
 from rpa_common.rotations import quaternion_angle
 from rpa_common.stamps import header_stamp_s
 
@@ -29,6 +42,15 @@ from rpa_vision_bringup.stats import StreamStats
 VPS_POSE = "/vps/target/pose"
 GROUND_TRUTH = "/camera/ground_truth/target_pose"
 VPS_STATUS = "/vps/status"
+VPS_VEHICLE = "/vps/vehicle/pose"
+CLOCK = "/clock"
+
+THESIS_PERCENT_OF_RANGE = {0.5: 2.0, 1.0: 3.0, 1.5: 9.0, 2.0: 17.0}
+"""The thesis's Table 6.8: mean position error in percent of range per 50 cm bin (lower edge, m)."""
+THESIS_UPDATE_RATE_HZ = (1.0, 12.0, 42.0)
+"""The thesis's VPS update rate, min / mean / max (Hz)."""
+SIM_TIME_EPOCH_S = 1e9
+"""Header stamps below this (before 2001-09-09) are taken as a simulation clock started near 0."""
 
 
 def associate(t_a: np.ndarray, t_b: np.ndarray, tol_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -67,6 +89,38 @@ class PoseSeries:
                       for m in msgs]).reshape(-1, 4)
         return cls(t, p, q)
 
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+def error_stats(diff: np.ndarray) -> dict[str, dict[str, float]]:
+    """Statistics of signed differences ``diff`` (N, 3) = estimate - reference.
+
+    Per axis (``x``, ``y``, ``z``): mean (the bias), RMSE, std (population, ddof 0, as evo),
+    median and max of the absolute value. ``3d``: the same of the Euclidean norm (evo's APE
+    translation statistics: rmse, mean, median, std, min, max). Full precision; NaN when empty.
+    """
+    diff = np.asarray(diff, float).reshape(-1, 3)
+    out: dict[str, dict[str, float]] = {}
+    for k, name in enumerate("xyz"):
+        out[name] = _stats(diff[:, k], signed=True)
+    out["3d"] = _stats(np.linalg.norm(diff, axis=1), signed=False)
+    return out
+
+
+def _stats(x: np.ndarray, signed: bool) -> dict[str, float]:
+    if not x.size:
+        return {k: math.nan for k in ("mean", "rmse", "std", "median", "min", "max")}
+    a = np.abs(x)
+    return {
+        "mean": float(np.mean(x)), "rmse": float(np.sqrt(np.mean(x * x))), "std": float(np.std(x)),
+        "median": float(np.median(x)), "min": float(np.min(a if signed else x)), "max": float(np.max(a)),
+    }
+
+
+def _scalar_stats(x: np.ndarray) -> dict[str, float]:
+    return _stats(np.asarray(x, float), signed=False)
+
 
 @dataclass
 class AccuracyReport:
@@ -80,35 +134,51 @@ class AccuracyReport:
     est: np.ndarray
     ref: np.ndarray
     bins: list[dict[str, float]] = field(default_factory=list)
+    est_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    ref_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+    @property
+    def diff(self) -> np.ndarray:
+        """Estimate - reference per matched frame (N, 3), m."""
+        return self.est - self.ref
 
     def summary(self) -> dict[str, Any]:
         def stat(x: np.ndarray, f: Any) -> float:
-            return round(float(f(x)), 5) if x.size else math.nan
+            return float(f(x)) if x.size else math.nan
 
+        pct = 100 * self.pos_err_m / np.maximum(self.range_m, 1e-9)
         return {
             "reference_frames": self.reference_frames,
             "estimates": self.estimates,
             "matched": self.matched,
-            "detection_rate": round(self.matched / self.reference_frames, 4) if self.reference_frames else math.nan,
+            "detection_rate": self.matched / self.reference_frames if self.reference_frames else math.nan,
             "position_error_mean_m": stat(self.pos_err_m, np.mean),
             "position_error_median_m": stat(self.pos_err_m, np.median),
             "position_error_max_m": stat(self.pos_err_m, np.max),
             "rotation_error_mean_deg": stat(self.rot_err_deg, np.mean),
-            "percent_of_range_mean": stat(100 * self.pos_err_m / np.maximum(self.range_m, 1e-9), np.mean),
+            "percent_of_range_mean": stat(pct, np.mean),
+            "position_error_m": error_stats(self.diff),
+            "rotation_error_deg": _scalar_stats(self.rot_err_deg),
             "bins": self.bins,
         }
 
 
-def accuracy(est: PoseSeries, ref: PoseSeries, tol_s: float = 1e-3, bin_m: float = 0.5) -> AccuracyReport:
-    """Errors of ``est`` against ``ref`` (same frame), associated by stamp, binned by range."""
+def accuracy(est: PoseSeries, ref: PoseSeries, tol_s: float = 1e-3, bin_m: float = 0.5,
+             ref_range_m: np.ndarray | None = None) -> AccuracyReport:
+    """Errors of ``est`` against ``ref`` (same frame), associated by stamp, binned by range.
+
+    The range of a reference frame is ``ref_range_m`` (one per reference pose; the camera-to-board
+    distance for a vehicle pose in map) or, by default, the norm of its position (a target pose in
+    the camera frame).
+    """
     ia, ib = associate(est.t, ref.t, tol_s)
     pe, pr = est.p[ia], ref.p[ib]
-    rng = np.linalg.norm(pr, axis=1)
+    ref_rng = np.linalg.norm(ref.p, axis=1) if ref_range_m is None else np.asarray(ref_range_m, float)
+    rng = ref_rng[ib]
     err = np.linalg.norm(pe - pr, axis=1)
     rot = np.degrees(quaternion_angle(est.q[ia], ref.q[ib])) if ia.size else np.zeros(0)
     bins = []
     if ref.t.size:
-        ref_rng = np.linalg.norm(ref.p, axis=1)
         edges = np.arange(math.floor(ref_rng.min() / bin_m) * bin_m, ref_rng.max() + bin_m, bin_m)
         for lo, hi in itertools.pairwise(edges):
             n_ref = int(np.sum((ref_rng >= lo) & (ref_rng < hi)))
@@ -116,15 +186,132 @@ def accuracy(est: PoseSeries, ref: PoseSeries, tol_s: float = 1e-3, bin_m: float
             if n_ref == 0:
                 continue
             e = err[sel]
+            d = pe[sel] - pr[sel]
             bins.append({
-                "range_lo_m": round(float(lo), 3), "range_hi_m": round(float(hi), 3),
+                "range_lo_m": round(float(lo), 9), "range_hi_m": round(float(hi), 9),
                 "frames": n_ref, "detected": int(sel.sum()),
-                "detection_rate": round(float(sel.sum()) / n_ref, 4),
-                "mean_err_m": round(float(e.mean()), 5) if e.size else math.nan,
-                "max_err_m": round(float(e.max()), 5) if e.size else math.nan,
-                "percent_of_range": round(float(np.mean(100 * e / rng[sel])), 3) if e.size else math.nan,
+                "detection_rate": float(sel.sum()) / n_ref,
+                "mean_err_m": float(e.mean()) if e.size else math.nan,
+                "max_err_m": float(e.max()) if e.size else math.nan,
+                "rmse_m": float(np.sqrt(np.mean(e * e))) if e.size else math.nan,
+                "mean_diff_m": [float(v) for v in d.mean(axis=0)] if e.size else [math.nan] * 3,
+                "percent_of_range": float(np.mean(100 * e / rng[sel])) if e.size else math.nan,
             })
-    return AccuracyReport(int(ia.size), int(ref.t.size), int(est.t.size), est.t[ia], rng, err, rot, pe, pr, bins)
+    return AccuracyReport(int(ia.size), int(ref.t.size), int(est.t.size), est.t[ia], rng, err, rot, pe, pr, bins,
+                          est.q[ia], ref.q[ib])
+
+
+def update_rate(t: np.ndarray) -> dict[str, float]:
+    """Update rate of a stamped stream: min / max from the longest / shortest gap, mean over the span (Hz)."""
+    t = np.sort(np.asarray(t, float))
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    if not dt.size:
+        return {"min_hz": math.nan, "mean_hz": math.nan, "max_hz": math.nan}
+    return {"min_hz": float(1 / dt.max()), "mean_hz": float((t.size - 1) / (t[-1] - t[0])),
+            "max_hz": float(1 / dt.min())}
+
+
+def thesis_table(rep: AccuracyReport, estimate_stamps: np.ndarray) -> dict[str, Any]:
+    """The thesis's way of reporting (chapter 6): mean difference per axis, the update rate, and the
+    percent-of-range error per 50 cm bin, each beside the thesis's own figure where it gave one."""
+    d = rep.diff
+    return {
+        "mean_difference_m": {a: float(d[:, k].mean()) if d.size else math.nan for k, a in enumerate("xyz")},
+        "mean_error_3d_m": float(rep.pos_err_m.mean()) if rep.matched else math.nan,
+        "update_rate": {**update_rate(estimate_stamps),
+                        "thesis_min_hz": THESIS_UPDATE_RATE_HZ[0], "thesis_mean_hz": THESIS_UPDATE_RATE_HZ[1],
+                        "thesis_max_hz": THESIS_UPDATE_RATE_HZ[2]},
+        "bins": [{"range_lo_m": b["range_lo_m"], "range_hi_m": b["range_hi_m"], "detected": b["detected"],
+                  "mean_diff_m": b["mean_diff_m"], "percent_of_range": b["percent_of_range"],
+                  "thesis_percent_of_range": THESIS_PERCENT_OF_RANGE.get(round(b["range_lo_m"], 3))}
+                 for b in rep.bins],
+    }
+
+
+# ---- vehicle truth -------------------------------------------------------------------------
+def vps_frame_chain(params: Mapping[str, Any]) -> Any:
+    """vps_node's frame chain (:class:`rpa_vps.vps.FrameChain`) from its parameters (board size,
+    ``camera_xyz_m`` / ``camera_rpy_deg``, ``board_xyz_m`` / ``board_rpy_deg``; vps_node's defaults
+    for the extrinsics and the placement where absent). The board size must be given."""
+    from rpa_camera.target import ChessboardTarget
+    from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, FrameChain, pose_from_xyz_rpy_deg
+
+    missing = [k for k in ("board_inner_cols", "board_inner_rows", "board_square_size_m") if k not in params]
+    if missing:
+        raise ValueError(f"the vps_node parameters lack {', '.join(missing)}")
+    target = ChessboardTarget(int(params["board_inner_cols"]), int(params["board_inner_rows"]),
+                              float(params["board_square_size_m"]))
+    cam = pose_from_xyz_rpy_deg(params.get("camera_xyz_m", (0.0, 0.0, 0.0)),
+                                params.get("camera_rpy_deg", CAMERA_DOWN_RPY_DEG))
+    board = pose_from_xyz_rpy_deg(params.get("board_xyz_m", (0.0, 0.0, 0.0)),
+                                  params.get("board_rpy_deg", (0.0, 0.0, 0.0)))
+    return FrameChain(target, cam, board)
+
+
+def vehicle_truth(target_truth: PoseSeries, chain: Any) -> PoseSeries:
+    """base_link in map for every ground-truth target-in-camera pose, through ``chain`` (what
+    vps_node does with its estimate, so the vehicle error is the estimate's error carried through
+    the same frames)."""
+    p = np.zeros((len(target_truth), 3))
+    q = np.zeros((len(target_truth), 4))
+    for i in range(len(target_truth)):
+        v = chain.vehicle(Pose.from_quaternion(target_truth.q[i], target_truth.p[i]))
+        p[i], q[i] = v.t, v.to_quaternion()
+    return PoseSeries(target_truth.t.copy(), p, q)
+
+
+# ---- a run against another --------------------------------------------------------------------
+def compare(new: PoseSeries, old: PoseSeries, tol_s: float = 1e-4) -> dict[str, Any]:
+    """``new`` - ``old`` frame by frame (header stamps within ``tol_s``): how many frames have a pose
+    in both, in one only, and the statistics of the differences (position per axis and 3-D, rotation)."""
+    ia, ib = associate(new.t, old.t, tol_s)
+    d = new.p[ia] - old.p[ib]
+    rot = np.degrees(quaternion_angle(new.q[ia], old.q[ib])) if ia.size else np.zeros(0)
+    return {"new_poses": len(new), "old_poses": len(old), "both": int(ia.size),
+            "only_new": len(new) - int(ia.size), "only_old": len(old) - int(ib.size),
+            "position_difference_m": error_stats(d), "rotation_difference_deg": _scalar_stats(rot)}
+
+
+# ---- time base -----------------------------------------------------------------------------------
+def time_base(topics: Iterable[str], stamps_s: Sequence[float]) -> dict[str, Any]:
+    """``{"sim_time": bool, "why": str}``: a bag on simulated time holds ``/clock``, or its header
+    stamps start near 0. Receive latency (bag time - stamp) then says nothing about the system."""
+    topics = set(topics)
+    if CLOCK in topics:
+        return {"sim_time": True, "why": "the bag holds /clock"}
+    st = np.asarray(stamps_s, float)
+    if st.size and float(np.median(st)) < SIM_TIME_EPOCH_S:
+        return {"sim_time": True, "why": f"header stamps are near 0 (median {float(np.median(st)):.3f} s)"}
+    return {"sim_time": False, "why": "wall-clock stamps"}
+
+
+# ---- export ----------------------------------------------------------------------------------------
+def write_tum(path: str, series: PoseSeries) -> None:
+    """TUM trajectory format (``timestamp tx ty tz qx qy qz qw``, one pose a line), as evo reads it;
+    stamps to the ns, values at full precision (``repr``)."""
+    with open(path, "w") as f:
+        f.write("# timestamp tx ty tz qx qy qz qw\n")
+        for t, p, q in zip(series.t, series.p, series.q, strict=True):
+            f.write(f"{t:.9f} " + " ".join(repr(float(v)) for v in (*p, *q)) + "\n")
+
+
+CSV_COLUMNS = ("series", "stamp_s", "est_x", "est_y", "est_z", "ref_x", "ref_y", "ref_z", "dx", "dy", "dz",
+               "error_3d_m", "rotation_error_deg", "range_m")
+
+
+def write_csv(path: str, reports: Mapping[str, AccuracyReport]) -> None:
+    """One row per matched frame of each report (``series`` = its key), full precision."""
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for name, rep in reports.items():
+            d = rep.diff
+            for i in range(rep.matched):
+                w.writerow([name, f"{rep.t[i]:.9f}", *map(repr, map(float, rep.est[i])),
+                            *map(repr, map(float, rep.ref[i])), *map(repr, map(float, d[i])),
+                            repr(float(rep.pos_err_m[i])), repr(float(rep.rot_err_deg[i])),
+                            repr(float(rep.range_m[i]))])
 
 
 def track_summary(status: Sequence[Any]) -> dict[str, Any]:
@@ -149,9 +336,9 @@ def track_summary(status: Sequence[Any]) -> dict[str, Any]:
     return {
         "processed_frames": n,
         "detected": detected,
-        "detection_rate": round(detected / n, 4) if n else math.nan,
+        "detection_rate": detected / n if n else math.nan,
         "resets": int(sum((b - a) % 256 for a, b in itertools.pairwise(resets))),
-        "latency_median_ms": round(float(np.median(lat)), 3) if n else math.nan,
+        "latency_median_ms": float(np.median(lat)) if n else math.nan,
         "rejected": rejected,
         "detector_paths": paths,
     }
@@ -178,11 +365,11 @@ def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str,
             for st, rx in pairs:
                 s.add(st, rx)
             entry.update({
-                "rate_hz_from_stamps": round((len(pairs) - 1) / (stamps[-1] - stamps[0]), 3)
+                "rate_hz_from_stamps": (len(pairs) - 1) / (stamps[-1] - stamps[0])
                 if stamps[-1] > stamps[0] else math.nan,
                 "missing": s.missing,
-                "latency_median_ms": round(s.latency_percentile_ms(50), 3),
-                "latency_p95_ms": round(s.latency_percentile_ms(95), 3),
+                "latency_median_ms": s.latency_percentile_ms(50),
+                "latency_p95_ms": s.latency_percentile_ms(95),
             })
         out[topic] = entry
     return out
