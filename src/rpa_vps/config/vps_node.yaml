@@ -21,7 +21,23 @@ vps_node:
     board_xyz_m: [0.0, 0.0, 0.0]
     board_rpy_deg: [0.0, 0.0, 0.0]
     map_frame_id: map
-    camera_frame_id: camera_optical_frame   # only when an image arrives without a frame_id
+    # The target pose's frame when an image arrives without a frame_id, and the camera's frame on
+    # /tf_static: set it to the camera's frame_id (camera_node's default is the same).
+    camera_frame_id: camera_optical_frame
+
+    # TF (docs/vps.md, "TF"). /tf_static, latched: base_link -> camera_frame_id, map -> board ->
+    # target (and map -> odom, identity, when tf_vehicle_parent is odom). /tf: map (or odom) ->
+    # base_link for each pose, stamped with the image.
+    base_frame_id: base_link
+    odom_frame_id: odom
+    board_frame_id: board
+    target_frame_id: target
+    publish_tf_static: true
+    publish_tf: true               # live
+    tf_vehicle_parent: map         # map | odom (REP-105; odom coincides with map)
+    # ArduPilot's DDS interface (AP_DDS): external odometry as odom -> base_link on /ap/tf
+    # (fixed frame names, best effort, keep last 5), an alternative to the MAVLink bridge.
+    publish_ap_tf: false
 
     # Outlier gates and the track.
     gate_max_reprojection_px: 2.0

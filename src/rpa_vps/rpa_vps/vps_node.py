@@ -11,6 +11,10 @@ Publishes (reliable QoS, stamp = the image's capture stamp):
   frame is defined by the board, see :mod:`rpa_vps.vps.frames` and docs/vps.md); frame_id
   = ``map_frame_id``.
 - ``vps/status`` (rpa_interfaces/VpsStatus): one per processed frame, detected or not.
+- ``/tf_static`` (latched, as tf2's static broadcaster): base_link -> camera optical frame,
+  map -> board -> target (and map -> odom when the vehicle hangs from odom); ``/tf``:
+  map (or odom) -> base_link per pose; optionally ``/ap/tf``, ArduPilot's AP_DDS external
+  odometry (odom -> base_link). See :mod:`rpa_vps.vps.tf` and docs/vps.md.
 - ``/diagnostics``.
 
 Covariances are 6x6 row-major in (x, y, z, rotation about fixed X, Y, Z).
@@ -29,17 +33,20 @@ from collections import deque
 from enum import StrEnum
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TransformStamped
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
+from rpa_common.errors import UserError
 from rpa_common.geometry import Pose
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import Param, ParamSpec
-from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
+from rpa_common.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from rpa_common.stamps import header_stamp_s
 from sensor_msgs.msg import CameraInfo, Image
+from tf2_msgs.msg import TFMessage
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError, ImageCodecError
@@ -57,7 +64,17 @@ from rpa_vps.vps import (
     VpsResult,
     pose_from_xyz_rpy_deg,
 )
-from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG
+from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, target_in_board
+from rpa_vps.vps.tf import (
+    AP_TF_DEPTH,
+    AP_TF_TOPIC,
+    VEHICLE_PARENTS,
+    FrameIds,
+    Transform,
+    ap_external_odom,
+    static_transforms,
+    vehicle_transform,
+)
 
 DESCRIPTION = ("Chessboard VPS: the target's pose in the camera frame and base_link's pose in the "
                "board-defined map frame, with covariance, from camera/image_raw + camera/camera_info.")
@@ -74,7 +91,18 @@ PARAMETERS = ParamSpec(
     Param("board_rpy_deg", [0.0, 0.0, 0.0], "board frame orientation in map (deg); 0,0,0 = lying face up, "
           "columns along map x", length=3),
     Param("map_frame_id", "map", "frame_id of the vehicle pose"),
-    Param("camera_frame_id", "camera_optical_frame", "frame_id of the target pose when the image has none"),
+    Param("camera_frame_id", "camera_optical_frame", "frame_id of the target pose when the image has none; "
+          "the camera's frame on /tf_static (set it to the camera's frame_id)"),
+    Param("base_frame_id", "base_link", "the vehicle body frame on /tf and /tf_static"),
+    Param("odom_frame_id", "odom", "the odom frame, when tf_vehicle_parent is odom"),
+    Param("board_frame_id", "board", "the board frame (centre, z out of the face) on /tf_static"),
+    Param("target_frame_id", "target", "the target frame (OpenCV's object frame) on /tf_static"),
+    Param("publish_tf_static", True, "latch base_link -> camera and map -> board -> target on /tf_static"),
+    Param("publish_tf", True, "broadcast the vehicle on /tf for each pose (stamp = the image's)", live=True),
+    Param("tf_vehicle_parent", "map", "parent of base_link on /tf: map, or odom (REP-105; odom = map, "
+          "latched as identity map -> odom)", choices=VEHICLE_PARENTS),
+    Param("publish_ap_tf", False, "also publish ArduPilot's AP_DDS external odometry: odom -> base_link on "
+          "/ap/tf (TFMessage, best effort, keep last 5)"),
     Param("gate_max_reprojection_px", 2.0, "reject poses whose RMS reprojection error exceeds this (px)",
           0.01, 100.0),
     Param("gate_max_jump_m", 0.15, "allowed position jump between accepted poses, plus speed * dt (m)", 0.0, 100.0),
@@ -103,6 +131,10 @@ PARAMETERS = ParamSpec(
           live=True),
     notes="See src/rpa_vps/docs/vps.md and config/vps_node.yaml.",
 )
+
+AP_TF_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                       depth=AP_TF_DEPTH, durability=DurabilityPolicy.VOLATILE)
+"""ArduPilot's /ap/tf reader, as AP_DDS_Topic_Table.h declares it."""
 
 LATENCY_WINDOW = 300
 OUTCOME_WINDOW = 30
@@ -158,10 +190,20 @@ class VpsNode(Node):
         self.publish_target = bool(p["publish_target"])
         self.publish_vehicle = bool(p["publish_vehicle"])
         self.publish_cov = bool(p["publish_covariance"])
-        frames = FrameChain(self.target, pose_from_xyz_rpy_deg(cam_xyz, cam_rpy),
-                            pose_from_xyz_rpy_deg(board_xyz, board_rpy))
+        T_cam_in_base, T_board_in_map = pose_from_xyz_rpy_deg(cam_xyz, cam_rpy), pose_from_xyz_rpy_deg(board_xyz,
+                                                                                                    board_rpy)
+        frames = FrameChain(self.target, T_cam_in_base, T_board_in_map)
         self.pipeline = VpsPipeline(self.target, frames, PipelineConfig(
             detector=det, gates=gates, covariance=cov, track_timeout_s=timeout))
+        self.tf_ids = FrameIds(map=self.map_frame, odom=str(p["odom_frame_id"]), base_link=str(p["base_frame_id"]),
+                               camera=self.fallback_frame, board=str(p["board_frame_id"]),
+                               target=str(p["target_frame_id"]))
+        try:
+            self.tf_ids.check()
+        except ValueError as exc:
+            raise UserError(f"vps_node: {exc}") from None
+        self.tf_parent = str(p["tf_vehicle_parent"])
+        self.publish_tf = bool(p["publish_tf"])
 
         self.log = SafeLog(self.get_logger)
         self.diag = Diagnostics(self, "vps")
@@ -174,6 +216,15 @@ class VpsNode(Node):
         self.pub_vehicle_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov",
                                                      RELIABLE_QOS)
         self.pub_status = self.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
+        # TF topics are absolute, as tf2's broadcasters make them (a namespaced bring-up remaps them).
+        self.pub_tf = self.create_publisher(TFMessage, "/tf", RELIABLE_QOS)
+        self.pub_ap_tf = self.create_publisher(TFMessage, AP_TF_TOPIC, AP_TF_QOS) if p["publish_ap_tf"] else None
+        self.pub_tf_static = None
+        if p["publish_tf_static"]:
+            self.pub_tf_static = self.create_publisher(TFMessage, "/tf_static", LATCHED_QOS)
+            self.pub_tf_static.publish(tf_message(static_transforms(
+                self.tf_ids, T_cam_in_base, T_board_in_map, target_in_board(self.target), self.tf_parent),
+                self.get_clock().now().to_msg()))
 
         self.camera: CameraModel | None = None
         self._info_key: tuple | None = None
@@ -203,6 +254,7 @@ class VpsNode(Node):
         self.publish_target = bool(changes.get("publish_target", self.publish_target))
         self.publish_vehicle = bool(changes.get("publish_vehicle", self.publish_vehicle))
         self.publish_cov = bool(changes.get("publish_covariance", self.publish_cov))
+        self.publish_tf = bool(changes.get("publish_tf", self.publish_tf))
         if {"health_no_frames_error_s", "health_no_pose_warn_s"} & changes.keys():
             self._set_health(changes.get("health_no_frames_error_s", self.no_frames_error_s),
                              changes.get("health_no_pose_warn_s", self.no_pose_warn_s))
@@ -313,6 +365,16 @@ class VpsNode(Node):
             if self.publish_cov:
                 self.pub_vehicle_cov.publish(pose_cov_stamped(res.vehicle_in_map, res.vehicle_cov,
                                                               msg.header.stamp, self.map_frame))
+        if self.publish_tf:
+            self.pub_tf.publish(tf_message([vehicle_transform(self.tf_ids, res.vehicle_in_map, self.tf_parent)],
+                                           msg.header.stamp))
+        if self.pub_ap_tf is not None:
+            self.pub_ap_tf.publish(tf_message([ap_external_odom(res.vehicle_in_map)], msg.header.stamp))
+        if self.pub_tf_static is not None and frame_id != self.tf_ids.camera:
+            self.diag.count("tf_camera_frame_mismatch")
+            self.log.warning(f"images are in frame {frame_id!r} but /tf_static places {self.tf_ids.camera!r} "
+                             "(camera_frame_id): the target pose is not connected to the TF tree",
+                             key="tf_camera_frame")
 
     def _publish_status(self, msg: Image, res: VpsResult, latency_ms: float) -> None:
         st = VpsStatus()
@@ -374,6 +436,21 @@ def pose_cov_stamped(pose: Pose, cov: np.ndarray, stamp, frame_id: str) -> PoseW
     _fill_pose(m.pose.pose, pose)
     m.pose.covariance = [float(v) for v in np.asarray(cov, dtype=np.float64).reshape(36)]
     return m
+
+
+def transform_stamped(tr: Transform, stamp) -> TransformStamped:
+    m = TransformStamped()
+    m.header.stamp = stamp
+    m.header.frame_id = tr.parent
+    m.child_frame_id = tr.child
+    m.transform.translation.x, m.transform.translation.y, m.transform.translation.z = (float(v) for v in tr.pose.t)
+    r = m.transform.rotation
+    r.x, r.y, r.z, r.w = (float(v) for v in tr.pose.to_quaternion())
+    return m
+
+
+def tf_message(transforms: list[Transform], stamp) -> TFMessage:
+    return TFMessage(transforms=[transform_stamped(tr, stamp) for tr in transforms])
 
 
 def _fill_pose(p, pose: Pose) -> None:
