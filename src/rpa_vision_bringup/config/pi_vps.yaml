@@ -14,6 +14,7 @@ processes:
       encoding: bgr8
       frame_id: camera_optical_frame
       camera_info_url: /etc/rpa-vision/camera_info.yaml   # from calibrate_camera
+      jpeg_quality: 80                 # camera/image_raw/compressed (encoded only while recorded/viewed)
     respawn: true
   - name: vps_node
     package: rpa_vps
@@ -34,4 +35,14 @@ processes:
     executable: recorder
     params:
       output: /var/lib/rpa-vision/bags/flight_%Y%m%d_%H%M%S   # strftime: a new bag per start
+      topics:                          # the recorder's defaults, plus the images as JPEG (~0.1-0.2 MB/frame)
+        - camera/image_raw/compressed
+        - camera/camera_info
+        - camera/ground_truth/target_pose
+        - vps/target/pose
+        - vps/target/pose_cov
+        - vps/vehicle/pose
+        - vps/vehicle/pose_cov
+        - vps/status
+        - /diagnostics
     respawn: false

@@ -20,6 +20,10 @@ Which topics, and from when:
 topic joins the ``recording`` value of ``/diagnostics`` (comma-separated): that value, not the
 log line, is the interface for whoever waits until a topic is recorded.
 
+``offered_qos_profiles`` (the MCAP channel and ``metadata.yaml``) holds the QoS its publishers
+offered, as rosbag2 records it: looked up when the topic's publisher is discovered, or at its
+first message if that comes sooner.
+
 Crash safety (see :mod:`rpa_vision_bringup.recording`): every ``flush_period_s`` the data is
 flushed to the file and ``metadata.yaml`` rewritten, so ``kill -9`` loses at most that
 period; ``recorder --reindex BAG`` repairs such a bag for every reader. A write error (a
@@ -48,7 +52,7 @@ from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.params import Param, ParamSpec
 
-from rpa_vision_bringup.recording import BagWriter, normalize_type, reindex
+from rpa_vision_bringup.recording import BagWriter, normalize_type, offered_qos, reindex
 
 DEFAULT_TOPICS = [
     "camera/camera_info", "camera/ground_truth/target_pose",
@@ -59,6 +63,7 @@ DEFAULT_TOPICS = [
 # The types of the suite's topics: a recorded topic listed here is subscribed at start.
 DEFAULT_TOPIC_TYPES = [
     "camera/image_raw:sensor_msgs/msg/Image",
+    "camera/image_raw/compressed:sensor_msgs/msg/CompressedImage",
     "camera/camera_info:sensor_msgs/msg/CameraInfo",
     "camera/ground_truth/target_pose:geometry_msgs/msg/PoseStamped",
     "vps/target/pose:geometry_msgs/msg/PoseStamped",
@@ -143,6 +148,7 @@ class Recorder(Node):
         self._subs: dict[str, object] = {}
         self._early: dict[str, str] = {}  # topic -> type, subscribed at start, not yet announced
         self._recording: set[str] = set()  # announced: in the log line and the "recording" diagnostics value
+        self._qos_sent: set[str] = set()  # topics whose publishers' offered QoS went to the bag
         self.diag.set("recording", "")
         for topic, msgtype in sorted(self.known_types.items()):
             if self.all_topics or topic in self.wanted:
@@ -174,6 +180,7 @@ class Recorder(Node):
     def _announce(self, topic: str, msgtype: str) -> None:
         """Say a topic is being recorded: once in the log, and in /diagnostics (``recording``: the
         topics, comma-separated), which is what tools and tests wait on."""
+        self._send_qos(topic)
         self.log.info(f"recording {topic} [{msgtype}]", throttle=False)
         self._recording.add(topic)
         self.diag.set("recording", ", ".join(sorted(self._recording)))
@@ -205,7 +212,15 @@ class Recorder(Node):
                              else ReliabilityPolicy.RELIABLE)
             self._subscribe(topic, types[0], qos, announce=True)
 
+    def _send_qos(self, topic: str) -> None:
+        """Once per topic: its publishers' offered QoS to the bag (offered_qos_profiles)."""
+        if topic not in self._qos_sent:
+            self._qos_sent.add(topic)
+            self.bag.set_offered_qos(topic, [offered_qos(p.qos_profile)
+                                             for p in self.get_publishers_info_by_topic(topic)])
+
     def _on_msg(self, topic: str, data: bytes) -> None:
+        self._send_qos(topic)
         if not self.bag.write(topic, time.time_ns(), data):
             self.diag.count("dropped")
         else:

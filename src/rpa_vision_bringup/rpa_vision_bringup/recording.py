@@ -97,6 +97,25 @@ def _load_yaml(text: str) -> Any:
     return YAML(typ="safe").load(text)
 
 
+def offered_qos(profile: Any) -> Any:
+    """A publisher's offered QoS (an rclpy ``QoSProfile``, as ``get_publishers_info_by_topic`` gives it)
+    as a rosbags ``Qos``: what rosbag2 keeps per topic in ``offered_qos_profiles``. Durations as
+    sec + nsec (infinite, rmw's 2**63 - 1 ns, is 9223372036 s 854775807 ns, as Jazzy writes it)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def enum(cls: Any, value: Any) -> Any:
+        return cls.__members__.get(getattr(value, "name", str(value)).upper(), cls.UNKNOWN)
+
+    def duration(d: Any) -> Any:
+        sec, nsec = divmod(int(getattr(d, "nanoseconds", 0)), 1_000_000_000)
+        return QosTime(sec, nsec)
+
+    return Qos(enum(QosHistory, profile.history), int(profile.depth), enum(QosReliability, profile.reliability),
+               enum(QosDurability, profile.durability), duration(profile.deadline), duration(profile.lifespan),
+               enum(QosLiveliness, profile.liveliness), duration(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
+
+
 @dataclass
 class _TopicInfo:
     name: str
@@ -623,6 +642,11 @@ class BagWriter:
     commits the sqlite3 transaction, then rewrites ``metadata.yaml`` for what is on disk:
     a ``kill -9`` loses at most that period (repair with :func:`reindex`).
 
+    A topic's connection is written when its publishers' offered QoS is known
+    (:meth:`set_offered_qos`), or at its first message, or at the end, whichever comes first:
+    rosbag2 keeps ``offered_qos_profiles`` in the MCAP channel (and ``metadata.yaml``), and a
+    channel cannot be changed once written.
+
     A write error (a full disk) stops the writing at once and is reported through
     ``on_error(message)``; later messages are refused (``write()`` returns False) and
     :meth:`close` keeps what was written (cut after the last good chunk, summary and
@@ -657,6 +681,7 @@ class BagWriter:
         self._done = threading.Event()
         self._writer: Any = None
         self._conns: dict[str, Any] = {}
+        self._pending: dict[str, str] = {}  # topic -> type: declared, connection not written yet
         self._next_flush = 0.0
         # sqlite3 objects may only be used by the thread that made them: the worker thread
         # owns the rosbags Writer from open to close (a restart runs in the same thread).
@@ -681,6 +706,11 @@ class BagWriter:
         self._topics.add(topic)
         self.stats[topic] = TopicStats(msgtype)
         self._q.put(("topic", topic, msgtype))  # blocking put: a connection is never dropped
+
+    def set_offered_qos(self, topic: str, profiles: Iterable[Any]) -> None:
+        """The offered QoS of ``topic``'s publishers (rosbags ``Qos``, see :func:`offered_qos`), for
+        ``offered_qos_profiles``; effective when it comes before the topic's first message."""
+        self._q.put(("qos", topic, list(profiles)))
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> bool:
         st = self.stats[topic]
@@ -749,9 +779,19 @@ class BagWriter:
         if item[0] == "flush":
             self._flush()
         elif item[0] == "topic":
-            self._conns[item[1]] = self._writer.add_connection(item[1], item[2], typestore=self.store)
+            self._pending[item[1]] = item[2]
+        elif item[0] == "qos":
+            self._connect(item[1], item[2])
         else:
+            self._connect(item[1])
             self._writer.write(self._conns[item[1]], item[2], item[3])
+
+    def _connect(self, topic: str, qos: list | None = None) -> None:
+        """Write ``topic``'s connection if it is still pending (with ``qos`` as offered_qos_profiles)."""
+        msgtype = self._pending.pop(topic, None)
+        if msgtype is not None:
+            self._conns[topic] = self._writer.add_connection(topic, msgtype, typestore=self.store,
+                                                             offered_qos_profiles=qos or ())
 
     def _flush(self) -> None:
         w = self._writer
@@ -764,7 +804,10 @@ class BagWriter:
                 os.fsync(st.bio.fileno())
         else:
             st.conn.commit()
-        topics = [_TopicInfo(c.topic, c.msgtype, w.counts[c.id], (), c.digest) for c in w.connections]
+        from rosbags.rosbag2.metadata import dump_qos_v9
+
+        topics = [_TopicInfo(c.topic, c.msgtype, w.counts[c.id], dump_qos_v9(c.ext.offered_qos_profiles), c.digest)
+                  for c in w.connections]
         write_metadata(self.path, _metadata(self.storage, Path(st.path).name, topics, w.min_timestamp,
                                             w.max_timestamp), fsync=self.fsync)
         self.flushed_messages = sum(t.count for t in topics)
@@ -787,6 +830,8 @@ class BagWriter:
         try:
             if self.error is None:
                 try:
+                    for topic in list(self._pending):
+                        self._connect(topic)  # never published: in the bag with no message, as rosbag2 does
                     self._writer.close()  # rosbags writes the summary and metadata.yaml
                     return
                 except _WRITE_ERRORS as exc:
