@@ -6,9 +6,9 @@
     (a 1280x720 bgr8 Image is 2.7 MB) between processes on one host are mostly dropped: about
     40 % delivered at 30 fps was measured on this project's machines. A shared-memory transport
     with a segment that holds several frames delivers all of them.
-  * UDPv4 on the loopback interface only (interfaceWhiteList). Every UDP socket the participant
-    listens on is bound to 127.0.0.1 (the discovery multicast group is joined on lo only), so a
-    publisher elsewhere on the Wi-Fi or Ethernet is never discovered, even when it sends its
+  * UDPv4 on the loopback interface only (interfaceWhiteList), and discovery by unicast on
+    127.0.0.1 (no multicast). Every UDP socket the participant listens on is bound to 127.0.0.1,
+    so a publisher elsewhere on the Wi-Fi or Ethernet is never discovered, even when it sends its
     announcements straight to this host's address (test_dds_isolation.py shows both).
     Without this list, Fast DDS listens on 0.0.0.0, with or without
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, and such a publisher's poses reach the bridge.
@@ -31,6 +31,7 @@
     <transport_descriptor>
       <transport_id>rpa_udp</transport_id>
       <type>UDPv4</type>
+      <maxInitialPeersRange>16</maxInitialPeersRange>  <!-- unicast discovery probes 16 participant ports -->
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
@@ -38,6 +39,19 @@
   </transport_descriptors>
   <participant profile_name="rpa_default_participant" is_default_profile="true">
     <rtps>
+      <!-- rpa:loopback-discovery: participants find each other by unicast on 127.0.0.1 only, no
+           multicast group socket (Linux hands a group socket multicast from every interface where
+           any process joined the group, IP_MULTICAST_ALL). dds_profile drops this block when
+           RPA_DDS_ALLOW opens the graph, so a ground station discovers it the standard way. -->
+      <builtin>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+      </builtin>
+      <!-- /rpa:loopback-discovery -->
       <userTransports>
         <transport_id>rpa_shm</transport_id>
         <transport_id>rpa_udp</transport_id>

@@ -21,6 +21,7 @@ period after that) are the isolated ones judged: no publisher seen, no message r
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import random
@@ -42,6 +43,8 @@ from rpa_vision_bringup.dds_profile import main as dds_profile_main
 HERE = Path(__file__).resolve().parent
 SHIPPED = HERE.parent / "config" / "fastdds_shm.xml"
 PEER = HERE / "dds_peer.py"
+# Names, subnets and domains must differ between concurrent runs even when a test seeded `random`.
+RNG = random.SystemRandom()
 GRACE_S = 5.0          # after the controls received their messages, time the isolated ones get too
 DISCOVERY_TIMEOUT_S = 90.0
 
@@ -107,13 +110,25 @@ def test_host_interfaces_include_loopback():
 
 # --------------------------------------------------------------------------- the graph, process level
 
+@pytest.fixture
+def one_at_a_time():
+    """One injection test per host at a time: they share the host's interfaces, ports and loopback.
+
+    Two copies run at once (e.g. two developers' suites) were seen to let the host_address case's
+    injector reach the SUBNET subscriber; the cause is not known (see docs/security.md).
+    """
+    with open("/tmp/rpa_dds_isolation.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
 @pytest.fixture(params=["netns", "host_address"])
-def injector_net(request):
+def injector_net(request, one_at_a_time):
     """Where the injector sits: ``(victim_address, injector_address, command_prefix)``.
 
     ``netns``: another network stack (a network namespace joined to this host by a veth pair, as a
-    laptop on the Wi-Fi is); the victims' side of the pair is the "Wi-Fi address". Needs root and
-    iproute2. ``host_address``: this host's own non-loopback address (no isolation of stacks).
+    laptop on the Wi-Fi is); the victims' side of the pair is the "Wi-Fi address". Needs root,
+    iproute2 and util-linux. ``host_address``: this host's own non-loopback address.
     """
     if request.param == "host_address":
         ext = next((a for a in host_ipv4().values() if not a.startswith("127.")), None)
@@ -121,23 +136,35 @@ def injector_net(request):
             pytest.skip("this host has no non-loopback IPv4 address to put an injecting publisher on")
         yield ext, ext, []
         return
-    if os.geteuid() != 0 or shutil.which("ip") is None:
-        pytest.skip("a network namespace needs root and iproute2 (ip)")
-    tag = f"{random.getrandbits(24):06x}"
-    ns, net = f"rpa_inj_{tag}", f"10.213.{random.randint(1, 254)}"
-    setup = [["ip", "netns", "add", ns],
-             ["ip", "link", "add", f"rpa{tag}a", "type", "veth", "peer", "name", f"rpa{tag}b", "netns", ns],
-             ["ip", "addr", "add", f"{net}.1/24", "dev", f"rpa{tag}a"], ["ip", "link", "set", f"rpa{tag}a", "up"],
-             ["ip", "-n", ns, "addr", "add", f"{net}.2/24", "dev", f"rpa{tag}b"],
-             ["ip", "-n", ns, "link", "set", f"rpa{tag}b", "up"], ["ip", "-n", ns, "link", "set", "lo", "up"]]
+    if os.geteuid() != 0 or not all(shutil.which(t) for t in ("ip", "unshare", "nsenter")):
+        pytest.skip("a network namespace needs root, iproute2 (ip) and util-linux (unshare, nsenter)")
+    # The namespace lives as long as a process of ours holds it: no name under /run/netns that a
+    # concurrent run could share or delete.
+    holder = subprocess.Popen(["unshare", "--net", "sleep", "infinity"])
+    tag = f"{RNG.getrandbits(24):06x}"
+    host_if, net = f"rpa{tag}a", f"10.213.{RNG.randint(1, 254)}"
+    netns = f"--net=/proc/{holder.pid}/ns/net"
+    created = False
     try:
+        assert wait_for(lambda: os.readlink(f"/proc/{holder.pid}/ns/net") != os.readlink("/proc/self/ns/net"), 10)
+        setup = [["ip", "link", "add", host_if, "type", "veth", "peer", "name", f"rpa{tag}b", "netns", str(holder.pid)],
+                 ["ip", "addr", "add", f"{net}.1/24", "dev", host_if], ["ip", "link", "set", host_if, "up"],
+                 ["nsenter", netns, "ip", "addr", "add", f"{net}.2/24", "dev", f"rpa{tag}b"],
+                 ["nsenter", netns, "ip", "link", "set", f"rpa{tag}b", "up"],
+                 ["nsenter", netns, "ip", "link", "set", "lo", "up"]]
         for cmd in setup:
             r = subprocess.run(cmd, capture_output=True, text=True)
             if r.returncode != 0:
                 pytest.skip(f"could not set up a network namespace ({' '.join(cmd)}: {r.stderr.strip()})")
-        yield f"{net}.1", f"{net}.2", ["ip", "netns", "exec", ns]
+            created = True  # the pair is ours to delete (never another run's of the same name)
+        assert host_ipv4().get(host_if) == f"{net}.1", (host_ipv4(), subprocess.run(
+            ["ip", "-br", "addr"], capture_output=True, text=True).stdout)
+        yield f"{net}.1", f"{net}.2", ["nsenter", netns]
     finally:
-        subprocess.run(["ip", "netns", "del", ns], capture_output=True)  # takes the veth pair with it
+        if created:
+            subprocess.run(["ip", "link", "del", host_if], capture_output=True)  # both ends of the pair
+        holder.kill()  # the namespace goes with its last process
+        holder.wait(5)
 
 
 class Peer:
@@ -195,8 +222,8 @@ def _injector_profile(path: Path, own: str, address: str, domain: int, ports: li
 @pytest.mark.slow
 def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path, injector_net):
     ext, injector_addr, prefix = injector_net
-    domain = random.randint(100, 160)
-    topic = f"vps/vehicle/pose_inject_{random.getrandbits(32):08x}"
+    domain = RNG.randint(100, 160)
+    topic = f"vps/vehicle/pose_inject_{RNG.getrandbits(32):08x}"
     old = tmp_path / "pre_issue10.xml"
     old.write_text(re.sub(r"\s*<interfaceWhiteList>.*?</interfaceWhiteList>", "", SHIPPED.read_text(), flags=re.S))
     opened = write_profile(ext, tmp_path / "opened.xml", template=SHIPPED)
@@ -255,8 +282,8 @@ def test_a_publisher_off_the_allowed_interfaces_is_not_discovered(tmp_path, inje
 @pytest.mark.parametrize(("pub_range", "sub_range"), [("LOCALHOST", "LOCALHOST"), ("SUBNET", "SUBNET"),
                                                       ("SUBNET", "LOCALHOST")])
 def test_the_aircrafts_own_processes_still_find_each_other(pub_range, sub_range):
-    domain = random.randint(100, 160)
-    topic = f"vps/vehicle/pose_local_{random.getrandbits(32):08x}"
+    domain = RNG.randint(100, 160)
+    topic = f"vps/vehicle/pose_local_{RNG.getrandbits(32):08x}"
     pub = sub = None
     try:
         sub = Peer("sub", topic, SHIPPED, sub_range, domain)
