@@ -86,6 +86,8 @@ def test_render_adds_addresses_to_the_one_whitelist_and_keeps_shared_memory():
 
     assert whitelist(shipped) == (["127.0.0.1"], ["SHM", "UDPv4"])
     assert whitelist(render(shipped, ["192.168.4.7", "127.0.0.1"])) == (["127.0.0.1", "192.168.4.7"], ["SHM", "UDPv4"])
+    # Closed: discovery by unicast on loopback; opened: the standard multicast discovery.
+    assert "<initialPeersList>" in shipped and "<initialPeersList>" not in render(shipped, ["192.168.4.7"])
     with pytest.raises(UserError, match="exactly one interfaceWhiteList"):
         render(shipped.replace("interfaceWhiteList", "x"), ["10.0.0.1"])
 
