@@ -157,7 +157,8 @@ def main(argv: list[str]) -> int:
           f"delivered {rows[0]['delivered_pct']:.1f}% vs {base['delivered_pct']:.1f}%")
     OUT.parent.mkdir(exist_ok=True)
     OUT.write_text(json.dumps({"size": [W, H], "fps": FPS, "cpus": os.cpu_count(), "frames_per_run": frames,
-                               "rounds": rounds, "profile": profile, "rows": rows, "latency_ratio_reliable_vs_best_effort": ratio,
+                               "rounds": rounds, "profile": profile, "rows": rows,
+                               "latency_ratio_reliable_vs_best_effort": ratio,
                                "runs": [{k: v for k, v in x.items() if k not in ("latency_ms", "publish_ms")}
                                         for x in runs]}, indent=2))
     print(f"wrote {OUT.relative_to(ROOT)}")
