@@ -32,10 +32,6 @@ def _frames(folder: Path, n: int = 4) -> None:
         cv2.imwrite(str(folder / f"f{i}.png"), img.astype(np.uint8))
 
 
-def _psnr(a: np.ndarray, b: np.ndarray) -> float:
-    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
-    return 10.0 * np.log10(255.0 ** 2 / max(mse, 1e-12))
-
 
 def test_default_qos_subscriber_receives_images_and_camera_info(tmp_path: Path) -> None:
     """rclpy's default QoS (reliable, volatile, keep last 10: RViz's and image_proc's) receives
@@ -95,8 +91,8 @@ def test_compressed_is_a_jpeg_of_the_raw_frame_with_live_quality(tmp_path: Path)
         bgr = cv2.imdecode(np.frombuffer(bytes(c.data), np.uint8), cv2.IMREAD_COLOR)
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)  # the raw frames are rgb8
 
-    psnr_high = [_psnr(decoded(c), a) for c, a in high]
-    psnr_low = [_psnr(decoded(c), a) for c, a in low]
+    psnr_high = [cv2.PSNR(decoded(c), a) for c, a in high]
+    psnr_low = [cv2.PSNR(decoded(c), a) for c, a in low]
     assert min(psnr_high) > 33.0, psnr_high  # q95: 35 dB (4:2:0 chroma on the hard colour edges)
     assert max(psnr_low) < min(psnr_high) - 5.0, (psnr_low, psnr_high)
     assert max(len(c.data) for c, _ in low) < min(len(c.data) for c, _ in high)

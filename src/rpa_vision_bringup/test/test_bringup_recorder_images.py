@@ -17,9 +17,6 @@ pytestmark = pytest.mark.ros
 W, H = 96, 64
 
 
-def _psnr(a: np.ndarray, b: np.ndarray) -> float:
-    return 10.0 * np.log10(255.0 ** 2 / max(float(np.mean((a.astype(float) - b.astype(float)) ** 2)), 1e-12))
-
 
 def test_recorder_records_compressed_images_with_offered_qos(tmp_path: Path) -> None:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -86,7 +83,7 @@ def test_recorder_records_compressed_images_with_offered_qos(tmp_path: Path) -> 
     for m in jpegs:
         assert m.format == "bgr8; jpeg compressed bgr8"
         img = cv2.imdecode(np.frombuffer(bytes(m.data), np.uint8), cv2.IMREAD_COLOR)
-        assert max(_psnr(img, s) for s in sources) > 33.0
+        assert max(cv2.PSNR(img, s) for s in sources) > 33.0
 
 
 def test_pi_bringup_records_the_compressed_images() -> None:
