@@ -51,6 +51,10 @@ THESIS_UPDATE_RATE_HZ = (1.0, 12.0, 42.0)
 """The thesis's VPS update rate, min / mean / max (Hz)."""
 SIM_TIME_EPOCH_S = 1e9
 """Header stamps below this (before 2001-09-09) are taken as a simulation clock started near 0."""
+MAX_CLOCK_RATE_DIFF = 0.05
+"""Stamps advancing more than 5 % faster or slower than the recorder's clock are not real time."""
+MIN_RATIO_SPAN_S = 2.0
+"""Compare the two clocks' rates only over at least this much recording."""
 
 
 def associate(t_a: np.ndarray, t_b: np.ndarray, tol_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -274,15 +278,27 @@ def compare(new: PoseSeries, old: PoseSeries, tol_s: float = 1e-4) -> dict[str, 
 
 
 # ---- time base -----------------------------------------------------------------------------------
-def time_base(topics: Iterable[str], stamps_s: Sequence[float]) -> dict[str, Any]:
-    """``{"sim_time": bool, "why": str}``: a bag on simulated time holds ``/clock``, or its header
-    stamps start near 0. Receive latency (bag time - stamp) then says nothing about the system."""
-    topics = set(topics)
+def time_base(topics: Mapping[str, Mapping[str, Any]], stamps_s: Sequence[float]) -> dict[str, Any]:
+    """``{"sim_time": bool, "why": str}`` from :func:`topic_stats`' result and the header stamps.
+
+    A bag is on simulated time when it holds ``/clock``, when its header stamps start near 0, or when
+    they advance at another rate than the recorder's clock (a simulation at 0.8x real time stamped
+    from the wall-clock time it started at, recorded on the wall clock: ``sim_flight``'s bags).
+    Receive latency (bag time - stamp) then says nothing about the system.
+    """
     if CLOCK in topics:
         return {"sim_time": True, "why": "the bag holds /clock"}
     st = np.asarray(stamps_s, float)
+    st = st[st > 0]
     if st.size and float(np.median(st)) < SIM_TIME_EPOCH_S:
         return {"sim_time": True, "why": f"header stamps are near 0 (median {float(np.median(st)):.3f} s)"}
+    ratios = [e["stamp_clock_ratio"] for e in topics.values()
+              if e.get("bag_time_span_s", 0.0) >= MIN_RATIO_SPAN_S and math.isfinite(e.get("stamp_clock_ratio", 0))]
+    if ratios:
+        r = float(np.median(ratios))
+        if abs(r - 1.0) > MAX_CLOCK_RATE_DIFF:
+            return {"sim_time": True, "why": f"header stamps advance at {r:.3f}x the recorder's clock "
+                                             "(a simulation clock, not real time)"}
     return {"sim_time": False, "why": "wall-clock stamps"}
 
 
@@ -356,20 +372,31 @@ def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str,
     for topic, n in sorted(counts.items()):
         pairs = sorted(per.get(topic, []))
         entry: dict[str, Any] = {"messages": n}
-        if len(pairs) > 1:
+        unstamped = sum(1 for p in pairs if p[0] <= 0.0)
+        if unstamped:  # a header stamp of 0: the publisher did not set it
+            entry["unstamped"] = unstamped
+            pairs = [p for p in pairs if p[0] > 0.0]
+        if pairs and float(np.median([p[0] for p in pairs])) < SIM_TIME_EPOCH_S <= float(
+                np.median([p[1] for p in pairs])):
+            entry["stamps"] = "unset (header stamps near 0 in a wall-clock bag): no rate, gaps or latency"
+        elif len(pairs) > 1:
             stamps = np.array([p[0] for p in pairs])
+            rx = np.array([p[1] for p in pairs])
             dt = np.diff(stamps)
             dt = dt[dt > 0]
             period = float(np.median(dt)) if dt.size else None
             s = StreamStats(expected_period_s=period)
-            for st, rx in pairs:
-                s.add(st, rx)
+            for st, t_rx in pairs:
+                s.add(st, t_rx)
             entry.update({
                 "rate_hz_from_stamps": (len(pairs) - 1) / (stamps[-1] - stamps[0])
                 if stamps[-1] > stamps[0] else math.nan,
                 "missing": s.missing,
                 "latency_median_ms": s.latency_percentile_ms(50),
                 "latency_p95_ms": s.latency_percentile_ms(95),
+                "bag_time_span_s": float(rx.max() - rx.min()),
+                "stamp_clock_ratio": float((stamps[-1] - stamps[0]) / (rx.max() - rx.min()))
+                if rx.max() > rx.min() else math.nan,
             })
         out[topic] = entry
     return out

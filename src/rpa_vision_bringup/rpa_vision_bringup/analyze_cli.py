@@ -162,7 +162,8 @@ def _run(argv: Sequence[str] | None) -> int:
     missing = [f"no messages on {t}" for t in (args.estimate, args.reference) if not poses[t]]
     if missing:
         report["accuracy_skipped"] = "; ".join(missing)
-        skipped.append(f"target accuracy skipped: {report['accuracy_skipped']} (set the topics with --estimate / --reference)")
+        skipped.append(f"target accuracy skipped: {report['accuracy_skipped']} "
+                       "(set the topics with --estimate / --reference)")
     else:
         rep = an.accuracy(series[args.estimate], series[args.reference], tol)
         reports["target"] = rep

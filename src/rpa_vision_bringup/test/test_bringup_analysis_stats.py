@@ -95,7 +95,7 @@ def _flight(n=120, seed=3, drop_every=7):
     z = np.linspace(0.6, 2.4, n)
     truth = np.stack([0.05 * np.sin(t - T0), -0.03 + 0.0 * z, z], axis=1)
     qs = [(float(np.sin(a / 2)), 0.0, 0.0, float(np.cos(a / 2))) for a in np.radians(10 * np.sin(t - T0))]
-    err = rng.normal(0.0, [0.002, 0.003, 0.006], (n, 3)) + [0.001, 0.0, -0.002]
+    err = rng.normal(0.0, [0.002, 0.003, 0.006], (n, 3)) + np.array([0.001, 0.0, -0.002])
     err[0] = [3.7e-6, -1.2e-6, 4.4e-6]  # below the old 10 um rounding
     keep = np.array([i % drop_every != drop_every - 1 for i in range(n)])
     return t, truth, qs, err, keep
@@ -231,6 +231,25 @@ def test_sim_time_bags_flag_latency_and_wall_clock_bags_do_not(tmp_path, capsys)
     assert rep["time_base"]["sim_time"] is False and "latency_meaningful" not in rep["topics"][an.VPS_POSE]
     assert rep["topics"][an.VPS_POSE]["latency_median_ms"] == pytest.approx(4.0, abs=1e-3)
     assert "sim time" not in text
+
+
+def test_stamps_slower_than_the_recorders_clock_are_sim_time_and_unset_stamps_have_no_latency(tmp_path):
+    """sim_flight's bags: the sim clock starts at the wall-clock time and runs at 0.85x real time while
+    the recorder stamps receipt on the wall clock; the 'latency' grows to 0.5 s and means nothing."""
+    w = BagWriter(tmp_path / "bag")
+    w.add_topic(an.VPS_POSE, "geometry_msgs/msg/PoseStamped")
+    w.add_topic("/unstamped", "geometry_msgs/msg/PoseStamped")
+    for i in range(90):
+        rx = T0 + i / 30.0
+        w.write(an.VPS_POSE, round(rx * 1e9), _stamped(w.store, T0 + 0.85 * i / 30.0, (0, 0, 1)))
+        w.write("/unstamped", round(rx * 1e9), _stamped(w.store, 0.0, (0, 0, 1)))
+    w.close()
+    assert analyze_main([str(tmp_path / "bag"), "--out", str(tmp_path / "a")]) == 0
+    rep = json.loads((tmp_path / "a" / "report.json").read_text())
+    assert rep["time_base"]["sim_time"] is True and "0.850x the recorder's clock" in rep["time_base"]["why"]
+    assert rep["topics"][an.VPS_POSE]["stamp_clock_ratio"] == pytest.approx(0.85, rel=1e-6)
+    un = rep["topics"]["/unstamped"]
+    assert un["unstamped"] == 90 and "latency_median_ms" not in un and "missing" not in un
 
 
 def test_compare_a_replay_with_the_recorded_run_frame_by_frame(tmp_path, capsys):
