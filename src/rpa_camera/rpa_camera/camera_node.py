@@ -16,6 +16,9 @@ and the suite's consumers subscribe best effort):
   the TARGET frame's pose expressed in the camera optical frame, same stamp and frame_id as
   the image; the motion-capture reference for the VPS;
 - sim mode with ``sim_timing:=sim_time`` only: ``/clock`` (rosgraph_msgs/Clock), the sim clock;
+- ``source:=bag://PATH`` (a replay): the bag's images with their original stamps, its camera_info,
+  its ground truth (when recorded) and ``/clock`` from the stamps
+  (:mod:`rpa_camera.camera_sources.bag`);
 - ``/diagnostics``: fps, frames, drops, reconnects, read failures, published unmatched, last error.
   Health follows the frames: no frame for ``stall_timeout_s`` (at least three frame periods)
   is ERROR, whatever the source says about its connection.
@@ -85,8 +88,9 @@ SIM_PARAMETERS: tuple[Param, ...] = (
 
 PARAMETERS = ParamSpec(
     Param("source", "sim", "sim, a V4L2 device (index or /dev/videoN), a stream URL (rtsp://, http(s)://), "
-          "a video file or an image folder"),
-    Param("fps", 30.0, "frame rate (Hz); 0 = the source's own rate (file header, device, stream)", 0.0, 1000.0),
+          "a video file, an image folder or a recorded bag (bag://PATH[?topic=NAME], original stamps, /clock)"),
+    Param("fps", 30.0, "frame rate (Hz); 0 = the source's own rate (file header, device, stream, a bag's stamps)",
+          0.0, 1000.0),
     Param("width", 0, "output width (px), 0 = native (one of width, height 0 keeps the aspect ratio)", 0, 16384),
     Param("height", 0, "output height (px), 0 = native", 0, 16384),
     Param("encoding", "bgr8", "output encoding", choices=tuple(ENCODINGS)),
@@ -171,7 +175,7 @@ class CameraNode(Node):
         self.source = open_source(self.cfg, on_event=self._on_event)
         if self.info_model is None and self.source.camera_model() is not None:
             self.info_model = self.source.camera_model()
-            self.info_from = "the simulated camera's true model"
+            self.info_from = getattr(self.source, "camera_model_from", "the simulated camera's true model")
         self._info_checked = False
 
         self._create_publishers()
@@ -207,16 +211,16 @@ class CameraNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", DRIVER_QOS)
         self.gt_pub = None
         self.clock_pub = None
-        if self.kind == "sim":
+        if self.kind == "sim" or getattr(self.source, "has_ground_truth", False):  # a bag replays its own
             from geometry_msgs.msg import PoseStamped
 
             self._PoseStamped = PoseStamped
             self.gt_pub = self.create_publisher(PoseStamped, "camera/ground_truth/target_pose", RELIABLE_QOS)
-            if getattr(self.source, "timing", "") == "sim_time":
-                from rosgraph_msgs.msg import Clock
+        if getattr(self.source, "timing", "") == "sim_time":  # the sim on sim_time, a bag: their own clock
+            from rosgraph_msgs.msg import Clock
 
-                self._Clock = Clock
-                self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
+            self._Clock = Clock
+            self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
 
     def _list_diagnostics(self, fps: float, encoding: str) -> None:
         """The counters (listed from the start, not only once they happen) and the fixed values."""

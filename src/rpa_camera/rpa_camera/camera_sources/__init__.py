@@ -8,6 +8,7 @@
 ``rtsp://...``, ``http(s)://...``  a network stream (:class:`StreamSource`)
 a folder                           its images in natural order (:class:`ImageFolderSource`)
 a file                             a video file (:class:`VideoFileSource`)
+``bag://PATH[?topic=NAME]``        a recorded bag's images, original stamps (:class:`BagSource`)
 =================================  ====================================================
 
 Every source hands out :class:`Frame` objects (image in the requested size and
@@ -28,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rpa_camera.camera_sources.bag import SCHEME as BAG_SCHEME
+from rpa_camera.camera_sources.bag import BagSource, parse_bag_url
 from rpa_camera.camera_sources.base import (
     CameraSource,
     EndOfStream,
@@ -52,7 +55,8 @@ from rpa_camera.camera_sources.paced import IMAGE_EXTENSIONS, ImageFolderSource,
 from rpa_camera.errors import CameraSourceError
 
 __all__ = [
-    "IMAGE_EXTENSIONS", "STREAM_SCHEMES", "Backoff", "CameraSource", "DeviceSource", "EndOfStream", "EventSink",
+    "IMAGE_EXTENSIONS", "STREAM_SCHEMES", "Backoff", "BagSource", "CameraSource", "DeviceSource", "EndOfStream",
+    "EventSink",
     "Frame", "ImageFolderSource", "LiveSource", "OutputFormat", "Pacer", "SourceConfig", "SourceStats",
     "StreamSource", "VideoFileSource", "is_stream_url", "log_event", "native_encoding", "natural_key",
     "open_source", "source_kind",
@@ -76,7 +80,7 @@ class SourceConfig:
 
 
 def source_kind(source: str | int) -> str:
-    """``sim``, ``device``, ``stream``, ``folder`` or ``file``; raises CameraSourceError for a
+    """``sim``, ``device``, ``stream``, ``bag``, ``folder`` or ``file``; raises CameraSourceError for a
     path that does not exist."""
     s = str(source).strip()
     if not s:
@@ -87,6 +91,8 @@ def source_kind(source: str | int) -> str:
         return "device"
     if is_stream_url(s):
         return "stream"
+    if s.startswith(BAG_SCHEME):
+        return "bag"
     if "://" in s and not s.startswith("file://"):
         raise CameraSourceError(f"unsupported URL scheme in {s!r} (streams: {', '.join(STREAM_SCHEMES)})")
     p = Path(s.removeprefix("file://")).expanduser()
@@ -114,6 +120,9 @@ def open_source(cfg: SourceConfig, on_event: EventSink | None = None) -> CameraS
         src = DeviceSource(cfg.source, cfg.fps, out, on_event, **live)
     elif kind == "stream":
         src = StreamSource(path, cfg.fps, out, on_event, timeout_s=cfg.stream_timeout_s, **live)
+    elif kind == "bag":
+        bag, topic = parse_bag_url(path)
+        src = BagSource(bag, cfg.fps, topic, out, on_event)
     elif kind == "folder":
         src = ImageFolderSource(Path(path).expanduser(), cfg.fps, cfg.loop, out, on_event)
     else:
