@@ -246,29 +246,29 @@ def _print(report: dict) -> None:
         if not acc:
             continue
         print(f"\n{title}: {acc['matched']}/{acc['reference_frames']} frames matched, "
-              f"mean error {100 * acc['position_error_mean_m']:.2f} cm "
-              f"({acc['percent_of_range_mean']:.2f} % of range), rotation {acc['rotation_error_mean_deg']:.2f} deg")
+              f"mean error {1000 * acc['position_error_mean_m']:.3f} mm "
+              f"({acc['percent_of_range_mean']:.3f} % of range), rotation {acc['rotation_error_mean_deg']:.2f} deg")
         _print_stats(acc["position_error_m"])
-        print(f"{'range (m)':>12s} {'frames':>7s} {'det %':>6s} {'mean cm':>8s} {'rmse cm':>8s} {'max cm':>8s} "
+        print(f"{'range (m)':>12s} {'frames':>7s} {'det %':>6s} {'mean mm':>8s} {'rmse mm':>8s} {'max mm':>8s} "
               f"{'% range':>8s}")
         for b in acc["bins"]:
             print(f"{b['range_lo_m']:5.2f}-{b['range_hi_m']:<5.2f} {b['frames']:8d} {100 * b['detection_rate']:6.1f} "
-                  f"{100 * b['mean_err_m']:8.2f} {100 * b['rmse_m']:8.2f} {100 * b['max_err_m']:8.2f} "
-                  f"{b['percent_of_range']:8.2f}")
+                  f"{1000 * b['mean_err_m']:8.3f} {1000 * b['rmse_m']:8.3f} {1000 * b['max_err_m']:8.3f} "
+                  f"{b['percent_of_range']:8.3f}")
     th = report.get("thesis_table")
     if th:
         md, ur = th["mean_difference_m"], th["update_rate"]
         print("\nThesis-style table (target; thesis figures from its chapter 6, Table 6.8):")
-        print(f"  mean difference x / y / z: {100 * md['x']:.2f} / {100 * md['y']:.2f} / {100 * md['z']:.2f} cm; "
-              f"mean 3-D error {100 * th['mean_error_3d_m']:.2f} cm")
+        print(f"  mean difference x / y / z: {1000 * md['x']:.3f} / {1000 * md['y']:.3f} / {1000 * md['z']:.3f} mm; "
+              f"mean 3-D error {1000 * th['mean_error_3d_m']:.3f} mm")
         print(f"  update rate min / mean / max: {ur['min_hz']:.1f} / {ur['mean_hz']:.1f} / {ur['max_hz']:.1f} Hz "
               f"(thesis {ur['thesis_min_hz']:g} / {ur['thesis_mean_hz']:g} / {ur['thesis_max_hz']:g} Hz)")
-        print(f"  {'range (m)':>11s} {'dx cm':>7s} {'dy cm':>7s} {'dz cm':>7s} {'% range':>8s} {'thesis %':>9s}")
+        print(f"  {'range (m)':>11s} {'dx mm':>8s} {'dy mm':>8s} {'dz mm':>8s} {'% range':>8s} {'thesis %':>9s}")
         for b in th["bins"]:
             d = b["mean_diff_m"]
             ref = "" if b["thesis_percent_of_range"] is None else f"{b['thesis_percent_of_range']:g}"
-            print(f"  {b['range_lo_m']:5.2f}-{b['range_hi_m']:<5.2f} {100 * d[0]:7.2f} {100 * d[1]:7.2f} "
-                  f"{100 * d[2]:7.2f} {b['percent_of_range']:8.2f} {ref:>9s}")
+            print(f"  {b['range_lo_m']:5.2f}-{b['range_hi_m']:<5.2f} {1000 * d[0]:8.3f} {1000 * d[1]:8.3f} "
+                  f"{1000 * d[2]:8.3f} {b['percent_of_range']:8.3f} {ref:>9s}")
     cmp_ = report.get("compare")
     if cmp_:
         print(f"\nCompared with {cmp_['old_bag']} (this run - that one, by header stamp):")
