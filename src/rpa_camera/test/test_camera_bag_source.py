@@ -45,10 +45,10 @@ def _pose(ns, xyz):
 
 
 def _write_bag(path, n=8, period_ns=50_000_000, encoding="rgb8", w=32, h=24, topic="/camera/image_raw",
-               extra_image_topic=None):
+               extra_image_topic=None, storage=StoragePlugin.MCAP):
     rng = np.random.default_rng(0)
     frames = []
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+    with Writer(path, version=9, storage_plugin=storage) as wr:
         ci = wr.add_connection(topic, "sensor_msgs/msg/Image", typestore=STORE)
         cc = wr.add_connection(topic.rsplit("/", 1)[0] + "/camera_info", "sensor_msgs/msg/CameraInfo", typestore=STORE)
         cg = wr.add_connection(topic.rsplit("/", 1)[0] + "/ground_truth/target_pose", "geometry_msgs/msg/PoseStamped",
@@ -68,8 +68,9 @@ def _write_bag(path, n=8, period_ns=50_000_000, encoding="rgb8", w=32, h=24, top
     return frames
 
 
-def test_a_bag_plays_back_with_its_stamps_pixels_camera_info_and_ground_truth(tmp_path):
-    frames = _write_bag(tmp_path / "bag")
+@pytest.mark.parametrize("storage", [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_a_bag_plays_back_with_its_stamps_pixels_camera_info_and_ground_truth(tmp_path, storage):
+    frames = _write_bag(tmp_path / "bag", storage=storage)
     assert source_kind(f"bag://{tmp_path / 'bag'}") == "bag"
     got = []
     with open_source(SourceConfig(f"bag://{tmp_path / 'bag'}", fps=0.0, encoding="bgr8")) as src:
@@ -116,3 +117,24 @@ def test_bad_bags_are_one_readable_error(tmp_path):
         open_source(SourceConfig(f"bag://{tmp_path / 'empty'}"))
     with pytest.raises(CameraSourceError, match="give the bag folder"):
         open_source(SourceConfig("bag://"))
+
+
+def test_an_undecodable_frame_is_skipped_and_counted(tmp_path):
+    arr = np.zeros((4, 6, 3), np.uint8)
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+        c = wr.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=STORE)
+        for i in range(3):
+            msg = _image(T0_NS + i, arr, "bgr8")
+            if i == 1:
+                msg.data = msg.data[:-5]  # truncated: not height * step bytes
+            wr.write(c, T0_NS + i, STORE.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+    events = []
+    with open_source(SourceConfig(f"bag://{tmp_path / 'bag'}", fps=100.0),
+                     on_event=lambda level, m: events.append((level, m))) as src:
+        stamps = [src.next_frame().stamp_ns for _ in range(2)]
+        with pytest.raises(EndOfStream):
+            src.next_frame()
+        stats = src.snapshot()
+    assert stamps == [T0_NS, T0_NS + 2]
+    assert stats.read_failures == 1 and "frame 1" in stats.last_error and "not decodable" in stats.last_error
+    assert any(level == "warning" and "skipped" in m for level, m in events)
