@@ -197,28 +197,19 @@ def _checkpoint_path(resume: str | os.PathLike) -> Path:
     return p
 
 
-def train(model_cfg: ModelConfig, train_cfg: TrainConfig, split: DatasetSplit, out_dir: str | os.PathLike | None = None,
-          progress: bool = True, resume: str | os.PathLike | None = None, model=None, log=print) -> TrainResult:
-    """Train ``model_cfg`` (or a given ``model``, e.g. a transfer backbone) on ``split``.
-
-    With ``out_dir``: writes history.csv, history.json, history.png and checkpoint.pt after every
-    epoch. ``resume`` (a checkpoint file or a run folder) continues up to ``train_cfg.epochs``.
-    ``model``: a ready nn.Module taking [N, C, input_size, input_size] and returning logits
-    (the model config still gives input_size, channels and num_classes).
-    """
-    import torch
-    import torch.nn.functional as F
-
-    train_cfg.validate()
+def _model_config_for(model_cfg: ModelConfig, split: DatasetSplit, checked: bool) -> ModelConfig:
+    """A copy of ``model_cfg`` with the dataset's number of classes (validated when ``checked``)."""
     model_cfg = copy.copy(model_cfg)
     if model_cfg.num_classes != len(split.classes):
         model_cfg.num_classes = len(split.classes)
-    if model is None:
+    if checked:
         model_cfg.validate()
-    set_threads(train_cfg.threads)
-    device = _device(train_cfg.device)
-    size, ch = model_cfg.input_size, model_cfg.channels
+    return model_cfg
 
+
+def _load_split(split: DatasetSplit, size: int, ch: int, train_cfg: TrainConfig, progress: bool,
+                log) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list, list]:
+    """(train images, labels, validation images, labels, normalisation mean, std) of ``split``."""
     xtr, ytr = split.arrays("train", size, ch, threads=train_cfg.threads, progress=progress)
     xva, yva = split.arrays("val", size, ch, threads=train_cfg.threads, progress=progress)
     split.check_usable(ytr, yva)
@@ -229,115 +220,200 @@ def train(model_cfg: ModelConfig, train_cfg: TrainConfig, split: DatasetSplit, o
         mean, std = channel_stats(xtr)
     else:
         mean, std = [0.0] * ch, [1.0] * ch
+    return xtr, ytr, xva, yva, mean, std
+
+
+def _check_outputs(model, ch: int, size: int, n_classes: int) -> None:
+    """A CnnError unless ``model`` maps [N, ch, size, size] to [N, n_classes] (it is left in eval mode)."""
+    import torch
+
+    model.eval()
+    with torch.no_grad():
+        probe = model(torch.zeros(2, ch, size, size))
+    if tuple(probe.shape) != (2, n_classes):
+        raise CnnError(f"train: the model gives outputs of shape {tuple(probe.shape[1:])} but the dataset has "
+                       f"{n_classes} classes")
+
+
+def _resume(resume: str | os.PathLike, device, split: DatasetSplit, model_cfg: ModelConfig, model, opt, rng,
+            log) -> tuple[list[EpochMetrics], list, list, float, dict | None]:
+    """Load a checkpoint into ``model``, ``opt`` and the random generators: (history, mean, std,
+    best val_acc, best weights)."""
+    import torch
+
+    ck = torch.load(_checkpoint_path(resume), map_location=device, weights_only=False)
+    if ck.get("classes") != split.classes:
+        raise CnnError(f"resume: the checkpoint's classes {ck.get('classes')} differ from the dataset's "
+                       f"{split.classes}")
+    if ck.get("model_config") != model_cfg.to_dict():
+        raise CnnError("resume: the checkpoint was trained with a different model config "
+                       f"({ck.get('model_config')})")
+    model.load_state_dict(ck["state_dict"])
+    opt.load_state_dict(ck["optimizer"])
+    history = [EpochMetrics(**m) for m in ck["history"]]
+    rng.bit_generator.state = ck["numpy_rng"]
+    torch.set_rng_state(ck["torch_rng"])
+    mean, std = ck["normalisation"]["mean"], ck["normalisation"]["std"]
+    best_acc = max((m.val_acc for m in history), default=-1.0)
+    if log:
+        log(f"train: resumed from epoch {len(history)} of {ck.get('train_config', {}).get('epochs')}")
+    return history, mean, std, best_acc, ck.get("best_state")
+
+
+@dataclass
+class _EarlyStop:
+    """Early stopping: the val-accuracy gain below ``min_gain`` for ``patience`` epochs in a row."""
+
+    min_gain: float | None
+    patience: int
+    epochs: int
+    below: int = 0  # epochs in a row below min_gain so far
+
+    @classmethod
+    def after(cls, history: list[EpochMetrics], cfg: TrainConfig) -> _EarlyStop:
+        """The state after the epochs of ``history`` (a resumed run)."""
+        stop = cls(cfg.early_stop_gain, cfg.early_stop_patience, cfg.epochs)
+        if stop.min_gain is not None:
+            for m in history:
+                stop.below = stop.below + 1 if (m.gain is not None and m.gain < stop.min_gain) else 0
+        return stop
+
+    def update(self, gain: float | None, epoch: int) -> bool:
+        """Count epoch ``epoch``'s gain; True when training stops after it."""
+        if self.min_gain is None or gain is None:
+            return False
+        self.below = self.below + 1 if gain < self.min_gain else 0
+        return self.below >= self.patience and epoch < self.epochs
+
+
+def _measure_epoch(epoch: int, counts: tuple[int, int, float], t0: float, model, xva: np.ndarray, yva: np.ndarray,
+                   mean, std, device, history: list[EpochMetrics], lr: float) -> EpochMetrics:
+    """The metrics of epoch ``epoch`` from its training ``counts`` (correct, seen, loss sum), the
+    validation set and the previous epoch; a CnnError when the loss diverged."""
+    correct, seen, loss_sum = counts
+    if not math.isfinite(loss_sum):
+        raise CnnError(f"train: the loss diverged (not finite) in epoch {epoch}; lower the learning rate (lr {lr})")
+    val_acc, val_loss = evaluate(model, xva, yva, mean, std, device=device)
+    gain = None if not history else val_acc - history[-1].val_acc
+    return EpochMetrics(epoch, correct / max(1, seen), loss_sum / max(1, seen), val_acc, val_loss, gain,
+                        time.perf_counter() - t0)
+
+
+def _log_epoch(log, m: EpochMetrics, epochs: int) -> None:
+    if log:
+        g = "" if m.gain is None else f", gain {m.gain:+.4f}"
+        log(f"epoch {m.epoch}/{epochs}: train acc {m.train_acc:.4f} loss {m.train_loss:.4f}, "
+            f"val acc {m.val_acc:.4f} loss {m.val_loss:.4f}{g}, {m.seconds:.1f} s")
+
+
+def _train_epoch(model, opt, xtr: np.ndarray, ytr: np.ndarray, n_batches: int, train_cfg: TrainConfig, rng, aug,
+                 mean, std, device, desc: str | None) -> tuple[int, int, float, float]:
+    """One epoch of training (a tqdm bar named ``desc``; None: no bar): (correct, seen, loss sum,
+    images per second)."""
+    import torch
+    import torch.nn.functional as F
+
+    bar = None
+    if desc is not None:
+        from tqdm import tqdm
+        bar = tqdm(total=n_batches, desc=desc, unit="batch", leave=False)
+    correct = seen = 0
+    loss_sum = 0.0
+    t_train = time.perf_counter()
+    for xb_raw, yb_np in batches(xtr, ytr, train_cfg.batch_size, rng, n_batches):
+        xb_np = aug(xb_raw, rng) if aug is not None else xb_raw
+        xb = to_tensor(xb_np, mean, std).to(device)
+        yb = torch.from_numpy(yb_np).to(device)
+        opt.zero_grad(set_to_none=True)
+        logits = model(xb)
+        loss = F.cross_entropy(logits, yb)
+        loss.backward()
+        opt.step()
+        n = len(yb_np)
+        loss_sum += float(loss.detach()) * n
+        correct += int((logits.detach().argmax(1) == yb).sum())
+        seen += n
+        if bar is not None:
+            bar.update()
+            bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}", refresh=False)
+    if bar is not None:
+        bar.close()
+    return correct, seen, loss_sum, seen / max(1e-9, time.perf_counter() - t_train)
+
+
+def _save_checkpoint(out: Path, model, opt, history: list[EpochMetrics], rng, normalisation: dict,
+                     split: DatasetSplit, model_cfg: ModelConfig, train_cfg: TrainConfig, best_state) -> None:
+    """checkpoint.pt (all that resume needs) and the history files in ``out``."""
+    import torch
+
+    torch.save({"state_dict": model.state_dict(), "optimizer": opt.state_dict(),
+                "history": [asdict(h) for h in history], "numpy_rng": rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(), "normalisation": normalisation,
+                "classes": split.classes, "model_config": model_cfg.to_dict(),
+                "train_config": train_cfg.to_dict(), "best_state": best_state},
+               out / "checkpoint.pt")
+    write_history(history, out)
+
+
+def train(model_cfg: ModelConfig, train_cfg: TrainConfig, split: DatasetSplit, out_dir: str | os.PathLike | None = None,
+          progress: bool = True, resume: str | os.PathLike | None = None, model=None, log=print) -> TrainResult:
+    """Train ``model_cfg`` (or a given ``model``, e.g. a transfer backbone) on ``split``.
+
+    With ``out_dir``: writes history.csv, history.json, history.png and checkpoint.pt after every
+    epoch. ``resume`` (a checkpoint file or a run folder) continues up to ``train_cfg.epochs``.
+    ``model``: a ready nn.Module taking [N, C, input_size, input_size] and returning logits
+    (the model config still gives input_size, channels and num_classes).
+    """
+    import torch
+
+    train_cfg.validate()
+    model_cfg = _model_config_for(model_cfg, split, checked=model is None)
+    set_threads(train_cfg.threads)
+    device = _device(train_cfg.device)
+    size, ch = model_cfg.input_size, model_cfg.channels
+    xtr, ytr, xva, yva, mean, std = _load_split(split, size, ch, train_cfg, progress, log)
 
     torch.manual_seed(train_cfg.seed)
     rng = np.random.default_rng(train_cfg.seed)
     if model is None:
         model = build_model(model_cfg)
-    model.eval()
-    with torch.no_grad():
-        probe = model(torch.zeros(2, ch, size, size))
-    if tuple(probe.shape) != (2, len(split.classes)):
-        raise CnnError(f"train: the model gives outputs of shape {tuple(probe.shape[1:])} but the dataset has "
-                       f"{len(split.classes)} classes")
+    _check_outputs(model, ch, size, len(split.classes))
     model = model.to(device)
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = _optimizer(params, train_cfg)
+    opt = _optimizer([p for p in model.parameters() if p.requires_grad], train_cfg)
     history: list[EpochMetrics] = []
-    start_epoch = 1
     best_state, best_acc = None, -1.0
     if resume is not None:
-        ck = torch.load(_checkpoint_path(resume), map_location=device, weights_only=False)
-        if ck.get("classes") != split.classes:
-            raise CnnError(f"resume: the checkpoint's classes {ck.get('classes')} differ from the dataset's "
-                           f"{split.classes}")
-        if ck.get("model_config") != model_cfg.to_dict():
-            raise CnnError("resume: the checkpoint was trained with a different model config "
-                           f"({ck.get('model_config')})")
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        history = [EpochMetrics(**m) for m in ck["history"]]
-        start_epoch = len(history) + 1
-        rng.bit_generator.state = ck["numpy_rng"]
-        torch.set_rng_state(ck["torch_rng"])
-        mean, std = ck["normalisation"]["mean"], ck["normalisation"]["std"]
-        best_acc = max((m.val_acc for m in history), default=-1.0)
-        best_state = ck.get("best_state")
-        if log:
-            log(f"train: resumed from epoch {len(history)} of {ck.get('train_config', {}).get('epochs')}")
+        history, mean, std, best_acc, best_state = _resume(resume, device, split, model_cfg, model, opt, rng, log)
 
     aug = train_cfg.augmenter()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     n_batches = train_cfg.steps_per_epoch or math.ceil(len(xtr) / train_cfg.batch_size)
+    stop = _EarlyStop.after(history, train_cfg)
     stopped_early = False
-    below = 0
-    if history and train_cfg.early_stop_gain is not None:
-        for m in history:
-            below = below + 1 if (m.gain is not None and m.gain < train_cfg.early_stop_gain) else 0
     rates = []
     model.train()
-    for epoch in range(start_epoch, train_cfg.epochs + 1):
+    for epoch in range(len(history) + 1, train_cfg.epochs + 1):
         t0 = time.perf_counter()
-        bar = None
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=n_batches, desc=f"epoch {epoch}/{train_cfg.epochs}", unit="batch", leave=False)
-        correct = seen = 0
-        loss_sum = 0.0
-        t_train = time.perf_counter()
-        for xb_raw, yb_np in batches(xtr, ytr, train_cfg.batch_size, rng, n_batches):
-            xb_np = aug(xb_raw, rng) if aug is not None else xb_raw
-            xb = to_tensor(xb_np, mean, std).to(device)
-            yb = torch.from_numpy(yb_np).to(device)
-            opt.zero_grad(set_to_none=True)
-            logits = model(xb)
-            loss = F.cross_entropy(logits, yb)
-            loss.backward()
-            opt.step()
-            n = len(yb_np)
-            loss_sum += float(loss.detach()) * n
-            correct += int((logits.detach().argmax(1) == yb).sum())
-            seen += n
-            if bar is not None:
-                bar.update()
-                bar.set_postfix(loss=f"{loss_sum / seen:.3f}", acc=f"{correct / seen:.3f}", refresh=False)
-        if bar is not None:
-            bar.close()
-        rates.append(seen / max(1e-9, time.perf_counter() - t_train))
-        if not math.isfinite(loss_sum):
-            raise CnnError(f"train: the loss diverged (not finite) in epoch {epoch}; lower the learning rate "
-                           f"(lr {train_cfg.lr})")
-        val_acc, val_loss = evaluate(model, xva, yva, mean, std, device=device)
-        gain = None if not history else val_acc - history[-1].val_acc
-        m = EpochMetrics(epoch, correct / max(1, seen), loss_sum / max(1, seen), val_acc, val_loss, gain,
-                         time.perf_counter() - t0)
+        *counts, rate = _train_epoch(model, opt, xtr, ytr, n_batches, train_cfg, rng, aug, mean, std, device,
+                                     f"epoch {epoch}/{train_cfg.epochs}" if progress else None)
+        rates.append(rate)
+        m = _measure_epoch(epoch, tuple(counts), t0, model, xva, yva, mean, std, device, history, train_cfg.lr)
         history.append(m)
-        if val_acc > best_acc:
-            best_acc = val_acc
+        if m.val_acc > best_acc:
+            best_acc = m.val_acc
             if train_cfg.restore_best:
                 best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-        if log:
-            g = "" if gain is None else f", gain {gain:+.4f}"
-            log(f"epoch {epoch}/{train_cfg.epochs}: train acc {m.train_acc:.4f} loss {m.train_loss:.4f}, "
-                f"val acc {val_acc:.4f} loss {val_loss:.4f}{g}, {m.seconds:.1f} s")
-        if train_cfg.early_stop_gain is not None and gain is not None:
-            below = below + 1 if gain < train_cfg.early_stop_gain else 0
-            if below >= train_cfg.early_stop_patience and epoch < train_cfg.epochs:
-                stopped_early = True
+        _log_epoch(log, m, train_cfg.epochs)
+        stopped_early = stop.update(m.gain, epoch)
         if out is not None:
-            torch.save({"state_dict": model.state_dict(), "optimizer": opt.state_dict(),
-                        "history": [asdict(h) for h in history], "numpy_rng": rng.bit_generator.state,
-                        "torch_rng": torch.get_rng_state(), "normalisation": {"mean": mean, "std": std},
-                        "classes": split.classes, "model_config": model_cfg.to_dict(),
-                        "train_config": train_cfg.to_dict(), "best_state": best_state},
-                       out / "checkpoint.pt")
-            write_history(history, out)
+            _save_checkpoint(out, model, opt, history, rng, {"mean": mean, "std": std}, split, model_cfg, train_cfg,
+                             best_state)
         if stopped_early:
             if log:
                 log(f"train: early stop after epoch {epoch}: val-accuracy gain stayed below "
-                    f"{train_cfg.early_stop_gain} for {below} epoch(s)")
+                    f"{stop.min_gain} for {stop.below} epoch(s)")
             break
     if train_cfg.restore_best and best_state is not None:
         model.load_state_dict(best_state)
