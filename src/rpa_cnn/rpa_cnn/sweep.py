@@ -171,44 +171,37 @@ def _knobs() -> tuple[set[str], set[str]]:
     return {f.name for f in fields(ModelConfig)}, {f.name for f in fields(TrainConfig)}
 
 
-def parse_config(raw: dict | None) -> SweepConfig:
-    """A SweepConfig from a YAML mapping; missing sections take the Table 5.5/5.6 defaults."""
-    raw = dict(raw or {})
-    known = {"repeats", "seed", "spread", "baseline", "variants", "data_size"}
-    bad = sorted(set(raw) - known)
-    if bad:
-        raise CnnError(f"sweep config: unknown key(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
-    model_keys, train_keys = _knobs()
-    allowed = (model_keys | train_keys) - {"num_classes"}
+def _check_knobs(where: str, d: Any, allowed: set[str]) -> dict:
+    """``d`` as a dict of knobs, all in ``allowed`` (or RESERVED); else a CnnError naming ``where``."""
+    if not isinstance(d, dict):
+        raise CnnError(f"sweep config: {where} must be a mapping of knob: value (got {type(d).__name__})")
+    unknown = sorted(set(d) - allowed - set(RESERVED))
+    if unknown:
+        raise CnnError(f"sweep config: {where}: unknown knob(s) {', '.join(unknown)}; known: "
+                       f"{', '.join(sorted(allowed))}")
+    return dict(d)
 
-    def check(where: str, d: Any) -> dict:
-        if not isinstance(d, dict):
-            raise CnnError(f"sweep config: {where} must be a mapping of knob: value (got {type(d).__name__})")
-        unknown = sorted(set(d) - allowed - set(RESERVED))
-        if unknown:
-            raise CnnError(f"sweep config: {where}: unknown knob(s) {', '.join(unknown)}; known: "
-                           f"{', '.join(sorted(allowed))}")
-        return dict(d)
 
-    # the baseline section changes Table 5.5's knobs (the rest stay); a variants section replaces Table 5.6
-    baseline = dict(DEFAULT_CONFIG["baseline"], **check("baseline", raw.get("baseline") or {}))
-    for k in RESERVED:
-        baseline.pop(k, None)
-    vraw = raw.get("variants", DEFAULT_CONFIG["variants"])
-    if isinstance(vraw, list):  # a list of {name: ..., knob: value} is accepted too
+def _variant_items(vraw: Any) -> list[tuple[str, Any]]:
+    """(name, knobs) of a variants section: a mapping name: {knob: value}, or a list of
+    {name: ..., knob: value}."""
+    if isinstance(vraw, list):
         items = []
         for i, v in enumerate(vraw):
             if not isinstance(v, dict):
                 raise CnnError(f"sweep config: variants[{i}] must be a mapping")
             d = dict(v)
             items.append((str(d.pop("name", f"variant_{i}")), d))
-    elif isinstance(vraw, dict):
-        items = [(str(k), v) for k, v in vraw.items()]
-    else:
-        raise CnnError("sweep config: variants must be a mapping of name: {knob: value}")
+        return items
+    if isinstance(vraw, dict):
+        return [(str(k), v) for k, v in vraw.items()]
+    raise CnnError("sweep config: variants must be a mapping of name: {knob: value}")
+
+
+def _variants(vraw: Any, allowed: set[str]) -> list[Variant]:
     variants = []
-    for name, v in items:
-        d = check(f"variant {name}", v)
+    for name, v in _variant_items(vraw):
+        d = _check_knobs(f"variant {name}", v, allowed)
         thesis, label = str(d.pop("thesis", "")), str(d.pop("label", ""))
         if not d:
             raise CnnError(f"sweep config: variant {name} changes nothing")
@@ -218,6 +211,11 @@ def parse_config(raw: dict | None) -> SweepConfig:
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
         raise CnnError(f"sweep config: duplicate variant names in {names}")
+    return variants
+
+
+def _run_settings(raw: dict) -> tuple[int, int, str, list[int]]:
+    """(repeats, seed, spread mode, data sizes) of a sweep config, checked."""
     try:
         repeats = int(raw.get("repeats", DEFAULT_CONFIG["repeats"]))
         seed = int(raw.get("seed", DEFAULT_CONFIG["seed"]))
@@ -231,8 +229,24 @@ def parse_config(raw: dict | None) -> SweepConfig:
     ds = raw.get("data_size", DEFAULT_CONFIG["data_size"]) or {}
     if not isinstance(ds, dict):
         raise CnnError("sweep config: data_size must be a mapping (sizes: [...])")
-    sizes = parse_sizes(ds.get("sizes", DEFAULT_CONFIG["data_size"]["sizes"]))
-    return SweepConfig(baseline, variants, repeats, seed, mode, sizes)
+    return repeats, seed, mode, parse_sizes(ds.get("sizes", DEFAULT_CONFIG["data_size"]["sizes"]))
+
+
+def parse_config(raw: dict | None) -> SweepConfig:
+    """A SweepConfig from a YAML mapping; missing sections take the Table 5.5/5.6 defaults."""
+    raw = dict(raw or {})
+    known = {"repeats", "seed", "spread", "baseline", "variants", "data_size"}
+    bad = sorted(set(raw) - known)
+    if bad:
+        raise CnnError(f"sweep config: unknown key(s) {', '.join(bad)}; known: {', '.join(sorted(known))}")
+    model_keys, train_keys = _knobs()
+    allowed = (model_keys | train_keys) - {"num_classes"}
+    # the baseline section changes Table 5.5's knobs (the rest stay); a variants section replaces Table 5.6
+    baseline = dict(DEFAULT_CONFIG["baseline"], **_check_knobs("baseline", raw.get("baseline") or {}, allowed))
+    for k in RESERVED:
+        baseline.pop(k, None)
+    variants = _variants(raw.get("variants", DEFAULT_CONFIG["variants"]), allowed)
+    return SweepConfig(baseline, variants, *_run_settings(raw))
 
 
 def parse_sizes(v: Any) -> list[int]:
@@ -735,15 +749,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    cfg = load_config(args.config)
-    overrides = _parse_set(args.set)
-    max_pc = args.max_per_class
-    if args.quick:
-        cfg.repeats = 2
-        overrides.setdefault("epochs", 2)
-        max_pc = min(max_pc or 100, 100)
+def _apply_counts(args: argparse.Namespace, cfg: SweepConfig, overrides: dict[str, Any]) -> None:
+    """--repeats, --seed, --epochs, --threads and --spread into ``cfg`` and ``overrides``, checked."""
     if args.repeats is not None:
         if args.repeats < 1:
             raise CnnError(f"--repeats must be >= 1 (got {args.repeats})")
@@ -759,6 +766,17 @@ def _main(argv: Sequence[str] | None = None) -> int:
     overrides["threads"] = args.threads
     if args.spread:
         cfg.spread = args.spread
+
+
+def _cli_overrides(args: argparse.Namespace, cfg: SweepConfig) -> tuple[dict[str, Any], int | None]:
+    """The command line applied to ``cfg``: (knob overrides for every configuration, max images per class)."""
+    overrides = _parse_set(args.set)
+    max_pc = args.max_per_class
+    if args.quick:
+        cfg.repeats = 2
+        overrides.setdefault("epochs", 2)
+        max_pc = min(max_pc or 100, 100)
+    _apply_counts(args, cfg, overrides)
     model_keys, train_keys = _knobs()
     bad = sorted(set(overrides) - model_keys - train_keys)
     if bad:
@@ -766,6 +784,13 @@ def _main(argv: Sequence[str] | None = None) -> int:
     if "epochs" in overrides:   # --epochs / --quick win over a variant's own epochs
         for v in cfg.variants:
             v.overrides.pop("epochs", None)
+    return overrides, max_pc
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = load_config(args.config)
+    overrides, max_pc = _cli_overrides(args, cfg)
     variants = [s for s in args.variants.split(",") if s] if args.variants else None
 
     from rpa_cnn.data import find_dataset
