@@ -382,6 +382,76 @@ def _fit(params: list[nn.Parameter], fwd: Callable[[torch.Tensor], torch.Tensor]
     return hist
 
 
+def _check_inputs(classes: list[str], train_images: Sequence[np.ndarray], train_labels: Sequence[int],
+                  val_images: Sequence[np.ndarray], val_labels: Sequence[int]) -> None:
+    if len(classes) < 2:
+        raise CnnError(f"transfer learning needs at least 2 classes (got {len(classes)})")
+    if len(train_images) == 0:
+        raise CnnError("no training images")
+    if len(train_images) != len(train_labels) or len(val_images) != len(val_labels):
+        raise CnnError("images and labels differ in length")
+
+
+def _label_tensors(train_labels: Sequence[int], val_labels: Sequence[int], n_classes: int,
+                   dev) -> tuple[torch.Tensor, torch.Tensor]:
+    """The labels as int64 tensors on ``dev``; a CnnError when one is outside [0, n_classes)."""
+    yt = torch.as_tensor(np.asarray(train_labels, dtype=np.int64))
+    yv = torch.as_tensor(np.asarray(val_labels, dtype=np.int64))
+    if int(yt.min()) < 0 or int(yt.max()) >= n_classes or (len(yv) and int(yv.max()) >= n_classes):
+        raise CnnError("labels out of range of the class list")
+    return yt.to(dev), yv.to(dev)
+
+
+def _backbone_features(net: TransferNet, train_images: Sequence[np.ndarray], val_images: Sequence[np.ndarray],
+                       cut: int | None, cfg: TransferConfig,
+                       progress: bool) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """One backbone pass over all images: (train, val) activations at block ``cut`` (pooled features
+    when None), and the seconds it took."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(train_images) + len(val_images), desc="features", unit="img", leave=False)
+    tick = bar.update if bar is not None else None
+    t0 = time.perf_counter()
+    xt = extract(net, train_images, cut=cut, batch_size=cfg.feature_batch, progress=tick)
+    xv = extract(net, val_images, cut=cut, batch_size=cfg.feature_batch, progress=tick)
+    if bar is not None:
+        bar.close()
+    return xt, xv, time.perf_counter() - t0
+
+
+def _pooled(net: TransferNet, xt: torch.Tensor, xv: torch.Tensor, cut: int | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pooled features from the activations at ``cut`` (they are pooled already when None)."""
+    if cut is None:
+        return xt, xv
+    with torch.no_grad():
+        ft_t = torch.cat([net.suffix(xt[i:i + 64], cut) for i in range(0, len(xt), 64)])
+        ft_v = torch.cat([net.suffix(xv[i:i + 64], cut) for i in range(0, len(xv), 64)]) if len(xv) else xv
+    return ft_t, ft_v
+
+
+def _fine_tune(net: TransferNet, cut: int, cfg: TransferConfig, data: tuple, gen: torch.Generator,
+               history: list[TransferEpoch], on_epoch) -> list[TransferEpoch]:
+    """Phase 2: the blocks from ``cut`` on, the top and the head, on the cached activations
+    ``data`` = (xt, yt, xv, yv); batch-norm statistics stay frozen."""
+    xt, yt, xv, yv = data
+    trainable = [*net.blocks[cut:], net.top]
+    for m in trainable:
+        m.requires_grad_(True)
+
+    def ft_fwd(a: torch.Tensor) -> torch.Tensor:
+        return net.head(net.dropout(net.suffix(a, cut)))
+
+    def set_ft(train: bool) -> None:
+        net.eval()  # batch-norm statistics stay frozen
+        net.dropout.train(train)
+
+    params = [p for m in trainable for p in m.parameters()] + list(net.head.parameters())
+    return _fit(params, ft_fwd, set_ft, xt, yt, xv, yv, cfg.fine_tune_epochs, cfg.fine_tune_lr,
+                cfg.weight_decay, cfg.batch_size, gen, "fine_tune", len(history),
+                history[-1].val_acc if history else float("nan"), on_epoch)
+
+
 def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], train_labels: Sequence[int],
                    val_images: Sequence[np.ndarray], val_labels: Sequence[int], classes: Sequence[str],
                    weights: str | Path | dict | None = None, progress: bool = True,
@@ -393,12 +463,7 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     """
     cfg.validate()
     classes = list(classes)
-    if len(classes) < 2:
-        raise CnnError(f"transfer learning needs at least 2 classes (got {len(classes)})")
-    if len(train_images) == 0:
-        raise CnnError("no training images")
-    if len(train_images) != len(train_labels) or len(val_images) != len(val_labels):
-        raise CnnError("images and labels differ in length")
+    _check_inputs(classes, train_images, train_labels, val_images, val_labels)
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -409,34 +474,15 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     net.to(dev)
     for p in net.parameters():
         p.requires_grad_(False)
-    yt = torch.as_tensor(np.asarray(train_labels, dtype=np.int64))
-    yv = torch.as_tensor(np.asarray(val_labels, dtype=np.int64))
-    if int(yt.min()) < 0 or int(yt.max()) >= len(classes) or (len(yv) and int(yv.max()) >= len(classes)):
-        raise CnnError("labels out of range of the class list")
-    yt, yv = yt.to(dev), yv.to(dev)
+    yt, yv = _label_tensors(train_labels, val_labels, len(classes), dev)
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(train_images) + len(val_images), desc="features", unit="img", leave=False)
-    tick = bar.update if bar is not None else None
-    t0 = time.perf_counter()
     ft = int(cfg.fine_tune_blocks)
     # phase 1 always trains the head on pooled features; with fine-tuning, cache the activations at
     # the cut instead and derive the pooled features from them (one backbone pass either way)
     cut = len(net.blocks) - ft if ft else None
-    xt = extract(net, train_images, cut=cut, batch_size=cfg.feature_batch, progress=tick)
-    xv = extract(net, val_images, cut=cut, batch_size=cfg.feature_batch, progress=tick)
-    if bar is not None:
-        bar.close()
-    feat_s = time.perf_counter() - t0
+    xt, xv, feat_s = _backbone_features(net, train_images, val_images, cut, cfg, progress)
     n_img = len(train_images) + len(val_images)
-    if cut is not None:
-        with torch.no_grad():
-            ft_t = torch.cat([net.suffix(xt[i:i + 64], cut) for i in range(0, len(xt), 64)])
-            ft_v = torch.cat([net.suffix(xv[i:i + 64], cut) for i in range(0, len(xv), 64)]) if len(xv) else xv
-    else:
-        ft_t, ft_v = xt, xv
+    ft_t, ft_v = _pooled(net, xt, xv, cut)
 
     net.head.requires_grad_(True)
 
@@ -448,23 +494,8 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
 
     history = _fit(list(net.head.parameters()), head_fwd, set_head, ft_t, yt, ft_v, yv, cfg.epochs, cfg.lr,
                    cfg.weight_decay, cfg.batch_size, gen, "head", 0, float("nan"), on_epoch)
-
     if ft:
-        trainable = [*net.blocks[cut:], net.top]
-        for m in trainable:
-            m.requires_grad_(True)
-
-        def ft_fwd(a: torch.Tensor) -> torch.Tensor:
-            return net.head(net.dropout(net.suffix(a, cut)))
-
-        def set_ft(train: bool) -> None:
-            net.eval()  # batch-norm statistics stay frozen
-            net.dropout.train(train)
-
-        params = [p for m in trainable for p in m.parameters()] + list(net.head.parameters())
-        history += _fit(params, ft_fwd, set_ft, xt, yt, xv, yv, cfg.fine_tune_epochs, cfg.fine_tune_lr,
-                        cfg.weight_decay, cfg.batch_size, gen, "fine_tune", len(history),
-                        history[-1].val_acc if history else float("nan"), on_epoch)
+        history += _fine_tune(net, cut, cfg, (xt, yt, xv, yv), gen, history, on_epoch)
     net.requires_grad_(False)
     net = net.cpu().eval()
     return TransferResult(model=net, classes=classes, history=history, feature_seconds=feat_s,
