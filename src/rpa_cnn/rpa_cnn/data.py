@@ -221,6 +221,42 @@ class DatasetSplit:
         return ", ".join(parts)
 
 
+def _explicit_split(names: list[str], train_classes: dict[str, list[str]], tdir: Path,
+                    vdir: Path) -> tuple[list[Sample], list[Sample]]:
+    """(train, val) samples from a training and a validation tree with the same classes."""
+    val_classes = _class_dirs(vdir)
+    if set(val_classes) != set(names):
+        raise CnnError(f"validation folder {vdir} has classes {sorted(val_classes)} but training folder "
+                       f"{tdir} has {names}; they must match")
+    train: list[Sample] = []
+    val: list[Sample] = []
+    for k, name in enumerate(names):
+        train += [Sample(p, k) for p in train_classes[name]]
+        if not val_classes[name]:
+            raise CnnError(f"validation folder {vdir}: class {name} has no images")
+        val += [Sample(p, k) for p in val_classes[name]]
+    return train, val
+
+
+def _stratified_split(names: list[str], train_classes: dict[str, list[str]], tdir: Path, val_fraction: float,
+                      seed: int) -> tuple[list[Sample], list[Sample]]:
+    """(train, val) samples: each class shuffled with ``seed``, its first ``round(n * val_fraction)``
+    images (at least 1, at most n - 1) to validation."""
+    train: list[Sample] = []
+    val: list[Sample] = []
+    rng = np.random.default_rng(seed)
+    for k, name in enumerate(names):
+        files = train_classes[name]
+        if len(files) < 2:
+            raise CnnError(f"dataset {tdir}: class {name} has {len(files)} image(s); at least 2 are needed "
+                           f"to put one in training and one in validation")
+        order = rng.permutation(len(files))
+        n_val = min(len(files) - 1, max(1, round(len(files) * val_fraction)))
+        val += [Sample(files[i], k) for i in sorted(order[:n_val])]
+        train += [Sample(files[i], k) for i in sorted(order[n_val:])]
+    return train, val
+
+
 def find_dataset(path: str | os.PathLike, val_dir: str | os.PathLike | None = None, val_fraction: float = 0.2,
                  seed: int = 0, max_per_class: int | None = None) -> DatasetSplit:
     """Find the classes and images under ``path`` and split them (see the module doc for layouts).
@@ -247,29 +283,10 @@ def find_dataset(path: str | os.PathLike, val_dir: str | os.PathLike | None = No
     train_classes = _class_dirs(tdir)
     _check_classes(train_classes, tdir)
     names = sorted(train_classes)
-    train: list[Sample] = []
-    val: list[Sample] = []
     if vdir is not None:
-        val_classes = _class_dirs(vdir)
-        if set(val_classes) != set(names):
-            raise CnnError(f"validation folder {vdir} has classes {sorted(val_classes)} but training folder "
-                           f"{tdir} has {names}; they must match")
-        for k, name in enumerate(names):
-            train += [Sample(p, k) for p in train_classes[name]]
-            if not val_classes[name]:
-                raise CnnError(f"validation folder {vdir}: class {name} has no images")
-            val += [Sample(p, k) for p in val_classes[name]]
+        train, val = _explicit_split(names, train_classes, tdir, vdir)
     else:
-        rng = np.random.default_rng(seed)
-        for k, name in enumerate(names):
-            files = train_classes[name]
-            if len(files) < 2:
-                raise CnnError(f"dataset {tdir}: class {name} has {len(files)} image(s); at least 2 are needed "
-                               f"to put one in training and one in validation")
-            order = rng.permutation(len(files))
-            n_val = min(len(files) - 1, max(1, round(len(files) * val_fraction)))
-            val += [Sample(files[i], k) for i in sorted(order[:n_val])]
-            train += [Sample(files[i], k) for i in sorted(order[n_val:])]
+        train, val = _stratified_split(names, train_classes, tdir, val_fraction, seed)
     split = DatasetSplit(names, train, val, [], str(root))
     return split.limit(max_per_class, seed)
 
