@@ -96,25 +96,9 @@ class Classifier:
         """One image -> float32 [C, H, W] normalised as in training."""
         import cv2
 
-        if not isinstance(image, np.ndarray):
-            raise CnnError(f"image must be a numpy array, got {type(image).__name__}")
-        if image.dtype != np.uint8:
-            raise CnnError(f"image must be uint8 (bgr8 or mono8), got {image.dtype}")
-        if image.ndim == 3 and image.shape[2] == 1:
-            image = image[:, :, 0]
-        if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (3, 4))):
-            raise CnnError(f"image must be HxW (mono8), HxWx3 (bgr8) or HxWx4, got shape {image.shape}")
-        if image.shape[0] < 1 or image.shape[1] < 1:
-            raise CnnError(f"image is empty (shape {image.shape})")
+        image = _checked_image(image)
         if roi is not None:
-            try:
-                x, y, w, h = (int(v) for v in roi)
-            except (TypeError, ValueError):
-                raise CnnError(f"roi must be (x, y, width, height), got {roi!r}") from None
-            H, W = image.shape[:2]
-            if w < 1 or h < 1 or x < 0 or y < 0 or x + w > W or y + h > H:
-                raise CnnError(f"roi {(x, y, w, h)} is not inside the {W}x{H} image")
-            image = image[y:y + h, x:x + w]
+            image = _crop(image, roi)
         if image.ndim == 3 and image.shape[2] == 4:
             image = image[:, :, :3]
         if self.channels == 3 and image.ndim == 2:
@@ -156,6 +140,33 @@ class Classifier:
             raise CnnError(f"classify_batch: {len(rois)} rois for {len(images)} images")
         batch = np.stack([self.preprocess(im, r) for im, r in zip(images, rois, strict=True)])
         return [self._top(p, top_k) for p in self.probabilities(batch)]
+
+
+def _checked_image(image) -> np.ndarray:
+    """``image`` if it is a non-empty uint8 HxW, HxWx3 or HxWx4 array (HxWx1 becomes HxW), else a CnnError."""
+    if not isinstance(image, np.ndarray):
+        raise CnnError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise CnnError(f"image must be uint8 (bgr8 or mono8), got {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (3, 4))):
+        raise CnnError(f"image must be HxW (mono8), HxWx3 (bgr8) or HxWx4, got shape {image.shape}")
+    if image.shape[0] < 1 or image.shape[1] < 1:
+        raise CnnError(f"image is empty (shape {image.shape})")
+    return image
+
+
+def _crop(image: np.ndarray, roi) -> np.ndarray:
+    """The (x, y, width, height) region of ``image``; a CnnError unless it lies inside."""
+    try:
+        x, y, w, h = (int(v) for v in roi)
+    except (TypeError, ValueError):
+        raise CnnError(f"roi must be (x, y, width, height), got {roi!r}") from None
+    H, W = image.shape[:2]
+    if w < 1 or h < 1 or x < 0 or y < 0 or x + w > W or y + h > H:
+        raise CnnError(f"roi {(x, y, w, h)} is not inside the {W}x{H} image")
+    return image[y:y + h, x:x + w]
 
 
 def _ort_runner(path: Path, threads: int):
