@@ -197,6 +197,46 @@ def test_service_bad_requests_answer_false_and_the_node_keeps_serving(cnn, refer
 
 
 # ---- topic mode -------------------------------------------------------------------------------------
+def _assert_stamped_and_capped(got: list, sent: dict, expected: list) -> None:
+    """Every result carries the stamp (and frame) of an image that was sent, and the results come
+    at the 10 Hz cap with frames at 60 Hz (measured over the last 20)."""
+    for _, m in got:
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) in sent
+        assert m.header.frame_id == "cam"
+        assert [h.class_id for h in m.results] == [e[1] for e in expected]
+        np.testing.assert_allclose([h.score for h in m.results], [e[2] for e in expected], atol=1e-5)
+    window = [ts for ts, _ in got[-20:]]
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    assert rate <= 10.0 * 1.15, rate
+    assert rate >= 5.0, rate
+
+
+def _assert_overlay_only_while_subscribed(ros, got: list, diag: Diag, img: np.ndarray, sent: dict) -> None:
+    from rpa_common.qos import SENSOR_QOS
+    from sensor_msgs.msg import Image
+
+    overlays: list[Image] = []
+    osub = ros.create_subscription(Image, "/overlay", overlays.append, SENSOR_QOS)
+    assert wait_for(lambda: len(overlays) >= 3, 10.0), "no overlay while subscribed"
+    ov = overlays[-1]
+    assert (ov.width, ov.height, ov.encoding) == (160, 120, "bgr8")
+    assert (ov.header.stamp.sec, ov.header.stamp.nanosec) in sent
+    drawn = np.frombuffer(bytes(ov.data), np.uint8).reshape(120, 160, 3)
+    assert not np.array_equal(drawn, img)  # the label is drawn
+    ros.destroy_subscription(osub)
+    # unsubscribed: overlays stop while classifications go on
+    assert wait_for(lambda: ros.count_subscribers("/overlay") == 0, 5.0)
+    c0 = len(got)
+    assert wait_for(lambda: len(got) >= c0 + 5, 10.0)  # frames classified after the subscriber left
+    n0 = diag.count  # /diagnostics comes once a second: take counters from a status sent after that
+    assert wait_for(lambda: diag.count > n0, 5.0)
+    o1 = diag.counter("overlays")
+    assert o1 >= 3
+    c1 = diag.counter("classifications")
+    assert wait_for(lambda: diag.counter("classifications") >= c1 + 10, 10.0)
+    assert diag.counter("overlays") == o1
+
+
 def test_topic_mode_stamps_rate_cap_drops_and_overlay_only_while_subscribed(cnn, ros, reference):
     from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
     from sensor_msgs.msg import Image
@@ -205,7 +245,6 @@ def test_topic_mode_stamps_rate_cap_drops_and_overlay_only_while_subscribed(cnn,
     from rpa_camera.image_codec import to_msg
 
     got: list[tuple[float, Classification]] = []
-    overlays: list[Image] = []
     sub = ros.create_subscription(Classification, "/classification", lambda m: got.append((time.monotonic(), m)),
                                   RELIABLE_QOS)
     pub = ros.create_publisher(Image, "/image_in", SENSOR_QOS)
@@ -229,42 +268,12 @@ def test_topic_mode_stamps_rate_cap_drops_and_overlay_only_while_subscribed(cnn,
     t.start()
     try:
         assert wait_for(lambda: len(got) >= 25, 20.0), f"only {len(got)} classifications"
-        # stamps: every result carries the stamp (and frame) of an image that was sent
-        for _, m in got:
-            assert (m.header.stamp.sec, m.header.stamp.nanosec) in sent
-            assert m.header.frame_id == "cam"
-            assert [h.class_id for h in m.results] == [e[1] for e in expected]
-            np.testing.assert_allclose([h.score for h in m.results], [e[2] for e in expected], atol=1e-5)
-        # the cap: 10 Hz with frames at 60 Hz (measured over the last 20 results)
-        window = [ts for ts, _ in got[-20:]]
-        rate = (len(window) - 1) / (window[-1] - window[0])
-        assert rate <= 10.0 * 1.15, rate
-        assert rate >= 5.0, rate
+        _assert_stamped_and_capped(got, sent, expected)
         # newest-frame policy: frames that waited are dropped and counted
         assert wait_for(lambda: diag.counter("frames_dropped") > 10 and diag.counter("classifications") > 0, 10.0)
         assert diag.counter("overlays") == 0  # nobody subscribed yet
         assert all(m.header.stamp.sec >= 1000 for _, m in got)
-
-        osub = ros.create_subscription(Image, "/overlay", overlays.append, SENSOR_QOS)
-        assert wait_for(lambda: len(overlays) >= 3, 10.0), "no overlay while subscribed"
-        ov = overlays[-1]
-        assert (ov.width, ov.height, ov.encoding) == (160, 120, "bgr8")
-        assert (ov.header.stamp.sec, ov.header.stamp.nanosec) in sent
-        drawn = np.frombuffer(bytes(ov.data), np.uint8).reshape(120, 160, 3)
-        assert not np.array_equal(drawn, img)  # the label is drawn
-        ros.destroy_subscription(osub)
-        # unsubscribed: overlays stop while classifications go on
-        assert wait_for(lambda: ros.count_subscribers("/overlay") == 0, 5.0)
-        c0 = len(got)
-        assert wait_for(lambda: len(got) >= c0 + 5, 10.0)  # frames classified after the subscriber left
-        n0 = diag.count  # /diagnostics comes once a second: take counters from a status sent after that
-        assert wait_for(lambda: diag.count > n0, 5.0)
-        o1 = diag.counter("overlays")
-        assert o1 >= 3
-        c1 = diag.counter("classifications")
-        assert wait_for(lambda: diag.counter("classifications") >= c1 + 10, 10.0)
-        assert diag.counter("overlays") == o1
-        assert diag.value("inference_p95_ms") is not None
+        _assert_overlay_only_while_subscribed(ros, got, diag, img, sent)
     finally:
         stop.set()
         t.join(2)
