@@ -43,7 +43,6 @@ import numpy as np
 
 from rpa_cnn.errors import CnnError
 
-TASK_KINDS = ("detection", "recognition", "identification")
 HUMAN_CRITERIA = "thesis"
 MIN_POINTS, MAX_POINTS = 3, 200
 MAX_BOOTSTRAP = 10_000
