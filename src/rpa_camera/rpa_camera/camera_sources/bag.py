@@ -90,6 +90,26 @@ class BagSource(CameraSource):
         rate = f"{self.requested_fps:g} fps" if self.requested_fps else "at the recorded stamps"
         return f"bag {self.path.name} ({self.topic}, {self.frames_in_bag} frames, {rate})"
 
+    def _pick_topic(self, topic: str, images: list[str]) -> str:
+        """The image topic to replay: ``topic`` if given, else the bag's only one or its camera/image_raw;
+        else the reader is closed and a CameraSourceError says why."""
+        if topic:
+            if topic not in images:
+                self.close()
+                raise CameraSourceError(f"bag {self.path} has no {IMAGE} topic {topic} "
+                                        f"(its image topics: {', '.join(images) or 'none'})")
+            return topic
+        if len(images) == 1:
+            return images[0]
+        raw = [t for t in images if t.endswith("camera/image_raw")]
+        if len(raw) != 1:
+            self.close()
+            raise CameraSourceError(
+                f"bag {self.path}: " + (f"several image topics ({', '.join(images)}); pick one with "
+                                        f"bag://{self.path}?topic=NAME" if images else
+                                        "no sensor_msgs/msg/Image topic (record camera/image_raw)"))
+        return raw[0]
+
     def _open_reader(self, topic: str) -> None:
         from rosbags.highlevel import AnyReader
         from rosbags.typesys import Stores, get_typestore
@@ -101,23 +121,7 @@ class BagSource(CameraSource):
             first = next((x.strip() for x in str(exc).splitlines() if x.strip()), type(exc).__name__)
             raise CameraSourceError(f"cannot read bag {self.path}: {first}") from None
         conns = self._reader.connections
-        images = sorted({c.topic for c in conns if c.msgtype == IMAGE})
-        if topic:
-            if topic not in images:
-                self.close()
-                raise CameraSourceError(f"bag {self.path} has no {IMAGE} topic {topic} "
-                                        f"(its image topics: {', '.join(images) or 'none'})")
-        elif len(images) == 1:
-            topic = images[0]
-        else:
-            raw = [t for t in images if t.endswith("camera/image_raw")]
-            if len(raw) != 1:
-                self.close()
-                raise CameraSourceError(
-                    f"bag {self.path}: " + (f"several image topics ({', '.join(images)}); pick one with "
-                                            f"bag://{self.path}?topic=NAME" if images else
-                                            "no sensor_msgs/msg/Image topic (record camera/image_raw)"))
-            topic = raw[0]
+        topic = self._pick_topic(topic, sorted({c.topic for c in conns if c.msgtype == IMAGE}))
         self.topic = topic
         base = topic.rsplit("/", 1)[0]
         self._conns = [c for c in conns if c.topic == topic]
