@@ -124,9 +124,8 @@ def _unfinished_note(bag: Path) -> None:
               f"(repair it with: recorder --reindex {bag})", flush=True)
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    args = _parse_args(argv)
-    out = _output_folder(args.bag, args.out)
+def _check_options(args: argparse.Namespace) -> Any:
+    """The checked output options and --vps-params: vps_node's frame chain (None without it)."""
     if args.compare is not None:
         _output_folder(args.compare, None)  # the same checks for the other bag
     params = load_vps_params(args.vps_params) if args.vps_params is not None else None
@@ -140,12 +139,10 @@ def _run(argv: Sequence[str] | None) -> int:
         raise UserError(f"--csv {args.csv} is a folder; give a file name")
     if args.tum is not None and args.tum.exists() and not args.tum.is_dir():
         raise UserError(f"--tum {args.tum} exists and is not a folder")
-    _unfinished_note(args.bag)
-    topics = (args.estimate, args.reference, args.vehicle_estimate)
-    n, msgs, poses, status = _read(args.bag, topics)
-    out.mkdir(parents=True, exist_ok=True)
-    skipped: list[str] = []
-    report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}
+    return chain
+
+
+def _add_time_base(report: dict, msgs: list, skipped: list[str]) -> None:
     stamps = [header_stamp_s(m) for _, _, m in msgs if hasattr(m, "header")]
     report["time_base"] = tb = an.time_base(report["topics"], stamps)
     if tb["sim_time"]:
@@ -154,24 +151,27 @@ def _run(argv: Sequence[str] | None) -> int:
                 entry["latency_meaningful"] = False
         skipped.append(f"receive latency skipped: not meaningful on a sim-time bag ({tb['why']}); "
                        "vps_track's latency (the node's own) still is")
-    if status:
-        report["vps_track"] = an.track_summary(status)
-    series = {t: an.PoseSeries.from_msgs(poses[t]) for t in topics}
-    tol = args.tolerance_ms / 1000.0
-    reports: dict[str, an.AccuracyReport] = {}
+
+
+def _add_target_accuracy(args: argparse.Namespace, report: dict, poses: dict, series: dict, tol: float,
+                         out: Path, reports: dict, skipped: list[str]) -> None:
     missing = [f"no messages on {t}" for t in (args.estimate, args.reference) if not poses[t]]
     if missing:
         report["accuracy_skipped"] = "; ".join(missing)
         skipped.append(f"target accuracy skipped: {report['accuracy_skipped']} "
                        "(set the topics with --estimate / --reference)")
-    else:
-        rep = an.accuracy(series[args.estimate], series[args.reference], tol)
-        reports["target"] = rep
-        report["accuracy"] = rep.summary()
-        report["thesis_table"] = an.thesis_table(rep, series[args.estimate].t)
-        an.plot_accuracy(rep, str(out / "accuracy.png"))
+        return
+    rep = an.accuracy(series[args.estimate], series[args.reference], tol)
+    reports["target"] = rep
+    report["accuracy"] = rep.summary()
+    report["thesis_table"] = an.thesis_table(rep, series[args.estimate].t)
+    an.plot_accuracy(rep, str(out / "accuracy.png"))
+
+
+def _add_vehicle_accuracy(args: argparse.Namespace, chain: Any, report: dict, poses: dict, series: dict,
+                          tol: float, reports: dict, skipped: list[str]) -> Any:
+    """The vehicle's accuracy in map; returns its truth series (None when skipped)."""
     ref = series[args.reference]
-    truth = None
     if chain is None:
         skipped.append("vehicle accuracy skipped: needs the board placement and camera extrinsics (--vps-params FILE)")
     elif not len(ref):
@@ -184,26 +184,57 @@ def _run(argv: Sequence[str] | None) -> int:
         vrep = an.accuracy(series[args.vehicle_estimate], truth, tol, ref_range_m=np.linalg.norm(ref.p, axis=1))
         reports["vehicle"] = vrep
         report["vehicle_accuracy"] = vrep.summary()
+        return truth
+    return None
+
+
+def _add_compare(args: argparse.Namespace, report: dict, poses: dict, series: dict, tol: float,
+                 skipped: list[str]) -> None:
+    _unfinished_note(args.compare)
+    _, _, old, _ = _read(args.compare, (args.estimate, args.vehicle_estimate))
+    report["compare"] = {"old_bag": str(args.compare)}
+    for name, topic in (("target", args.estimate), ("vehicle", args.vehicle_estimate)):
+        if not poses[topic] or not old[topic]:
+            skipped.append(f"compare {name} skipped: no messages on {topic} in "
+                           f"{'this bag' if not poses[topic] else args.compare}")
+            continue
+        report["compare"][name] = an.compare(series[topic], an.PoseSeries.from_msgs(old[topic]), tol)
+
+
+def _write_tum(folder: Path, args: argparse.Namespace, report: dict, series: dict, truth: Any) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    written = {"target_estimate": series[args.estimate], "target_reference": series[args.reference],
+               "vehicle_estimate": series[args.vehicle_estimate]}
+    if truth is not None:
+        written["vehicle_reference"] = truth
+    for name, s in written.items():
+        if len(s):
+            an.write_tum(str(folder / f"{name}.tum"), s)
+    report["tum"] = sorted(f"{k}.tum" for k, s in written.items() if len(s))
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = _parse_args(argv)
+    out = _output_folder(args.bag, args.out)
+    chain = _check_options(args)
+    _unfinished_note(args.bag)
+    topics = (args.estimate, args.reference, args.vehicle_estimate)
+    n, msgs, poses, status = _read(args.bag, topics)
+    out.mkdir(parents=True, exist_ok=True)
+    skipped: list[str] = []
+    report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}
+    _add_time_base(report, msgs, skipped)
+    if status:
+        report["vps_track"] = an.track_summary(status)
+    series = {t: an.PoseSeries.from_msgs(poses[t]) for t in topics}
+    tol = args.tolerance_ms / 1000.0
+    reports: dict[str, an.AccuracyReport] = {}
+    _add_target_accuracy(args, report, poses, series, tol, out, reports, skipped)
+    truth = _add_vehicle_accuracy(args, chain, report, poses, series, tol, reports, skipped)
     if args.compare is not None:
-        _unfinished_note(args.compare)
-        _, _, old, _ = _read(args.compare, (args.estimate, args.vehicle_estimate))
-        report["compare"] = {"old_bag": str(args.compare)}
-        for name, topic in (("target", args.estimate), ("vehicle", args.vehicle_estimate)):
-            if not poses[topic] or not old[topic]:
-                skipped.append(f"compare {name} skipped: no messages on {topic} in "
-                               f"{'this bag' if not poses[topic] else args.compare}")
-                continue
-            report["compare"][name] = an.compare(series[topic], an.PoseSeries.from_msgs(old[topic]), tol)
+        _add_compare(args, report, poses, series, tol, skipped)
     if args.tum is not None:
-        args.tum.mkdir(parents=True, exist_ok=True)
-        written = {"target_estimate": series[args.estimate], "target_reference": ref,
-                   "vehicle_estimate": series[args.vehicle_estimate]}
-        if truth is not None:
-            written["vehicle_reference"] = truth
-        for name, s in written.items():
-            if len(s):
-                an.write_tum(str(args.tum / f"{name}.tum"), s)
-        report["tum"] = sorted(f"{k}.tum" for k, s in written.items() if len(s))
+        _write_tum(args.tum, args, report, series, truth)
     if args.csv is not None:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         an.write_csv(str(args.csv), reports)
