@@ -12,13 +12,14 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
   <test_depend>std_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-opencv</test_depend>
-  <test_depend>python3-pymavlink</test_depend>
+  <test_depend>python3-pymavlink-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
