@@ -244,7 +244,7 @@ def test_library_and_cli_serve_the_fitted_n50(measured, monkeypatch, tmp_path, c
 
 @pytest.mark.ros
 def test_envelope_and_point_services_use_the_fitted_n50(measured):
-    from rpa_common.testing import node_process, ros_context, wait_for
+    from rpa_common.testing import call_service, node_process, ros_context
 
     from rpa_interfaces.srv import SensorQualityEnvelope, SensorQualityPoint
 
@@ -257,33 +257,29 @@ def test_envelope_and_point_services_use_the_fitted_n50(measured):
         assert env_c.wait_for_service(timeout_sec=30.0) and pt_c.wait_for_service(timeout_sec=30.0), \
             "".join(proc.output_lines)
 
-        def call(client, req):
-            fut = client.call_async(req)
-            assert wait_for(fut.done, 20.0)
-            return fut.result()
-
         req = SensorQualityEnvelope.Request(
             camera_id="dji_mavic_2_pro", target_height_m=0.078, target_width_m=0.031, altitude_min_m=1.0,
             altitude_max_m=60.0, altitude_steps=12, ground_range_min_m=0.0, ground_range_max_m=0.0,
             ground_range_steps=1, required_probability=0.8, criteria="cnn:grating2")
-        res = call(env_c, req)
+        res = call_service(env_c, req)
         assert res.success, res.message
         assert list(res.tasks) == ["recognition"] and res.task_thresholds[0] == pytest.approx(fitted)
         prob = np.frombuffer(res.probability, dtype=np.float32)
         ref = [eq48(BIRD_DC / (2 * _gsd_avg_nadir(h)), fitted) for h in res.altitude_m]
         np.testing.assert_allclose(prob, ref, atol=2e-7)
         assert eq48(BIRD_DC / (2 * _gsd_avg_nadir(res.max_altitude_m[0])), fitted) == pytest.approx(0.8, abs=1e-9)
-        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
-                                                    target_width_m=0.031, altitude_m=10.0, criteria="cnn:grating2"))
+        res = call_service(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                            target_width_m=0.031, altitude_m=10.0,
+                                                            criteria="cnn:grating2"))
         assert res.success, res.message
         assert res.probability[0] == pytest.approx(eq48(BIRD_DC / (2 * _gsd_avg_nadir(10.0)), fitted), rel=1e-9)
         # a set that is not there: success=false with the reason, and the node keeps serving
-        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
-                                                    target_width_m=0.031, altitude_m=10.0, criteria="cnn:nope"))
+        res = call_service(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                            target_width_m=0.031, altitude_m=10.0, criteria="cnn:nope"))
         assert not res.success and "no measured criteria 'cnn:nope'" in res.message
-        res = call(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
-                                                    target_width_m=0.031, altitude_m=10.0,
-                                                    criteria="cnn:../../etc/passwd"))
+        res = call_service(pt_c, SensorQualityPoint.Request(camera_id="dji_mavic_2_pro", target_height_m=0.078,
+                                                            target_width_m=0.031, altitude_m=10.0,
+                                                            criteria="cnn:../../etc/passwd"))
         assert not res.success and "letters, digits" in res.message
         assert proc.poll() is None
 

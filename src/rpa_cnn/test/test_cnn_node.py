@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import call_service, node_process, ros_context, wait_for
 
 infer = pytest.importorskip("rpa_cnn.infer", reason="rpa_cnn.infer (C1) not present yet")
 export_mod = pytest.importorskip("rpa_cnn.export", reason="rpa_cnn.export (C1) not present yet")
@@ -75,12 +75,6 @@ def _client(node, name):
     from rpa_interfaces.srv import Classify
 
     return node.create_client(Classify, name)
-
-
-def _call(client, req, timeout_s=10.0):
-    fut = client.call_async(req)
-    assert wait_for(fut.done, timeout_s), "no answer from the service"
-    return fut.result()
 
 
 def _frame(seed: int, w: int = 640, h: int = 480) -> np.ndarray:
@@ -151,12 +145,13 @@ class Diag:
 def test_service_round_trip_matches_the_model_in_process(cnn, reference):
     _, client = cnn
     img = _frame(1)
-    _assert_matches(_call(client, _request(img, top_k=3)), reference.classify(img, top_k=3))
+    _assert_matches(call_service(client, _request(img, top_k=3)), reference.classify(img, top_k=3))
     # top_k 0 -> the node's parameter (2); the same image as RGB and as mono gives the model's answer for those
-    _assert_matches(_call(client, _request(img, "rgb8")), reference.classify(img, top_k=2))
+    _assert_matches(call_service(client, _request(img, "rgb8")), reference.classify(img, top_k=2))
     from rpa_camera.image_codec import to_gray
 
-    _assert_matches(_call(client, _request(img, "mono8", top_k=1)), reference.classify(to_gray(img, "bgr8"), top_k=1))
+    _assert_matches(call_service(client, _request(img, "mono8", top_k=1)),
+                    reference.classify(to_gray(img, "bgr8"), top_k=1))
 
 
 def test_service_region_of_interest_is_classified_alone(cnn, reference):
@@ -164,9 +159,9 @@ def test_service_region_of_interest_is_classified_alone(cnn, reference):
     img = _frame(2)
     roi = (320, 240, 200, 160)
     expected = reference.classify(img, roi=roi, top_k=3)
-    _assert_matches(_call(client, _request(img, roi=roi, top_k=3)), expected)
+    _assert_matches(call_service(client, _request(img, roi=roi, top_k=3)), expected)
     crop = np.ascontiguousarray(img[240:400, 320:520])
-    _assert_matches(_call(client, _request(crop, top_k=3)), expected)
+    _assert_matches(call_service(client, _request(crop, top_k=3)), expected)
 
 
 def test_service_bad_requests_answer_false_and_the_node_keeps_serving(cnn, reference):
@@ -188,11 +183,11 @@ def test_service_bad_requests_answer_false_and_the_node_keeps_serving(cnn, refer
         "empty": (empty, "no pixels"),
     }
     for what, (req, needle) in cases.items():
-        resp = _call(client, req)
+        resp = call_service(client, req)
         assert not resp.success, what
         assert needle in resp.message, (what, resp.message)
         assert list(resp.labels) == []
-        _assert_matches(_call(client, _request(img, top_k=1)), good)
+        _assert_matches(call_service(client, _request(img, top_k=1)), good)
     assert proc.poll() is None
 
 
@@ -348,7 +343,7 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
             assert client.wait_for_service(timeout_sec=START_TIMEOUT_S), "".join(proc.output_lines)
             img = _frame(6, 64, 48)
             for _ in range(2):  # it keeps answering
-                resp = _call(client, _request(img))
+                resp = call_service(client, _request(img))
                 assert not resp.success
                 assert resp.message.startswith("no model loaded:"), resp.message
                 assert "nothing_here" in resp.message
@@ -360,9 +355,9 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
             req = SetParameters.Request()
             req.parameters = [Parameter(name="model_path", value=ParameterValue(
                 type=ParameterType.PARAMETER_STRING, string_value=str(model_dir / "model.onnx")))]
-            res = _call(setp, req)
+            res = call_service(setp, req)
             assert res.results[0].successful, res.results[0].reason
-            _assert_matches(_call(client, _request(img, top_k=2)), reference.classify(img, top_k=2))
+            _assert_matches(call_service(client, _request(img, top_k=2)), reference.classify(img, top_k=2))
             assert wait_for(lambda: diag.latest is not None and diag.latest.level == OK, 10.0)  # loaded now
             # the other backend: TorchScript beside it, set together with backend in one call
             req.parameters = [
@@ -370,9 +365,9 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
                                                                string_value="torch")),
                 Parameter(name="model_path", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
                                                                   string_value=str(model_dir / "model.ts")))]
-            res = _call(setp, req, timeout_s=30.0)
+            res = call_service(setp, req, timeout_s=30.0)
             assert all(r.successful for r in res.results)
-            resp = _call(client, _request(img, top_k=2))
+            resp = call_service(client, _request(img, top_k=2))
             assert resp.success, resp.message
             expected = reference.classify(img, top_k=2)
             assert list(resp.class_ids) == [e[0] for e in expected]
@@ -380,18 +375,18 @@ def test_missing_model_starts_answers_false_reports_error_then_loads_on_param_se
             bad = [Parameter(name="backend", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
                                                                   string_value="tensorflow"))]
             req.parameters = bad
-            res = _call(setp, req)
+            res = call_service(setp, req)
             assert not res.results[0].successful and "backend" in res.results[0].reason
             # a read-only parameter is refused with a reason, not "set" and ignored; a live one out of range too
             req.parameters = [Parameter(name="topic_mode", value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
                                                                                bool_value=True))]
-            res = _call(setp, req)
+            res = call_service(setp, req)
             assert not res.results[0].successful and "read-only" in res.results[0].reason
             req.parameters = [Parameter(name="top_k", value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
                                                                           integer_value=0))]
-            res = _call(setp, req)
+            res = call_service(setp, req)
             assert not res.results[0].successful and "out of range" in res.results[0].reason
-            assert len(_call(client, _request(img)).class_ids) == 1  # top_k still the default, 1
+            assert len(call_service(client, _request(img)).class_ids) == 1  # top_k still the default, 1
             ros.destroy_client(setp)
         finally:
             diag.close()

@@ -95,6 +95,16 @@ def set_parameters(node: Any, target: str, values: dict[str, Any], timeout_s: fl
         node.destroy_client(client)
 
 
+def call_service(client: Any, request: Any, timeout_s: float = 30.0) -> Any:
+    """Call a service from a node that spins in the background (:func:`ros_context`) and wait for its
+    answer; ``TimeoutError`` naming the service when none comes in ``timeout_s`` (a ceiling: a
+    quick answer returns at once)."""
+    future = client.call_async(request)
+    if not wait_for(future.done, timeout_s):
+        raise TimeoutError(f"no answer from {client.srv_name} in {timeout_s} s")
+    return future.result()
+
+
 def watch_diagnostics(node: Any, name: str) -> dict[str, str]:
     """The key/values of the /diagnostics status called ``name`` (``"<node>: <name>"``, e.g.
     ``"recorder: recorder"``), kept up to date from ``node``'s executor: a node's state as the

@@ -27,3 +27,20 @@ def test_diagnostics_publish_counters_rates_and_values():
         assert kv["frames"] == "10" and kv["decode errors"] == "1"
         assert kv["fps"] == "29.97" and kv["last error"] == "bad step"
         assert float(kv["frames rate (1/s)"]) > 0
+
+
+def test_call_service_answers_and_names_a_silent_service():
+    from rcl_interfaces.msg import ParameterType
+    from rcl_interfaces.srv import DescribeParameters, GetParameters
+    from rpa_common.testing import call_service
+
+    with ros_context("call_service_probe") as node:
+        node.declare_parameter("probe", 7)
+        client = node.create_client(GetParameters, "/call_service_probe/get_parameters")
+        assert client.wait_for_service(timeout_sec=10.0)
+        res = call_service(client, GetParameters.Request(names=["probe"]), timeout_s=10.0)
+        assert res.values[0].type == ParameterType.PARAMETER_INTEGER and res.values[0].integer_value == 7
+        # a service nobody offers: the call never completes, and the error names it
+        silent = node.create_client(DescribeParameters, "/nobody_here/describe_parameters")
+        with pytest.raises(TimeoutError, match=r"no answer from /nobody_here/describe_parameters in 0\.3 s"):
+            call_service(silent, DescribeParameters.Request(names=["x"]), timeout_s=0.3)

@@ -8,15 +8,9 @@ import threading
 import time
 
 import pytest
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import call_service, node_process, ros_context, wait_for
 
 pytestmark = pytest.mark.ros
-
-
-def _call(client, request, timeout_s: float = 30.0):
-    future = client.call_async(request)
-    assert wait_for(future.done, timeout_s), f"no answer from {client.srv_name}"
-    return future.result()
 
 
 @pytest.fixture(scope="module")
@@ -38,14 +32,15 @@ def _peak_rss_kb(pid: int) -> int:
 def test_huge_grid_is_refused_before_the_node_allocates_it(graph, envelope_request):
     # Was: np.linspace over 100 million altitudes (800 MB in the node) before "exceeds the limit".
     proc, clients, _ = graph
-    assert _call(clients["envelope"], envelope_request()).success  # warm: the normal working set is in VmHWM
+    assert call_service(clients["envelope"], envelope_request()).success  # warm: the normal working set is in VmHWM
     before = _peak_rss_kb(proc.pid)
-    res = _call(clients["envelope"], envelope_request(altitude_steps=100_000_000, ground_range_min_m=0.0,
-                                                      ground_range_max_m=0.0, ground_range_steps=1))
+    res = call_service(clients["envelope"], envelope_request(altitude_steps=100_000_000, ground_range_min_m=0.0,
+                                                             ground_range_max_m=0.0, ground_range_steps=1))
     grown_mb = (_peak_rss_kb(proc.pid) - before) / 1024
     assert grown_mb < 50, f"the node's peak memory grew by {grown_mb:.0f} MB to refuse the request"
     assert not res.success and "altitude steps 100000000 exceed the limit" in res.message, res.message
-    res = _call(clients["envelope"], envelope_request(altitude_steps=4_000_000_000, ground_range_steps=4_000_000_000))
+    res = call_service(clients["envelope"],
+                       envelope_request(altitude_steps=4_000_000_000, ground_range_steps=4_000_000_000))
     assert not res.success and "exceed the limit" in res.message, res.message
     assert (_peak_rss_kb(proc.pid) - before) / 1024 < 50
 
@@ -58,7 +53,7 @@ def test_hfov_1e_300_is_success_false_with_a_reason(graph, service, envelope_req
     # Was: "internal error: ZeroDivisionError('float division by zero')".
     _, clients, _ = graph
     make = {"envelope": envelope_request, "point": point_request, "size": size_request}[service]
-    res = _call(clients[service], make(**TINY_FOV))
+    res = call_service(clients[service], make(**TINY_FOV))
     assert not res.success
     assert "hfov_deg must be at least" in res.message and "internal error" not in res.message, res.message
 
@@ -74,7 +69,7 @@ def test_altitude_1e300_is_success_false_not_gsd_inf(graph, service, fields, env
     # Was: success=true with gsd_avg_m inf.
     _, clients, _ = graph
     make = {"envelope": envelope_request, "point": point_request, "size": size_request}[service]
-    res = _call(clients[service], make(**fields))
+    res = call_service(clients[service], make(**fields))
     assert not res.success and "must be at most 1e+07 m" in res.message, res.message
 
 
@@ -97,13 +92,13 @@ def test_100000_tasks_are_refused_at_once_and_counted(graph, envelope_request, p
     try:
         n = 100_000  # on a 2 x 2 grid: 400 000 points, within the grid limit, so only the task cap refuses it
         t0 = time.monotonic()
-        res = _call(clients["envelope"], envelope_request(
+        res = call_service(clients["envelope"], envelope_request(
             tasks=[f"t{i}" for i in range(n)], n50_cycles=[1.0] * n, altitude_min_m=1.0, altitude_max_m=2.0,
             altitude_steps=2, ground_range_min_m=0.0, ground_range_max_m=1.0, ground_range_steps=2))
         dt = time.monotonic() - t0
         assert dt < 2.0, f"the node took {dt:.1f} s over a request for {n} tasks"
         assert not res.success and "100000 tasks requested; at most 32" in res.message, res.message
-        res = _call(clients["point"], point_request(tasks=[f"t{i}" for i in range(40)], n50_cycles=[1.0] * 40))
+        res = call_service(clients["point"], point_request(tasks=[f"t{i}" for i in range(40)], n50_cycles=[1.0] * 40))
         assert not res.success and "40 tasks requested; at most 32" in res.message, res.message
 
         def counted() -> bool:
@@ -123,7 +118,7 @@ def test_a_point_call_answers_promptly_while_a_long_envelope_runs(sq_clients, en
                       params={"max_tasks": n, "max_grid_points": 4 * n}) as proc, \
             ros_context("sq_concurrency_client") as node:
         clients = sq_clients(node, "/sq_busy/sensor_quality")  # apart from the module's node with the defaults
-        assert _call(clients["point"], point_request()).success
+        assert call_service(clients["point"], point_request()).success
         big = envelope_request(tasks=[f"t{i}" for i in range(n)], n50_cycles=[1.0 + 1e-5 * i for i in range(n)],
                                altitude_min_m=1.0, altitude_max_m=2.0, altitude_steps=2,
                                ground_range_min_m=0.0, ground_range_max_m=1.0, ground_range_steps=2)

@@ -8,7 +8,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from rpa_common.testing import node_process, resolve, ros_context, set_parameters, wait_for
+from rpa_common.testing import call_service, node_process, resolve, ros_context, set_parameters
 
 from rpa_sensor_quality.criteria import TARGETS, get_criteria
 from rpa_sensor_quality.envelope import MAX_GRID_POINTS, envelope, point
@@ -18,12 +18,6 @@ pytestmark = pytest.mark.ros
 
 MAVIC = Camera(5472, 3648, 77.0, camera_id="dji_mavic_2_pro")
 BIRD = TARGETS["least_sandpiper"]
-
-
-def _call(client, request, timeout_s: float = 15.0):
-    future = client.call_async(request)
-    assert wait_for(future.done, timeout_s), f"no answer from {client.srv_name}"
-    return future.result()
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +31,7 @@ def graph(sq_clients):
 
 def test_envelope_round_trip_matches_the_library(graph, envelope_request):
     _, clients = graph
-    res = _call(clients["envelope"], envelope_request())
+    res = call_service(clients["envelope"], envelope_request())
     assert res.success, res.message
     ref = envelope(MAVIC, BIRD, get_criteria(), np.linspace(1, 60, 30), np.linspace(0, 40, 20), 0.5)
     assert list(res.tasks) == list(ref.tasks) and res.threshold_unit == "cycles"
@@ -57,7 +51,7 @@ def test_envelope_round_trip_matches_the_library(graph, envelope_request):
 
 def test_envelope_explicit_specs_dori_fixed_look(graph, envelope_request):
     _, clients = graph
-    res = _call(clients["envelope"], envelope_request(
+    res = call_service(clients["envelope"], envelope_request(
         camera_id="", image_width_px=2592, image_height_px=1944, hfov_deg=53.5, criteria="dori",
         tasks=["identification"], fixed_look_angle=True, look_angle_deg=30.0))
     assert res.success, res.message
@@ -69,7 +63,7 @@ def test_envelope_explicit_specs_dori_fixed_look(graph, envelope_request):
 
 def test_point_round_trip(graph, point_request):
     _, clients = graph
-    res = _call(clients["point"], point_request(criteria="johnson"))
+    res = call_service(clients["point"], point_request(criteria="johnson"))
     assert res.success, res.message
     ref = point(MAVIC, 10.0, 5.0, None, BIRD, get_criteria("johnson"))
     assert res.gsd_h_m == pytest.approx(float(ref.gsd.h_m)) and res.gsd_v_m == pytest.approx(float(ref.gsd.v_m))
@@ -82,7 +76,7 @@ def test_point_round_trip(graph, point_request):
 
 def test_size_round_trip(graph, size_request):
     _, clients = graph
-    res = _call(clients["size"], size_request())
+    res = call_service(clients["size"], size_request())
     assert res.success, res.message
     ref = target_size(MAVIC, 64.0, 23.0, 5.0)
     assert (res.width_m, res.height_m) == pytest.approx((ref.width_m, ref.height_m))
@@ -122,7 +116,7 @@ BAD_ENVELOPES = [
 @pytest.mark.parametrize(("fields", "match"), BAD_ENVELOPES, ids=[m for _, m in BAD_ENVELOPES])
 def test_bad_envelope_requests_fail_cleanly(graph, fields, match, envelope_request):
     proc, clients = graph
-    res = _call(clients["envelope"], envelope_request(**fields))
+    res = call_service(clients["envelope"], envelope_request(**fields))
     assert not res.success and match in res.message, res.message
     assert len(res.probability) == 0
     assert proc.poll() is None
@@ -143,15 +137,15 @@ BAD_OTHERS = [
 def test_bad_point_and_size_requests_fail_cleanly(graph, service, fields, match, point_request, size_request):
     _, clients = graph
     make = point_request if service == "point" else size_request
-    res = _call(clients[service], make(**fields))
+    res = call_service(clients[service], make(**fields))
     assert not res.success and match in res.message, res.message
 
 
 def test_node_keeps_serving_after_bad_requests(graph, envelope_request):
     proc, clients = graph
     for fields, _ in BAD_ENVELOPES[:5]:
-        assert not _call(clients["envelope"], envelope_request(**fields)).success
-    assert _call(clients["envelope"], envelope_request()).success
+        assert not call_service(clients["envelope"], envelope_request(**fields)).success
+    assert call_service(clients["envelope"], envelope_request()).success
     assert proc.poll() is None
     assert any("rejected" in line for line in proc.output_lines)
 
@@ -168,7 +162,7 @@ def test_namespace_and_user_camera_database(tmp_path, sq_clients, point_request)
     with node_process("rpa_sensor_quality", "sensor_quality_node", args=["--ros-args", "-r", "__ns:=/uav1"],
                       params={"camera_db_file": str(db)}) as proc, ros_context("sq_ns_client") as node:
         clients = sq_clients(node, "/uav1/sensor_quality")
-        res = _call(clients["point"], point_request(camera_id="test_cam"))
+        res = call_service(clients["point"], point_request(camera_id="test_cam"))
         assert res.success, res.message + "".join(proc.output_lines)
         assert res.hfov_deg == 60.0 and res.camera_id == "test_cam"
         names = dict(node.get_service_names_and_types())
@@ -187,7 +181,7 @@ def test_set_parameters_live_limit_applies_read_only_and_out_of_range_are_refuse
     """`ros2 param set` through /sensor_quality/set_parameters."""
     proc, clients = graph
     node = clients["node"]
-    assert _call(clients["envelope"], envelope_request()).success
+    assert call_service(clients["envelope"], envelope_request()).success
     (r,) = set_parameters(node, "/sensor_quality", {"camera_db_file": "/tmp/other.yaml"})
     assert not r.successful and "read-only" in r.reason
     (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": 0})
@@ -195,9 +189,9 @@ def test_set_parameters_live_limit_applies_read_only_and_out_of_range_are_refuse
     try:
         (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": 10})
         assert r.successful, r.reason
-        res = _call(clients["envelope"], envelope_request())  # the default grid is larger than 10 points
+        res = call_service(clients["envelope"], envelope_request())  # the default grid is larger than 10 points
         assert not res.success and "limit of 10 points" in res.message, res.message
     finally:
         (r,) = set_parameters(node, "/sensor_quality", {"max_grid_points": MAX_GRID_POINTS})
-    assert r.successful and _call(clients["envelope"], envelope_request()).success
+    assert r.successful and call_service(clients["envelope"], envelope_request()).success
     assert proc.poll() is None
