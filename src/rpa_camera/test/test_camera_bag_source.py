@@ -90,6 +90,9 @@ def test_a_bag_plays_back_with_its_stamps_pixels_camera_info_and_ground_truth(tm
     assert [f.ground_truth.T_target_in_cam.t[0] for f in got] == pytest.approx([0.01 * i for i in range(8)])
     assert elapsed >= 0.9 * 7 * 0.05  # paced by the recorded stamps (7 gaps of 50 ms)
     assert (stats.frames, stats.header_frames, stats.read_failures) == (8, 8, 0)
+    assert stats.connected and not src.snapshot().connected  # open inside the with, closed after it
+    with pytest.raises(EndOfStream, match="closed"):
+        src.next_frame()
 
 
 def test_fps_plays_at_that_rate_and_topic_picks_one_of_several(tmp_path):

@@ -169,6 +169,19 @@ def test_image_folder_natural_order_skips_unreadable(tmp_path: Path) -> None:
     assert s.read_failures == 1 and "img4.png" in s.last_error and s.header_frames == 5
 
 
+def test_open_and_close_show_in_connected_and_a_closed_source_ends(tmp_path: Path) -> None:
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((30, 40, 3), 7, np.uint8))
+    _write_video(tmp_path / "clip.avi", 3)
+    for src in (ImageFolderSource(tmp_path, fps=500), VideoFileSource(tmp_path / "clip.avi", fps=500)):
+        assert not src.snapshot().connected
+        with src:
+            assert src.snapshot().connected
+            assert src.next_frame() is not None
+        assert not src.snapshot().connected
+        with pytest.raises(EndOfStream, match="closed"):
+            src.next_frame()
+
+
 def test_image_folder_loops_and_keeps_16_bit(tmp_path: Path) -> None:
     a = (np.arange(12 * 16, dtype=np.uint16).reshape(12, 16) * 300).astype(np.uint16)
     cv2.imwrite(str(tmp_path / "a.png"), a)

@@ -19,7 +19,6 @@ No ROS here: the bag is read with ``rosbags``.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -75,7 +74,6 @@ class BagSource(CameraSource):
         self.requested_fps = float(fps)
         self.timing = "sim_time"
         self.timing_message = ""
-        self._stop = threading.Event()
         self._reader: Any = None
         self._messages: Iterator[tuple[Any, int, bytes]] | None = None
         self._model: CameraModel | None = None
@@ -167,14 +165,11 @@ class BagSource(CameraSource):
     def open(self) -> BagSource:
         if self._messages is None:
             self._messages = iter(self._reader.messages(connections=self._conns))
-            with self._lock:
-                self.stats.connected = True
+            self._set_connected(True)
         return self
 
     def close(self) -> None:
-        self._stop.set()
-        with self._lock:
-            self.stats.connected = False
+        super().close()
         if self._reader is not None:
             reader, self._reader = self._reader, None
             try:

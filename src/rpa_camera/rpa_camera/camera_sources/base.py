@@ -186,6 +186,8 @@ class CameraSource:
         self.on_event: EventSink = _SafeSink(on_event or log_event)
         self.stats = SourceStats()
         self._lock = threading.Lock()
+        self._stop = threading.Event()
+        """Set by :meth:`close`: the source's threads and waits end, :meth:`next_frame` raises."""
         self._seq = 0
         self.native_size: tuple[int, int] | None = None
         """(width, height) of the frames before resizing, once known."""
@@ -199,7 +201,10 @@ class CameraSource:
         return self
 
     def close(self) -> None:
-        pass
+        """Stop the source (set the stop event) and mark it disconnected; a subclass that holds
+        more (a reader, a thread, a capture) calls this, then releases what it holds."""
+        self._stop.set()
+        self._set_connected(False)
 
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
         raise NotImplementedError
@@ -229,6 +234,10 @@ class CameraSource:
         with self._lock:
             self.stats.frames += 1
         return frame
+
+    def _set_connected(self, connected: bool) -> None:
+        with self._lock:
+            self.stats.connected = connected
 
     def _error(self, message: str, level: str = "warning") -> None:
         with self._lock:

@@ -62,7 +62,6 @@ class LiveSource(CameraSource):
         self._latest: tuple[np.ndarray, int] | None = None
         self._latest_seq = 0
         self._taken_seq = 0
-        self._stop = threading.Event()
         self._thread: Worker | None = None
         self._cap: cv2.VideoCapture | None = None
         self._ever_connected = False
@@ -83,8 +82,7 @@ class LiveSource(CameraSource):
             return self
         try:
             self._cap = self._connect()
-            with self._lock:
-                self.stats.connected = True
+            self._set_connected(True)
         except CameraSourceError as exc:
             if require_first:
                 raise
@@ -101,13 +99,11 @@ class LiveSource(CameraSource):
         if self._cap is not None:
             self._cap.release()
             self._cap = None
-        with self._lock:
-            self.stats.connected = False
+        self._set_connected(False)
 
     def _release(self) -> None:
         cap, self._cap = self._cap, None
-        with self._lock:
-            self.stats.connected = False
+        self._set_connected(False)
         if cap is not None:
             try:
                 cap.release()

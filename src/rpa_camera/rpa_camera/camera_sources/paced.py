@@ -8,7 +8,6 @@ time is the moment the frame is handed out, as for a camera that filmed it then.
 from __future__ import annotations
 
 import re
-import threading
 import time
 from pathlib import Path
 
@@ -41,7 +40,6 @@ class PacedSource(CameraSource):
         self.fps = float(fps)
         self.loop = loop
         self._pacer = Pacer(self.fps)
-        self._stop = threading.Event()
         self._opened = False
         self._passes = 0
 
@@ -61,14 +59,8 @@ class PacedSource(CameraSource):
         if not self._opened:
             self._start_pass()
             self._opened = True
-            with self._lock:
-                self.stats.connected = True
+            self._set_connected(True)
         return self
-
-    def close(self) -> None:
-        self._stop.set()
-        with self._lock:
-            self.stats.connected = False
 
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
         """The next frame at its slot (blocks for at most one frame period; :meth:`close`

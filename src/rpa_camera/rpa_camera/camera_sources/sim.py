@@ -91,7 +91,6 @@ class SimSource(CameraSource):
         self.timing = timing
         self.timing_message = ""
         self.render_timing = None
-        self._stop = threading.Event()
         self._queue: queue.Queue = queue.Queue(maxsize=RENDER_AHEAD)
         self._thread: Worker | None = None
         self._k = 0  # the next tick to render (kept across render-thread restarts)
@@ -140,8 +139,7 @@ class SimSource(CameraSource):
         self._stop.set()
         if self._thread is not None:
             self._thread.stop(5.0)
-        with self._lock:
-            self.stats.connected = False
+        self._set_connected(False)
 
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
         """The next frame at its instant (waits up to ``timeout_s`` for the renderer)."""
