@@ -33,7 +33,7 @@ import math
 import statistics
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -416,6 +416,25 @@ class _Progress:
             self.bar.close()
 
 
+def _run_all(jobs: Iterable[tuple[str, str, dict[str, Any], Any]], n_jobs: int, seeds: Sequence[int], desc: str,
+             progress: bool, out: Path | None, trainer: Trainer, channels: int | None,
+             checkpoints: bool) -> list[RunRecord]:
+    """Every job ``(label, config name, knobs, split)`` once per seed, in order, under one progress bar
+    of ``n_jobs * len(seeds)`` runs. ``jobs`` is read lazily: a job's split is made when its turn comes."""
+    bar = _Progress(n_jobs * len(seeds), progress, desc)
+    runs: list[RunRecord] = []
+    try:
+        for label, name, knobs, split in jobs:
+            for s in seeds:
+                bar.start(f"{label} seed {s}")
+                rec = _run_one(name, knobs, s, split, out, trainer, channels, checkpoints)
+                runs.append(rec)
+                bar.done(rec)
+    finally:
+        bar.close()
+    return runs
+
+
 @dataclass
 class SweepResult:
     runs: list[RunRecord]
@@ -447,18 +466,9 @@ def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, p
         except CnnError as exc:
             raise CnnError(f"{name}: {exc}") from None
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
-    bar = _Progress(len(plan) * len(seeds), progress, "sweep")
-    runs: list[RunRecord] = []
     t0 = time.perf_counter()
-    try:
-        for name, knobs, _ in plan:
-            for s in seeds:
-                bar.start(f"{name} seed {s}")
-                rec = _run_one(name, knobs, s, split, out, trainer, channels, checkpoints)
-                runs.append(rec)
-                bar.done(rec)
-    finally:
-        bar.close()
+    runs = _run_all(((name, name, knobs, split) for name, knobs, _ in plan), len(plan), seeds, "sweep", progress,
+                    out, trainer, channels, checkpoints)
     rows = effects_table(runs, plan, cfg)
     res = SweepResult(runs, rows, seconds=time.perf_counter() - t0)
     if out is not None:
@@ -614,19 +624,9 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
     knobs = dict(cfg.baseline, **(overrides or {}))
     split_knobs(knobs, len(split.classes), channels)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
-    bar = _Progress(len(run_sizes) * len(seeds), progress, "data size")
-    runs: list[RunRecord] = []
     t0 = time.perf_counter()
-    try:
-        for n in run_sizes:
-            sub = split.limit(n, seed=cfg.seed) if n < per_class else split
-            for s in seeds:
-                bar.start(f"n={n} seed {s}")
-                rec = _run_one(f"n{n}", knobs, s, sub, out, trainer, channels, checkpoints)
-                runs.append(rec)
-                bar.done(rec)
-    finally:
-        bar.close()
+    jobs = ((f"n={n}", f"n{n}", knobs, split.limit(n, seed=cfg.seed) if n < per_class else split) for n in run_sizes)
+    runs = _run_all(jobs, len(run_sizes), seeds, "data size", progress, out, trainer, channels, checkpoints)
     rows = []
     for n in run_sizes:
         summ = Summary(f"n{n}", [r.final for r in runs if r.config == f"n{n}"], cfg.spread)
