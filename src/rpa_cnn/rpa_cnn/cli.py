@@ -19,7 +19,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main, strip_ros_args
+from rpa_common.cli import cli_main, parse_cli_args
 
 from rpa_cnn.errors import CnnError
 
@@ -169,13 +169,8 @@ def train_and_export(args, model_cfg, train_cfg, split, out: Path, data_d: dict,
     return 0
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    argv = strip_ros_args(sys.argv[1:] if argv is None else argv)
-    return run(build_parser().parse_args(argv))
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    return cli_main(_main, argv, prog="train")
+    return cli_main(lambda a: run(parse_cli_args(build_parser(), a)), argv, prog="train")
 
 
 if __name__ == "__main__":

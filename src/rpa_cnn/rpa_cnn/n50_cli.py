@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main, strip_ros_args
+from rpa_common.cli import cli_main, parse_cli_args
 
 from rpa_cnn.errors import CnnError
 
@@ -126,13 +126,8 @@ def run(a: argparse.Namespace) -> int:
     return 0
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    argv = strip_ros_args(sys.argv[1:] if argv is None else argv)
-    return run(build_parser().parse_args(argv))
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    return cli_main(_main, argv, prog=PROG)
+    return cli_main(lambda a: run(parse_cli_args(build_parser(), a)), argv, prog=PROG)
 
 
 if __name__ == "__main__":

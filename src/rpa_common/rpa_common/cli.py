@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -32,6 +33,12 @@ def cli_main(fn: Callable[[Sequence[str] | None], int | None], argv: Sequence[st
     except BrokenPipeError:
         return 0
     return int(rc or 0)
+
+
+def parse_cli_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``argv`` (``sys.argv[1:]`` when None) without its ROS arguments, parsed by ``parser``: the
+    first step of every plain CLI a bring-up may start with ``--ros-args``."""
+    return parser.parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
 
 
 def strip_ros_args(argv: Sequence[str]) -> list[str]:

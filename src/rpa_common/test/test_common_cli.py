@@ -1,5 +1,5 @@
 import pytest
-from rpa_common.cli import cli_main, strip_ros_args
+from rpa_common.cli import cli_main, parse_cli_args, strip_ros_args
 from rpa_common.errors import UserError
 
 
@@ -42,6 +42,19 @@ def test_strip_ros_args_matches_the_rclpy_rule():
     for argv in (["x", "--duration", "1", "--ros-args", "-r", "__node:=a", "-p", "x:=1"],
                  ["x", "--ros-args", "-p", "a:=1", "--", "--url", "u"], ["x", "--json"]):
         assert strip_ros_args(argv) == remove_ros_args(argv)
+
+
+def test_parse_cli_args_drops_ros_args_and_reads_sys_argv_when_none(monkeypatch):
+    import argparse
+
+    p = argparse.ArgumentParser(prog="tool")
+    p.add_argument("--n", type=int, default=0)
+    p.add_argument("name")
+    args = parse_cli_args(p, ["a", "--ros-args", "-r", "__node:=x", "--", "--n", "3"])
+    assert (args.name, args.n) == ("a", 3)
+    monkeypatch.setattr("sys.argv", ["tool", "b", "--n", "5", "--ros-args", "-p", "x:=1"])
+    args = parse_cli_args(p, None)
+    assert (args.name, args.n) == ("b", 5)
 
 
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])

@@ -11,11 +11,10 @@ from __future__ import annotations
 import argparse
 import hashlib
 import secrets
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from rpa_common.cli import cli_main, strip_ros_args
+from rpa_common.cli import cli_main, parse_cli_args
 
 from rpa_mavlink_bridge.signing import load_signing_key, write_key_file
 
@@ -48,7 +47,7 @@ def _run(argv: Sequence[str] | None) -> int:
                                 epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("path", type=Path, help="key file to create, e.g. ~/.config/rpa/mavlink_signing.key")
     p.add_argument("--force", action="store_true", help="replace an existing file (its old key stops working)")
-    args = p.parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
+    args = parse_cli_args(p, argv)
     passphrase = secrets.token_urlsafe(32)
     path = write_key_file(args.path, passphrase, force=args.force).resolve()
     key = load_signing_key(path)  # read back as the bridge will: mode and contents checked

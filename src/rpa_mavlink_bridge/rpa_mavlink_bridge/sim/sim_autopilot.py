@@ -15,12 +15,11 @@ import argparse
 import itertools
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from rpa_common.cli import SignalStop, cli_main, strip_ros_args
+from rpa_common.cli import SignalStop, cli_main, parse_cli_args
 from rpa_common.errors import UserError
 
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
@@ -114,7 +113,7 @@ def _parser() -> argparse.ArgumentParser:
 def _run(argv: Sequence[str] | None) -> int:
     from rpa_mavlink_bridge.sim.peer import AutopilotPeer
 
-    args = _parser().parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
+    args = parse_cli_args(_parser(), argv)
     if args.duration < 0:
         raise UserError("--duration must be >= 0")
     stop = SignalStop()
