@@ -123,6 +123,33 @@ def watch_diagnostics(node: Any, name: str) -> dict[str, str]:
     return values
 
 
+class DiagnosticsWatch:
+    """The latest /diagnostics status whose name starts with ``prefix`` (e.g. ``"mavlink_bridge"``), as
+    ``node``'s executor receives it: ``level``, ``message`` and ``values`` (replaced by each status, so a
+    key the node stops sending goes away; :func:`watch_diagnostics` keeps every key it saw)."""
+
+    def __init__(self, node: Any, prefix: str) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from rpa_common.qos import RELIABLE_QOS
+
+        self.prefix = prefix
+        self.level: int | None = None
+        self.message = ""
+        self.values: dict[str, str] = {}
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RELIABLE_QOS)
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name.startswith(self.prefix):
+                self.level, self.message = st.level, st.message
+                self.values = {kv.key: kv.value for kv in st.values}
+
+    def counter(self, key: str) -> int:
+        """A counter of the status (0 before it is first reported)."""
+        return int(self.values.get(key, "0"))
+
+
 def free_port(kind: int | None = None) -> int:
     """A loopback port (UDP by default; ``socket.SOCK_STREAM`` for TCP) that was free a moment ago:
     bind to 0, read it, release it."""

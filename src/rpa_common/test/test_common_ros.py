@@ -44,3 +44,18 @@ def test_call_service_answers_and_names_a_silent_service():
         silent = node.create_client(DescribeParameters, "/nobody_here/describe_parameters")
         with pytest.raises(TimeoutError, match=r"no answer from /nobody_here/describe_parameters in 0\.3 s"):
             call_service(silent, DescribeParameters.Request(names=["x"]), timeout_s=0.3)
+
+
+def test_diagnostics_watch_keeps_the_latest_status_of_its_prefix():
+    from rpa_common.diagnostics import WARN, Diagnostics
+    from rpa_common.testing import DiagnosticsWatch
+
+    with ros_context("diag_watch") as node:
+        watch = DiagnosticsWatch(node, "diag_watch: unit")
+        other = DiagnosticsWatch(node, "someone_else")
+        diag = Diagnostics(node, "unit", period_s=0.1)
+        assert watch.counter("frames") == 0 and watch.level is None
+        diag.count("frames", 4)
+        diag.status(WARN, "slow")
+        assert wait_for(lambda: watch.counter("frames") == 4 and watch.level == WARN, 10), watch.values
+        assert watch.message == "slow" and other.values == {} and other.level is None

@@ -10,11 +10,11 @@ import math
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rosgraph_msgs.msg import Clock
 from rpa_common.qos import RELIABLE_QOS
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import DiagnosticsWatch, node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import AutopilotState, VpsStatus
 from rpa_mavlink_bridge import frames
@@ -26,34 +26,22 @@ S = 1_000_000_000
 COV = np.diag([1.0, 4.0, 9.0, 0.01, 0.02, 0.03])
 
 
-class Graph:
-    """The bridge's inputs, its outputs recorded, and its log lines."""
+class Graph(DiagnosticsWatch):
+    """The bridge's inputs, its outputs recorded, its diagnostics and its log lines."""
 
     def __init__(self, node, proc):
+        super().__init__(node, "mavlink_bridge")
         self.node, self.proc = node, proc
         self.pose_pub = node.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov", RELIABLE_QOS)
         self.status_pub = node.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
         self.states: list[AutopilotState] = []
         node.create_subscription(AutopilotState, "autopilot/state", self.states.append, RELIABLE_QOS)
-        self.diag: dict[str, str] = {}
-        self.diag_level = None
-        self.diag_message = ""
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.name.startswith("mavlink_bridge"):
-                self.diag = {kv.key: kv.value for kv in st.values}
-                self.diag_level, self.diag_message = st.level, st.message
 
     def out(self) -> str:
         return "\n".join(self.proc.output_lines)
 
     def lines(self, text: str) -> list[str]:
         return [line for line in list(self.proc.output_lines) if text in line]
-
-    def counter(self, key: str) -> int:
-        return int(self.diag.get(key, "0"))
 
     def now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds
@@ -95,7 +83,7 @@ def test_fault1_a_value_beyond_float32_is_dropped_with_a_reason_and_the_node_car
         s = g.now_ns()
         g.pose(s)
         assert vpe_with(peer, s // 1000).x == 2.0, g.out()
-        assert wait_for(lambda: g.counter("dropped_out_of_range") == 2, 5), g.diag
+        assert wait_for(lambda: g.counter("dropped_out_of_range") == 2, 5), g.values
         assert wait_for(lambda: g.lines("pose dropped: out_of_range"), 3), g.out()
         assert proc.poll() is None and not g.lines("Traceback")
 
@@ -105,10 +93,10 @@ def test_fault2_a_serial_path_that_is_not_a_tty_is_retried_logged_once_and_shows
     with bridge(None, url="/dev/null", reconnect_period_s=0.1, reconnect_max_period_s=0.2) as proc, \
             ros_context("mb_fault2") as node:
         g = Graph(node, proc)
-        assert wait_for(lambda: g.counter("link_errors_termios.error") >= 3, 15), (g.diag, g.out())
-        assert wait_for(lambda: g.counter("link_open_failures") >= 6, 10), g.diag  # still retrying
-        assert wait_for(lambda: g.diag_level == DiagnosticStatus.ERROR and "cannot open" in g.diag_message, 5), \
-            g.diag_message
+        assert wait_for(lambda: g.counter("link_errors_termios.error") >= 3, 15), (g.values, g.out())
+        assert wait_for(lambda: g.counter("link_open_failures") >= 6, 10), g.values  # still retrying
+        assert wait_for(lambda: g.level == DiagnosticStatus.ERROR and "cannot open" in g.message, 5), \
+            g.message
         assert proc.poll() is None
         assert len(g.lines("termios.error")) == 1, g.out()  # once per kind, not once per retry
 
@@ -127,7 +115,7 @@ def test_fault3_each_drop_reason_is_logged_throttled_on_its_own():
         assert wait_for(lambda: all(g.lines(f"pose dropped: {r}") for r in reasons), 5), g.out()
         for _ in range(5):  # the same reason again at once stays throttled
             g.pose(g.now_ns(), position=(math.nan, 0.0, 0.0))
-        assert wait_for(lambda: g.counter("dropped_not_finite") == 6, 5), g.diag
+        assert wait_for(lambda: g.counter("dropped_not_finite") == 6, 5), g.values
         assert len(g.lines("pose dropped: not_finite")) == 1, g.out()
         assert "s old, limit 0.3 s" in g.lines("pose dropped: stale")[0]
 
@@ -143,7 +131,7 @@ def test_fault4_a_covariance_fallback_is_logged_and_counted():
         assert [c[i] for i in (0, 6, 11)] == pytest.approx([0.05 ** 2] * 3)  # the configured noise went out
         assert wait_for(lambda: g.lines("configured noise used instead"), 5), g.out()  # was: silent
         assert "zero or negative variance" in g.lines("configured noise used instead")[0]
-        assert wait_for(lambda: g.counter("covariance_fallback") == 1, 5), g.diag
+        assert wait_for(lambda: g.counter("covariance_fallback") == 1, 5), g.values
 
 
 # ---------------------------------------------------------------- 5
@@ -163,7 +151,7 @@ def test_fault5_a_covariance_that_is_not_psd_is_repaired_as_documented():
         assert np.diag(m) == pytest.approx([4.0, 1.0, 9.0, 0.01, 0.02, 0.03], rel=1e-6)  # variances kept (NED)
         assert abs(m[0, 1]) < 2.0  # |cov| <= sqrt(4 * 1)
         assert wait_for(lambda: g.lines("repaired (variances kept)"), 5), g.out()
-        assert wait_for(lambda: g.counter("covariance_repaired") == 1, 5), g.diag
+        assert wait_for(lambda: g.counter("covariance_repaired") == 1, 5), g.values
 
 
 # ---------------------------------------------------------------- 6
@@ -193,7 +181,7 @@ def test_fault6_the_pose_of_a_frame_carries_that_frames_reset_counter(order):
         s = g.now_ns()
         g.pose(s)
         assert vpe_with(peer, s // 1000).reset_counter == 29
-        assert wait_for(lambda: g.counter("reset_counter_unmatched") == 1, 5), g.diag
+        assert wait_for(lambda: g.counter("reset_counter_unmatched") == 1, 5), g.values
 
 
 # ---------------------------------------------------------------- 7
@@ -211,12 +199,12 @@ def test_fault7_staleness_follows_the_node_clock_under_use_sim_time():
 
         node.create_timer(0.02, tick)
         g.ready()
-        assert wait_for(lambda: g.diag, 10), g.out()  # the bridge has been on the simulated clock for a while
+        assert wait_for(lambda: g.values, 10), g.out()  # the bridge has been on the simulated clock for a while
         sim_t = sim["t"]
         g.pose(sim_t)  # stamped in simulated time: fresh on the node clock, ~1.8e9 s old on the wall clock
         assert vpe_with(peer, sim_t // 1000).x == 2.0, g.out()
         g.pose(g.now_ns())  # stamped on the wall clock: far in the simulated future
-        assert wait_for(lambda: g.counter("dropped_future_stamp") == 1, 5), g.diag
+        assert wait_for(lambda: g.counter("dropped_future_stamp") == 1, 5), g.values
         assert g.counter("dropped_stale") == 0
     # and without use_sim_time, the same sim-stamped pose is stale, with a hint at the cause
     with AutopilotPeer() as peer, bridge(peer) as proc, ros_context("mb_fault7b") as node:

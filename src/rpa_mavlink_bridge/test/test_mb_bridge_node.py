@@ -9,11 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rpa_common.qos import RELIABLE_QOS
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import DiagnosticsWatch, node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import (
     AutopilotEkfStatus,
@@ -29,10 +28,11 @@ pytestmark = pytest.mark.ros
 S = 1_000_000_000
 
 
-class Graph:
-    """Publishers for the bridge's inputs and recorders of its outputs, in one test node."""
+class Graph(DiagnosticsWatch):
+    """Publishers for the bridge's inputs and recorders of its outputs and diagnostics, in one test node."""
 
     def __init__(self, node, pose_type=PoseWithCovarianceStamped, topic="vps/vehicle/pose_cov"):
+        super().__init__(node, "mavlink_bridge")
         self.node = node
         self.pose_pub = node.create_publisher(pose_type, topic, RELIABLE_QOS)
         self.status_pub = node.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
@@ -42,15 +42,6 @@ class Graph:
                                ("local", AutopilotLocalPosition, "autopilot/local_position"),
                                ("text", AutopilotStatusText, "autopilot/statustext")):
             node.create_subscription(typ, name, self.got[key].append, RELIABLE_QOS)
-        self.diag: dict[str, str] = {}
-        self.diag_level = None
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.name.startswith("mavlink_bridge"):
-                self.diag = {kv.key: kv.value for kv in st.values}
-                self.diag_level = st.level
 
     def now_ns(self) -> int:
         return self.node.get_clock().now().nanoseconds
@@ -77,9 +68,6 @@ class Graph:
 
     def status(self, stamp_ns: int, reset_counter: int) -> None:
         self.status_pub.publish(vps_status_message(stamp_ns, reset_counter))
-
-    def counter(self, key: str) -> int:
-        return int(self.diag.get(key, "0"))
 
 
 def vpe_with(peer: AutopilotPeer, usec: int, timeout_s: float = 5.0):
@@ -141,7 +129,7 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         for _ in range(100):
             g.pose(g.now_ns(), cov=cov)
             time.sleep(0.01)  # paces the input (100 Hz); not a wait
-        assert wait_for(lambda: g.counter("received") == 106, 5), g.diag
+        assert wait_for(lambda: g.counter("received") == 106, 5), g.values
         window_s = time.monotonic() - t0  # every pose was decided within this window
         n = len(peer.messages("VISION_POSITION_ESTIMATE"))
         assert 5 <= n <= 1.5 + 30.0 * window_s, (n, window_s)
@@ -158,8 +146,8 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         lp = g.got["local"][0]
         assert (lp.position_m.x, lp.position_m.y, lp.position_m.z) == (1.0, 2.0, 3.0)  # back in ENU
         assert lp.header.frame_id == "map"
-        assert g.diag.get("link_state") == "connected"
-        assert g.diag.get("reset_counter_source") == "vps/status"
+        assert g.values.get("link_state") == "connected"
+        assert g.values.get("reset_counter_source") == "vps/status"
 
 
 def test_pose_input_configured_noise_origin_and_link_loss():
@@ -181,7 +169,7 @@ def test_pose_input_configured_noise_origin_and_link_loss():
             assert homes and (homes[0].latitude, homes[0].longitude, homes[0].altitude) == (473977419, 85455938,
                                                                                              488250)
             peer.confirm_origin = True       # the autopilot answers GPS_GLOBAL_ORIGIN: no more repeats
-            assert wait_for(lambda: g.diag.get("origin") == "confirmed", 5)
+            assert wait_for(lambda: g.values.get("origin") == "confirmed", 5)
             n = len(peer.messages("SET_GPS_GLOBAL_ORIGIN"))
             hb = len(peer.messages("HEARTBEAT"))  # five more of the bridge's 5 Hz heartbeats: 3 retry periods
             assert len(peer.wait_for("HEARTBEAT", count=hb + 5, timeout_s=5)) >= hb + 5
@@ -193,7 +181,7 @@ def test_pose_input_configured_noise_origin_and_link_loss():
             c = list(vpe_with(peer, s1 // 1000).covariance)
             assert [c[i] for i in (0, 6, 11)] == pytest.approx([0.01, 0.01, 0.01])
             assert all(c[i] > 0 for i in (15, 18, 20))
-            assert wait_for(lambda: g.diag.get("reset_counter_source", "").startswith("none"), 4)
+            assert wait_for(lambda: g.values.get("reset_counter_source", "").startswith("none"), 4)
 
             # the autopilot goes silent: state "lost", poses held back and counted, then it comes back
             peer.heartbeats_enabled = False

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from rpa_common.qos import RELIABLE_QOS
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import DiagnosticsWatch, node_process, ros_context, wait_for
 
 from rpa_interfaces.msg import AutopilotState
 from rpa_mavlink_bridge.sim.peer import AutopilotPeer
@@ -16,29 +16,17 @@ pytestmark = pytest.mark.ros
 TOPIC = "vps/vehicle/pose_cov"
 
 
-class Bridge:
+class Bridge(DiagnosticsWatch):
     """What the bridge reports: its diagnostics and whether it is connected."""
 
     def __init__(self, node) -> None:
+        super().__init__(node, "mavlink_bridge")
         self.node = node
-        self.level = None
-        self.message = ""
-        self.values: dict[str, str] = {}
         self.connected = False
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE_QOS)
         node.create_subscription(AutopilotState, "autopilot/state", self._on_state, RELIABLE_QOS)
-
-    def _on_diag(self, msg: DiagnosticArray) -> None:
-        for st in msg.status:
-            if st.name.startswith("mavlink_bridge"):
-                self.level, self.message = st.level, st.message
-                self.values = {kv.key: kv.value for kv in st.values}
 
     def _on_state(self, msg: AutopilotState) -> None:
         self.connected = msg.connected
-
-    def counter(self, key: str) -> int:
-        return int(self.values.get(key, "0"))
 
 
 def publish(node, pub, usec_offset: int = 0) -> int:
