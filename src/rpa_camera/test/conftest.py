@@ -1,5 +1,5 @@
-"""Shared by rpa_camera's tests: a local HTTP MJPEG camera. Fixtures, because pytest's importlib mode
-keeps test modules from importing each other."""
+"""Shared by rpa_camera's tests: a local HTTP MJPEG camera, and an event sink that raises as rclpy's logger
+did. Fixtures, because pytest's importlib mode keeps test modules from importing each other."""
 
 from __future__ import annotations
 
@@ -104,3 +104,38 @@ def _take_frames(src, n: int, timeout_s: float = 20.0) -> list:
 def take_frames():
     """``take_frames(src, n, timeout_s=20.0)``: see :func:`_take_frames`."""
     return _take_frames
+
+
+class RclpyLikeSink:
+    """The old ``camera_node._on_event``: every severity through ONE rclpy call site (the real rclpy
+    logger, which needs no ``rclpy.init``). It raises ``ValueError: Logger severity cannot be changed
+    between calls`` the second time a severity changes; the events it was given are kept."""
+
+    def __init__(self) -> None:
+        import rclpy.logging
+
+        self._log = rclpy.logging.get_logger("test_faults_camera")
+        self.items: list[tuple[str, str]] = []
+        self.raised = 0
+        self._lock = threading.Lock()
+
+    def __call__(self, level: str, message: str) -> None:
+        with self._lock:
+            self.items.append((level, message))
+        if level == "debug":
+            return
+        try:
+            {"info": self._log.info, "warning": self._log.warning, "error": self._log.error}[level](message)
+        except ValueError:
+            self.raised += 1
+            raise
+
+    def at(self, level: str) -> list[str]:
+        with self._lock:
+            return [m for lv, m in self.items if lv == level]
+
+
+@pytest.fixture
+def rclpy_like_sink():
+    """``rclpy_like_sink()``: a new :class:`RclpyLikeSink`."""
+    return RclpyLikeSink

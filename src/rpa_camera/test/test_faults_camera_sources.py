@@ -2,13 +2,12 @@
 
 The root cause of the dead camera threads was an event sink that raises: rclpy's logger
 raises ``ValueError: Logger severity cannot be changed between calls`` when one call site
-logs at a second severity. ``rclpy_like_sink`` is exactly that call site (the real rclpy
+logs at a second severity. ``rclpy_like_sink`` (conftest.py) is exactly that call site (the real rclpy
 logger, which needs no ``rclpy.init``), so these tests reproduce the fault itself.
 """
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 
 import cv2
@@ -18,34 +17,6 @@ from rpa_common.testing import wait_for
 
 from rpa_camera.camera_sources import ImageFolderSource, OutputFormat, SourceConfig, open_source
 from rpa_camera.errors import CameraSourceError
-
-
-class RclpyLikeSink:
-    """The old ``camera_node._on_event``: every severity through ONE rclpy call site. It raises
-    the second time a severity changes; the events it was given are kept."""
-
-    def __init__(self) -> None:
-        import rclpy.logging
-
-        self._log = rclpy.logging.get_logger("test_faults_camera")
-        self.items: list[tuple[str, str]] = []
-        self.raised = 0
-        self._lock = threading.Lock()
-
-    def __call__(self, level: str, message: str) -> None:
-        with self._lock:
-            self.items.append((level, message))
-        if level == "debug":
-            return
-        try:
-            {"info": self._log.info, "warning": self._log.warning, "error": self._log.error}[level](message)
-        except ValueError:
-            self.raised += 1
-            raise
-
-    def at(self, level: str) -> list[str]:
-        with self._lock:
-            return [m for lv, m in self.items if lv == level]
 
 
 # ---- an image folder with corrupt images ---------------------------------------------------------------
@@ -62,9 +33,9 @@ def _folder_with_bad_images(tmp_path: Path) -> tuple[Path, list[str]]:
     return tmp_path, good
 
 
-def test_folder_with_corrupt_images_skips_counts_reports_once_and_goes_on(tmp_path: Path) -> None:
+def test_folder_with_corrupt_images_skips_counts_reports_once_and_goes_on(tmp_path: Path, rclpy_like_sink) -> None:
     folder, good = _folder_with_bad_images(tmp_path)
-    sink = RclpyLikeSink()
+    sink = rclpy_like_sink()
     with ImageFolderSource(folder, fps=500, loop=True, output=OutputFormat(encoding="mono8"), on_event=sink) as src:
         frames = [src.next_frame(1.0) for _ in range(3 * len(good))]
     assert [f.name for f in frames] == good * 3  # every good image, in order, pass after pass
@@ -80,10 +51,10 @@ def test_folder_with_corrupt_images_skips_counts_reports_once_and_goes_on(tmp_pa
     assert len(frames) == 15  # ... and nothing was lost to it
 
 
-def test_folder_whose_images_are_all_unreadable_is_one_clear_error(tmp_path: Path) -> None:
+def test_folder_whose_images_are_all_unreadable_is_one_clear_error(tmp_path: Path, rclpy_like_sink) -> None:
     (tmp_path / "a.png").write_bytes(b"nope")
     (tmp_path / "b.jpg").write_bytes(b"")
-    src = ImageFolderSource(tmp_path, fps=100, loop=True, on_event=RclpyLikeSink()).open()
+    src = ImageFolderSource(tmp_path, fps=100, loop=True, on_event=rclpy_like_sink()).open()
     for _ in range(2):  # a retry (the node restarts its capture) fails the same clear way, never hangs
         with pytest.raises(CameraSourceError, match="no frame could be read"):
             src.next_frame(1.0)
@@ -98,8 +69,8 @@ def _sim(sink, **sim) -> object:
     return open_source(cfg, on_event=sink)
 
 
-def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity(take_frames) -> None:
-    sink = RclpyLikeSink()
+def test_sim_render_thread_survives_a_sink_that_raises_at_a_second_severity(take_frames, rclpy_like_sink) -> None:
+    sink = rclpy_like_sink()
     src = _sim(sink)
     try:
         assert len(take_frames(src, 3)) == 3
@@ -136,8 +107,8 @@ def test_sim_drop_warnings_are_throttled_and_the_count_stays_exact() -> None:
         src.close()
 
 
-def test_sim_render_thread_restarts_after_an_exception_and_says_why(take_frames) -> None:
-    sink = RclpyLikeSink()
+def test_sim_render_thread_restarts_after_an_exception_and_says_why(take_frames, rclpy_like_sink) -> None:
+    sink = rclpy_like_sink()
     src = _sim(sink)
     calls = {"n": 0}
     real_put = src._queue.put
@@ -162,8 +133,8 @@ def test_sim_render_thread_restarts_after_an_exception_and_says_why(take_frames)
         src.close()
 
 
-def test_sim_render_thread_that_keeps_failing_fails_the_source() -> None:
-    src = _sim(RclpyLikeSink())
+def test_sim_render_thread_that_keeps_failing_fails_the_source(rclpy_like_sink) -> None:
+    src = _sim(rclpy_like_sink())
     src.MAX_THREAD_RESTARTS = 1
 
     def always_fails(item, timeout=None):

@@ -13,36 +13,16 @@ from rpa_camera.camera_sources import OutputFormat, StreamSource
 from rpa_camera.errors import CameraSourceError
 
 
-class RclpyLikeSink:
-    """The old ``camera_node._on_event``: all severities through one rclpy call site (raises
-    ``ValueError: Logger severity cannot be changed between calls`` at the second one)."""
-
-    def __init__(self) -> None:
-        import rclpy.logging
-
-        self._log = rclpy.logging.get_logger("test_faults_camera_stream")
-        self.items: list[tuple[str, str]] = []
-        self.raised = 0
-
-    def __call__(self, level: str, message: str) -> None:
-        self.items.append((level, message))
-        try:
-            {"info": self._log.info, "warning": self._log.warning, "error": self._log.error,
-             "debug": self._log.debug}[level](message)
-        except ValueError:
-            self.raised += 1
-            raise
-
-
 def _stream(url: str, sink) -> StreamSource:
     return StreamSource(url, fps=0, output=OutputFormat(encoding="mono8"), on_event=sink,
                         reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
 
 
 # ---- the source alone ----------------------------------------------------------------------------------
-def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server, take_frames) -> None:
+def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server, take_frames,
+                                                                               rclpy_like_sink) -> None:
     server = mjpeg_server().start()
-    sink = RclpyLikeSink()
+    sink = rclpy_like_sink()
     src = _stream(server.url, sink)
     try:
         src.open()
@@ -77,9 +57,10 @@ class _FailingCapture:
         self.cap.release()
 
 
-def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server, take_frames) -> None:
+def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server, take_frames,
+                                                                      rclpy_like_sink) -> None:
     server = mjpeg_server().start()
-    sink = RclpyLikeSink()
+    sink = rclpy_like_sink()
     src = _stream(server.url, sink)
     try:
         src.open()
@@ -95,9 +76,9 @@ def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_ser
         server.stop()
 
 
-def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server, take_frames) -> None:
+def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server, take_frames, rclpy_like_sink) -> None:
     server = mjpeg_server().start()
-    src = _stream(server.url, RclpyLikeSink())
+    src = _stream(server.url, rclpy_like_sink())
     src.MAX_THREAD_RESTARTS = 0
     try:
         src.open()
