@@ -5,6 +5,10 @@ health must follow the frames: 0 fps with ``connected True`` is ERROR, not OK.""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
 import cv2
 import pytest
 from rpa_common.testing import wait_for
@@ -13,20 +17,30 @@ from rpa_camera.camera_sources import OutputFormat, StreamSource
 from rpa_camera.errors import CameraSourceError
 
 
-def _stream(url: str, sink) -> StreamSource:
-    return StreamSource(url, fps=0, output=OutputFormat(encoding="mono8"), on_event=sink,
-                        reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
+@contextmanager
+def _open_stream(mjpeg_server, take_frames, sink, frames: int,
+                 max_restarts: int | None = None) -> Iterator[tuple[Any, StreamSource]]:
+    """A started MJPEG server and a StreamSource on it (reporting to ``sink``), open, its first ``frames``
+    frames taken; source closed and server stopped after."""
+    server = mjpeg_server().start()
+    src = StreamSource(server.url, fps=0, output=OutputFormat(encoding="mono8"), on_event=sink,
+                       reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=2.0)
+    if max_restarts is not None:
+        src.MAX_THREAD_RESTARTS = max_restarts
+    try:
+        src.open()
+        assert len(take_frames(src, frames)) == frames
+        yield server, src
+    finally:
+        src.close()
+        server.stop()
 
 
 # ---- the source alone ----------------------------------------------------------------------------------
 def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(mjpeg_server, take_frames,
                                                                                rclpy_like_sink) -> None:
-    server = mjpeg_server().start()
     sink = rclpy_like_sink()
-    src = _stream(server.url, sink)
-    try:
-        src.open()
-        assert len(take_frames(src, 5)) == 5
+    with _open_stream(mjpeg_server, take_frames, sink, 5) as (server, src):
         server.stop()  # "lost (read failed)": a warning through the sink
         assert wait_for(lambda: not src.snapshot().connected, 10.0)
         server.start()  # "reconnected": an info through the same call site -> ValueError in the sink
@@ -36,9 +50,6 @@ def test_stream_keeps_delivering_after_a_reconnect_with_an_rclpy_logger_as_sink(
         assert s.reconnects >= 1 and s.connected and not s.failed
         assert sink.raised >= 1  # the fault really happened, and the thread lived through it
         assert src._thread is not None and src._thread.alive
-    finally:
-        src.close()
-        server.stop()
 
 
 class _FailingCapture:
@@ -59,30 +70,18 @@ class _FailingCapture:
 
 def test_stream_reader_thread_restarts_after_an_exception_and_says_why(mjpeg_server, take_frames,
                                                                       rclpy_like_sink) -> None:
-    server = mjpeg_server().start()
     sink = rclpy_like_sink()
-    src = _stream(server.url, sink)
-    try:
-        src.open()
-        assert len(take_frames(src, 3)) == 3
+    with _open_stream(mjpeg_server, take_frames, sink, 3) as (_, src):
         src._cap = _FailingCapture(src._cap, 1)
         after = take_frames(src, 10)
         s = src.snapshot()
         assert len(after) == 10, f"no frames after the reader raised: {s}"
         assert s.thread_errors == 1 and "injected backend failure" in s.last_error and not s.failed
         assert any("stream-reader thread failed" in m for lv, m in sink.items if lv == "error")
-    finally:
-        src.close()
-        server.stop()
 
 
 def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server, take_frames, rclpy_like_sink) -> None:
-    server = mjpeg_server().start()
-    src = _stream(server.url, rclpy_like_sink())
-    src.MAX_THREAD_RESTARTS = 0
-    try:
-        src.open()
-        assert len(take_frames(src, 2)) == 2
+    with _open_stream(mjpeg_server, take_frames, rclpy_like_sink(), 2, max_restarts=0) as (_, src):
         src._cap = _FailingCapture(src._cap, 100)
 
         def raised() -> bool:
@@ -93,9 +92,6 @@ def test_stream_reader_that_keeps_failing_fails_the_source(mjpeg_server, take_fr
             return False
 
         assert wait_for(raised, 10.0), src.snapshot()
-    finally:
-        src.close()
-        server.stop()
 
 
 # ---- through camera_node -------------------------------------------------------------------------------
