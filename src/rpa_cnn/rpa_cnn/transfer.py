@@ -313,6 +313,9 @@ class TransferConfig:
 
 @dataclass
 class TransferEpoch:
+    # Not train.EpochMetrics plus a phase (the two field lists look alike): transfer_history.json is
+    # asdict() of this, phase second and gain a float (NaN for none) where EpochMetrics has None; merging
+    # them would reorder that file's keys. _as_epoch_metrics maps one onto the other for write_history.
     epoch: int
     phase: str          # "head" or "fine_tune"
     train_acc: float
