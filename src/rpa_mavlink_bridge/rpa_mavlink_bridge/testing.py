@@ -1,7 +1,7 @@
 """The bridge's ROS inputs as vps_node publishes them, for tests and benchmarks.
 
 :func:`pose_message` and :func:`vps_status_message` build them; the autopilot side is
-:class:`rpa_mavlink_bridge.sim.peer.AutopilotPeer`.
+:class:`rpa_mavlink_bridge.sim.peer.AutopilotPeer`, and :func:`vpe_with` waits there for one pose.
 """
 
 from __future__ import annotations
@@ -33,3 +33,13 @@ def vps_status_message(stamp_ns: int, reset_counter: int):
     m = VpsStatus(detected=True, track_state="acquired", reset_counter=reset_counter)
     m.header.stamp.sec, m.header.stamp.nanosec = sec_nanosec(stamp_ns)
     return m
+
+
+def vpe_with(peer, usec: int, timeout_s: float = 5.0):
+    """The VISION_POSITION_ESTIMATE with ``usec`` that ``peer`` (an AutopilotPeer) received, waiting up to
+    ``timeout_s``; AssertionError (with how many others came) when it does not come."""
+    got = peer.wait_for("VISION_POSITION_ESTIMATE", where=lambda m: m.usec == usec, timeout_s=timeout_s)
+    if not got:
+        raise AssertionError(f"no VISION_POSITION_ESTIMATE with usec {usec}: "
+                             f"{len(peer.messages('VISION_POSITION_ESTIMATE'))} others")
+    return got[0]

@@ -19,7 +19,7 @@ from rpa_common.testing import DiagnosticsWatch, node_process, ros_context, wait
 from rpa_interfaces.msg import AutopilotState, VpsStatus
 from rpa_mavlink_bridge import frames
 from rpa_mavlink_bridge.sim.peer import AutopilotPeer
-from rpa_mavlink_bridge.testing import pose_message, vps_status_message
+from rpa_mavlink_bridge.testing import pose_message, vpe_with, vps_status_message
 
 pytestmark = pytest.mark.ros
 S = 1_000_000_000
@@ -60,12 +60,6 @@ class Graph(DiagnosticsWatch):
 
     def status(self, stamp_ns: int, reset_counter: int) -> None:
         self.status_pub.publish(vps_status_message(stamp_ns, reset_counter))
-
-
-def vpe_with(peer: AutopilotPeer, usec: int, timeout_s: float = 5.0):
-    got = peer.wait_for("VISION_POSITION_ESTIMATE", where=lambda m: m.usec == usec, timeout_s=timeout_s)
-    assert got, f"no VISION_POSITION_ESTIMATE with usec {usec}: {len(peer.messages('VISION_POSITION_ESTIMATE'))} others"
-    return got[0]
 
 
 def bridge(peer: AutopilotPeer | None, **params):
