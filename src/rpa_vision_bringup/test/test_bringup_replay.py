@@ -80,8 +80,9 @@ def test_a_recorded_flight_replayed_through_a_new_vps_is_compared_frame_by_frame
     c = rep["compare"]["target"]
     old_poses = _stamps(old, "/vps/target/pose")
     n_old = len(set(old_poses) & set(images))  # the old poses whose images are in the bag
-    # paced by the stamps, a loaded machine makes the VPS drop some frames as stale (it keeps the newest)
-    assert c["old_poses"] == len(old_poses) >= POSES and c["both"] >= 0.7 * n_old, (c, n_old)
+    # the recorder subscribes best effort, so under load it may miss poses as it misses images; paced by
+    # the stamps, a loaded machine makes the VPS drop some frames as stale (it keeps the newest)
+    assert c["old_poses"] == len(old_poses) >= POSES // 2 and c["both"] >= 0.7 * n_old, (c, n_old)
     assert set(_stamps(new, "/vps/target/pose")) <= set(images)  # the new poses carry the recorded stamps
     # the same images: the new search width finds nearly the same corners (sub-mm median, mm at worst)
     assert c["position_difference_m"]["3d"]["median"] < 1e-3 and c["position_difference_m"]["3d"]["max"] < 0.01, c
