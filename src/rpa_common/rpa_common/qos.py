@@ -52,3 +52,12 @@ LATCHED_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 """Rarely changing state a late subscriber still needs (e.g. the EKF origin sent)."""
+
+AP_TF_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=5,
+    durability=DurabilityPolicy.VOLATILE,
+)
+"""ArduPilot's AP_DDS external-odometry reader on ``/ap/tf``, as AP_DDS_Topic_Table.h declares it:
+best effort, volatile, keep last 5 (vps_node's ``publish_ap_tf``)."""

@@ -35,7 +35,6 @@ from enum import StrEnum
 import numpy as np
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TransformStamped
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rpa_common.clock import steady_timer
 from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.errors import UserError
@@ -43,7 +42,7 @@ from rpa_common.geometry import Pose
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import Param, ParamSpec
-from rpa_common.qos import LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
+from rpa_common.qos import AP_TF_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from rpa_common.stamps import header_stamp_s
 from sensor_msgs.msg import CameraInfo, Image
 from tf2_msgs.msg import TFMessage
@@ -66,7 +65,6 @@ from rpa_vps.vps import (
 )
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, target_in_board
 from rpa_vps.vps.tf import (
-    AP_TF_DEPTH,
     AP_TF_TOPIC,
     VEHICLE_PARENTS,
     FrameIds,
@@ -131,10 +129,6 @@ PARAMETERS = ParamSpec(
           live=True),
     notes="See src/rpa_vps/docs/vps.md and config/vps_node.yaml.",
 )
-
-AP_TF_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
-                       depth=AP_TF_DEPTH, durability=DurabilityPolicy.VOLATILE)
-"""ArduPilot's /ap/tf reader, as AP_DDS_Topic_Table.h declares it."""
 
 LATENCY_WINDOW = 300
 OUTCOME_WINDOW = 30

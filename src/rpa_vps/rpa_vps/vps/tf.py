@@ -27,8 +27,6 @@ AP_TF_TOPIC = "/ap/tf"
 """The topic ArduPilot's DDS client subscribes for external odometry (``rt/ap/tf`` in DDS)."""
 AP_ODOM_FRAME = "odom"
 AP_BASE_FRAME = "base_link"
-AP_TF_DEPTH = 5
-"""ArduPilot's reader: best effort, volatile, keep last 5."""
 
 VEHICLE_PARENTS = ("map", "odom")
 """``tf_vehicle_parent``: which frame base_link hangs from on /tf."""
