@@ -57,6 +57,7 @@ from rpa_camera.camera_sources import EndOfStream, Frame, SourceConfig, open_sou
 from rpa_camera.camera_sources.sim import TIMINGS, TRAJECTORIES
 from rpa_camera.errors import CameraError, CameraInfoError, CameraSourceError
 from rpa_camera.image_codec import ENCODINGS, to_compressed_msg, to_msg
+from rpa_common import names
 
 DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
                "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
@@ -94,7 +95,7 @@ PARAMETERS = ParamSpec(
     Param("width", 0, "output width (px), 0 = native (one of width, height 0 keeps the aspect ratio)", 0, 16384),
     Param("height", 0, "output height (px), 0 = native", 0, 16384),
     Param("encoding", "bgr8", "output encoding", choices=tuple(ENCODINGS)),
-    Param("frame_id", "camera_optical_frame", "frame_id of image and camera_info "
+    Param("frame_id", names.CAMERA_FRAME, "frame_id of image and camera_info "
           "(an optical frame: z forward, x right, y down)"),
     Param("camera_info_url", "", "camera_info YAML (camera_calibration_parsers format): /path, file:///path "
           "or package://pkg/path; empty: sim model or uncalibrated"),
@@ -206,21 +207,22 @@ class CameraNode(Node):
     def _create_publishers(self) -> None:
         """camera/image_raw, its JPEG and camera/camera_info (REP-2003: a driver publishes reliable);
         in sim mode the ground truth, and /clock with sim time."""
-        self.image_pub = self.create_publisher(Image, "camera/image_raw", DRIVER_QOS)
-        self.jpeg_pub = self.create_publisher(CompressedImage, "camera/image_raw/compressed", DRIVER_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, "camera/camera_info", DRIVER_QOS)
+        self.image_pub = self.create_publisher(Image, names.CAMERA_IMAGE, DRIVER_QOS)
+        self.jpeg_pub = self.create_publisher(CompressedImage, names.CAMERA_IMAGE_COMPRESSED,
+                                               DRIVER_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, DRIVER_QOS)
         self.gt_pub = None
         self.clock_pub = None
         if self.kind == "sim" or getattr(self.source, "has_ground_truth", False):  # a bag replays its own
             from geometry_msgs.msg import PoseStamped
 
             self._PoseStamped = PoseStamped
-            self.gt_pub = self.create_publisher(PoseStamped, "camera/ground_truth/target_pose", RELIABLE_QOS)
+            self.gt_pub = self.create_publisher(PoseStamped, names.CAMERA_GROUND_TRUTH, RELIABLE_QOS)
         if getattr(self.source, "timing", "") == "sim_time":  # the sim on sim_time, a bag: their own clock
             from rosgraph_msgs.msg import Clock
 
             self._Clock = Clock
-            self.clock_pub = self.create_publisher(Clock, "/clock", RELIABLE_QOS)
+            self.clock_pub = self.create_publisher(Clock, names.CLOCK, RELIABLE_QOS)
 
     def _list_diagnostics(self, fps: float, encoding: str) -> None:
         """The counters (listed from the start, not only once they happen) and the fixed values."""

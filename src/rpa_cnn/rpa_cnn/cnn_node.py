@@ -49,6 +49,7 @@ from sensor_msgs.msg import Image
 from vision_msgs.msg import Classification, ObjectHypothesis, VisionInfo
 
 from rpa_camera.image_codec import image_to_array, to_bgr, to_gray, to_msg
+from rpa_common import names
 from rpa_interfaces.srv import Classify
 
 DESCRIPTION = ("CNN image classifier: the ~/classify service (an image and an optional region in, labels "
@@ -94,9 +95,9 @@ class CnnNode(Node):
 
         self.pub_info = None
         if self.topic_mode:
-            self.pub_class = self.create_publisher(Classification, "classification", RELIABLE_QOS)
-            self.pub_info = self.create_publisher(VisionInfo, "vision_info", LATCHED_QOS)
-            self.pub_overlay = self.create_publisher(Image, "overlay", SENSOR_QOS)
+            self.pub_class = self.create_publisher(Classification, names.CNN_CLASSIFICATION, RELIABLE_QOS)
+            self.pub_info = self.create_publisher(VisionInfo, names.CNN_VISION_INFO, LATCHED_QOS)
+            self.pub_overlay = self.create_publisher(Image, names.CNN_OVERLAY, SENSOR_QOS)
             self.diag.expect_flow("frames_received", no_frames_s, "images", level=ERROR)
         self._load_model()
         PARAMETERS.watch(self, self._params_set)
@@ -106,7 +107,7 @@ class CnnNode(Node):
         self._pending: Image | None = None
         self._worker: Worker | None = None
         if self.topic_mode:
-            self.create_subscription(Image, "image_in", self._on_image, SENSOR_QOS)
+            self.create_subscription(Image, names.CNN_IMAGE_IN, self._on_image, SENSOR_QOS)
             self._worker = Worker("cnn_worker", self._work, on_error=self._worker_error).start()
         steady_timer(self, 1.0, self._update_diagnostics)
         self._update_diagnostics()

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
+from rpa_common import names
 from rpa_common.clock import steady_timer
 from rpa_common.qos import RELIABLE_QOS
 
@@ -57,7 +58,7 @@ class Diagnostics:
         self._flows: dict[str, _Flow] = {}
         self._lock = threading.Lock()
         self.publish_failures = 0
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", RELIABLE_QOS)
+        self._pub = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS, RELIABLE_QOS)
         # On the steady clock: under use_sim_time a node timer stops whenever /clock pauses,
         # and that is exactly when health must still be published.
         self._timer = steady_timer(node, period_s, self.publish)

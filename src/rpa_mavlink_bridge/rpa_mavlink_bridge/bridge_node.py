@@ -41,6 +41,7 @@ from rpa_common.qos import RELIABLE_QOS
 from rpa_common.stamps import header_stamp_ns
 from std_msgs.msg import Header
 
+from rpa_common import names
 from rpa_interfaces.msg import (
     AutopilotEkfStatus,
     AutopilotLocalPosition,
@@ -63,13 +64,13 @@ from rpa_mavlink_bridge.feeders import Publisher, PublisherGate, fully_qualified
 from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
 from rpa_mavlink_bridge.signing import load_signing_key
 
-DEFAULT_TOPICS = {"pose_cov": "vps/vehicle/pose_cov", "pose": "vps/vehicle/pose"}
+DEFAULT_TOPICS = {"pose_cov": names.VPS_VEHICLE_POSE_COV, "pose": names.VPS_VEHICLE_POSE}
 
 PARAMETERS = ParamSpec(
     Param("input_type", "pose_cov", "input message type: pose_cov (PoseWithCovarianceStamped) or pose "
           "(PoseStamped)", choices=("pose_cov", "pose")),
     Param("pose_topic", "", "input topic; empty = vps/vehicle/pose_cov or vps/vehicle/pose by input_type"),
-    Param("status_topic", "vps/status", "rpa_interfaces/VpsStatus topic giving reset_counter; empty = none"),
+    Param("status_topic", names.VPS_STATUS, "rpa_interfaces/VpsStatus topic giving reset_counter; empty = none"),
     Param("status_wait_s", 0.1, "hold a pose at most this long for the VpsStatus of its stamp (its reset_counter); "
           "0 = never wait", 0.0, 1.0),
     Param("url", "udpin:127.0.0.1:14550", "link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or /dev/ttyAMA0"),
@@ -95,7 +96,7 @@ PARAMETERS = ParamSpec(
           1.0, 100.0),
     Param("pose_timeout_s", 0.3, "poses older than this (header stamp vs node clock) are dropped, never sent",
           0.01, 5.0),
-    Param("expected_frame_id", "map", "frame_id a pose must have; empty = accept any"),
+    Param("expected_frame_id", names.MAP_FRAME, "frame_id a pose must have; empty = accept any"),
     Param("covariance_source", "message", "message (fallback: configured), configured, or unknown (NaN)",
           choices=COVARIANCE_SOURCES),
     Param("position_noise_m", 0.05, "1-sigma position noise used when the message has no usable covariance",
@@ -112,7 +113,7 @@ PARAMETERS = ParamSpec(
     Param("origin_max_attempts", 10, "give up repeating the origin after this many sends", 1, 1000),
     Param("local_position_rate_hz", 5.0, "request LOCAL_POSITION_NED at this rate; 0 = do not request", 0.0, 50.0),
     Param("ekf_status_rate_hz", 2.0, "request EKF_STATUS_REPORT at this rate; 0 = do not request", 0.0, 50.0),
-    Param("autopilot_frame_id", "map", "frame_id of autopilot/local_position (ENU)"),
+    Param("autopilot_frame_id", names.MAP_FRAME, "frame_id of autopilot/local_position (ENU)"),
 )
 
 
@@ -166,10 +167,10 @@ class BridgeNode(Node):
         # "connected" alone is not health: the autopilot's heartbeats and the poses must keep coming.
         self.diag.expect_flow("link_autopilot_heartbeats", p["autopilot_timeout_s"], "autopilot heartbeats", ERROR)
         self.diag.expect_flow("sent", max(1.0, p["pose_timeout_s"]), "poses sent", WARN)
-        self.pub_state = self.create_publisher(AutopilotState, "autopilot/state", RELIABLE_QOS)
-        self.pub_ekf = self.create_publisher(AutopilotEkfStatus, "autopilot/ekf_status", RELIABLE_QOS)
-        self.pub_local = self.create_publisher(AutopilotLocalPosition, "autopilot/local_position", RELIABLE_QOS)
-        self.pub_text = self.create_publisher(AutopilotStatusText, "autopilot/statustext", RELIABLE_QOS)
+        self.pub_state = self.create_publisher(AutopilotState, names.AUTOPILOT_STATE, RELIABLE_QOS)
+        self.pub_ekf = self.create_publisher(AutopilotEkfStatus, names.AUTOPILOT_EKF_STATUS, RELIABLE_QOS)
+        self.pub_local = self.create_publisher(AutopilotLocalPosition, names.AUTOPILOT_LOCAL_POSITION, RELIABLE_QOS)
+        self.pub_text = self.create_publisher(AutopilotStatusText, names.AUTOPILOT_STATUSTEXT, RELIABLE_QOS)
         topic = p["pose_topic"] or DEFAULT_TOPICS[p["input_type"]]
         msg_type = PoseWithCovarianceStamped if p["input_type"] == "pose_cov" else PoseStamped
         self.gate = PublisherGate(topic, fully_qualified(p["pose_publisher_node"], self.get_namespace()),

@@ -27,10 +27,11 @@ from rpa_common.qos import SENSOR_QOS
 from rpa_common.stamps import header_stamp_s, stamp_s
 from sensor_msgs.msg import Image
 
+from rpa_common import names
 from rpa_vision_bringup.stats import StreamStats
 
 PARAMETERS = ParamSpec(
-    Param("image_topic", "camera/image_raw", "Image topic to watch"),
+    Param("image_topic", names.CAMERA_IMAGE, "Image topic to watch"),
     Param("expected_fps", 30.0, "Camera rate, for counting missing frames", 0.1, 1000.0),
     Param("report_period_s", 1.0, "Seconds between report lines", 0.1, 60.0),
     Param("summary_path", "", "Write the final summary here as JSON ('' = don't)"),
@@ -50,7 +51,7 @@ class FlightMonitor(Node):
         if self.sim_time:
             from rosgraph_msgs.msg import Clock
 
-            self.create_subscription(Clock, "/clock", self._on_clock, 10)
+            self.create_subscription(Clock, names.CLOCK, self._on_clock, 10)
         self._last_report = (0, time.monotonic())
         self.diag = Diagnostics(self, "flight monitor")
         self.create_subscription(Image, self.image_topic, self._on_image, SENSOR_QOS)

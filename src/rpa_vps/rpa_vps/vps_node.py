@@ -51,6 +51,7 @@ from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError, ImageCodecError
 from rpa_camera.image_codec import image_to_array, to_gray
 from rpa_camera.target import ChessboardTarget
+from rpa_common import names
 from rpa_interfaces.msg import VpsStatus
 from rpa_vps.vps import (
     CovarianceModel,
@@ -88,16 +89,16 @@ PARAMETERS = ParamSpec(
     Param("board_xyz_m", [0.0, 0.0, 0.0], "board frame (centre, z out of the face) in map (m)", length=3),
     Param("board_rpy_deg", [0.0, 0.0, 0.0], "board frame orientation in map (deg); 0,0,0 = lying face up, "
           "columns along map x", length=3),
-    Param("map_frame_id", "map", "frame_id of the vehicle pose"),
-    Param("camera_frame_id", "camera_optical_frame", "frame_id of the target pose when the image has none; "
+    Param("map_frame_id", names.MAP_FRAME, "frame_id of the vehicle pose"),
+    Param("camera_frame_id", names.CAMERA_FRAME, "frame_id of the target pose when the image has none; "
           "the camera's frame on /tf_static (set it to the camera's frame_id)"),
-    Param("base_frame_id", "base_link", "the vehicle body frame on /tf and /tf_static"),
-    Param("odom_frame_id", "odom", "the odom frame, when tf_vehicle_parent is odom"),
-    Param("board_frame_id", "board", "the board frame (centre, z out of the face) on /tf_static"),
-    Param("target_frame_id", "target", "the target frame (OpenCV's object frame) on /tf_static"),
+    Param("base_frame_id", names.BASE_FRAME, "the vehicle body frame on /tf and /tf_static"),
+    Param("odom_frame_id", names.ODOM_FRAME, "the odom frame, when tf_vehicle_parent is odom"),
+    Param("board_frame_id", names.BOARD_FRAME, "the board frame (centre, z out of the face) on /tf_static"),
+    Param("target_frame_id", names.TARGET_FRAME, "the target frame (OpenCV's object frame) on /tf_static"),
     Param("publish_tf_static", True, "latch base_link -> camera and map -> board -> target on /tf_static"),
     Param("publish_tf", True, "broadcast the vehicle on /tf for each pose (stamp = the image's)", live=True),
-    Param("tf_vehicle_parent", "map", "parent of base_link on /tf: map, or odom (REP-105; odom = map, "
+    Param("tf_vehicle_parent", names.MAP_FRAME, "parent of base_link on /tf: map, or odom (REP-105; odom = map, "
           "latched as identity map -> odom)", choices=VEHICLE_PARENTS),
     Param("publish_ap_tf", False, "also publish ArduPilot's AP_DDS external odometry: odom -> base_link on "
           "/ap/tf (TFMessage, best effort, keep last 5)"),
@@ -204,18 +205,19 @@ class VpsNode(Node):
         self._set_health(p["health_no_frames_error_s"], p["health_no_pose_warn_s"])
         PARAMETERS.watch(self, self._on_parameters)
         self._outcomes: deque[str] = deque(maxlen=OUTCOME_WINDOW)
-        self.pub_target = self.create_publisher(PoseStamped, "vps/target/pose", RELIABLE_QOS)
-        self.pub_target_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/target/pose_cov", RELIABLE_QOS)
-        self.pub_vehicle = self.create_publisher(PoseStamped, "vps/vehicle/pose", RELIABLE_QOS)
-        self.pub_vehicle_cov = self.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov",
+        self.pub_target = self.create_publisher(PoseStamped, names.VPS_TARGET_POSE, RELIABLE_QOS)
+        self.pub_target_cov = self.create_publisher(PoseWithCovarianceStamped, names.VPS_TARGET_POSE_COV,
+                                                    RELIABLE_QOS)
+        self.pub_vehicle = self.create_publisher(PoseStamped, names.VPS_VEHICLE_POSE, RELIABLE_QOS)
+        self.pub_vehicle_cov = self.create_publisher(PoseWithCovarianceStamped, names.VPS_VEHICLE_POSE_COV,
                                                      RELIABLE_QOS)
-        self.pub_status = self.create_publisher(VpsStatus, "vps/status", RELIABLE_QOS)
+        self.pub_status = self.create_publisher(VpsStatus, names.VPS_STATUS, RELIABLE_QOS)
         # TF topics are absolute, as tf2's broadcasters make them (a namespaced bring-up remaps them).
-        self.pub_tf = self.create_publisher(TFMessage, "/tf", RELIABLE_QOS)
+        self.pub_tf = self.create_publisher(TFMessage, names.TF, RELIABLE_QOS)
         self.pub_ap_tf = self.create_publisher(TFMessage, AP_TF_TOPIC, AP_TF_QOS) if p["publish_ap_tf"] else None
         self.pub_tf_static = None
         if p["publish_tf_static"]:
-            self.pub_tf_static = self.create_publisher(TFMessage, "/tf_static", LATCHED_QOS)
+            self.pub_tf_static = self.create_publisher(TFMessage, names.TF_STATIC, LATCHED_QOS)
             self.pub_tf_static.publish(tf_message(static_transforms(
                 self.tf_ids, T_cam_in_base, T_board_in_map, target_in_board(self.target), self.tf_parent),
                 self.get_clock().now().to_msg()))
@@ -227,8 +229,8 @@ class VpsNode(Node):
         self._running = True
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
-        self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
-        self.create_subscription(Image, "camera/image_raw", self._on_image, SENSOR_QOS)
+        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info, SENSOR_QOS)
+        self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image, SENSOR_QOS)
         steady_timer(self, 1.0, self._update_diagnostics)
         self._worker = threading.Thread(target=self._work, name="vps_worker", daemon=True)
         self._worker.start()

@@ -23,12 +23,14 @@ from dataclasses import dataclass
 
 from rpa_common.geometry import Pose
 
-AP_TF_TOPIC = "/ap/tf"
-"""The topic ArduPilot's DDS client subscribes for external odometry (``rt/ap/tf`` in DDS)."""
-AP_ODOM_FRAME = "odom"
-AP_BASE_FRAME = "base_link"
+from rpa_common import names
 
-VEHICLE_PARENTS = ("map", "odom")
+AP_TF_TOPIC = names.AP_TF
+"""The topic ArduPilot's DDS client subscribes for external odometry (``rt/ap/tf`` in DDS)."""
+AP_ODOM_FRAME = names.ODOM_FRAME
+AP_BASE_FRAME = names.BASE_FRAME
+
+VEHICLE_PARENTS = (names.MAP_FRAME, names.ODOM_FRAME)
 """``tf_vehicle_parent``: which frame base_link hangs from on /tf."""
 
 
@@ -36,12 +38,12 @@ VEHICLE_PARENTS = ("map", "odom")
 class FrameIds:
     """The frame ids of the tree (REP-105 names by default)."""
 
-    map: str = "map"
-    odom: str = "odom"
-    base_link: str = "base_link"
-    camera: str = "camera_optical_frame"
-    board: str = "board"
-    target: str = "target"
+    map: str = names.MAP_FRAME
+    odom: str = names.ODOM_FRAME
+    base_link: str = names.BASE_FRAME
+    camera: str = names.CAMERA_FRAME
+    board: str = names.BOARD_FRAME
+    target: str = names.TARGET_FRAME
 
     def check(self) -> None:
         """Each id non-empty, without a leading ``/`` (tf2 refuses those), and all different."""
