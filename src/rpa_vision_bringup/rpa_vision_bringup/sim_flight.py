@@ -58,6 +58,7 @@ from rpa_common.cli import cli_main
 from rpa_common.errors import UserError
 from rpa_common.stamps import header_stamp_s
 
+from rpa_camera.camera_sources.sim import TRAJECTORIES
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
 STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
@@ -78,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
-    p.add_argument("--trajectory", default="hover", choices=("hover", "static", "approach", "circle"),
+    p.add_argument("--trajectory", default="hover", choices=TRAJECTORIES,
                    help="sim camera trajectory (default hover)")
     p.add_argument("--distance", type=float, default=0.0,
                    help="camera height above the pad in m (default: where the pad spans half the image)")

@@ -37,7 +37,8 @@ from rpa_camera.camera_model import CameraModel
 from rpa_camera.camera_sources.base import CameraSource, EventSink, Frame, OutputFormat
 from rpa_camera.errors import CameraSourceError, SimError
 
-TRAJECTORIES = ("hover", "approach", "circle", "static")
+TRAJECTORIES = ("hover", "approach", "circle", "static", "landing", "fast")
+LANDING_START_M = 4.0  # the landing trajectory's start height when distance_m is 0
 TIMINGS = ("auto", "realtime", "sim_time")
 DEFAULT_SIZE = (1280, 720)
 RENDER_AHEAD = 2  # frames rendered ahead of their tick (a render thread beside the publishing one)
@@ -52,8 +53,11 @@ class SimSource(CameraSource):
     The board has ``board_inner_cols`` x ``board_inner_rows`` inner corners of ``board_square_size_m``
     and a white border of ``board_border_m`` (< 0: one square). ``trajectory``: ``hover`` (small wobble),
     ``static``, ``approach`` (from 2.5x to 0.8x ``distance_m`` over ``period_s``) or ``circle``
-    (radius 0.3x ``distance_m``, one turn per ``period_s``); ``distance_m`` 0 puts the board at
-    half the image width. The effects are those of :class:`rpa_camera.sim.Effects`.
+    (radius 0.3x ``distance_m``, one turn per ``period_s``), ``landing`` (from ``distance_m``, default
+    4 m, down to 0.15 m above the board over ``period_s``, with offset, sway and yaw:
+    :func:`rpa_camera.sim.landing`) or ``fast`` (agile sweeps and yaw at ``distance_m``:
+    :func:`rpa_camera.sim.fast`); ``distance_m`` 0 puts the board at half the image width. The
+    effects are those of :class:`rpa_camera.sim.Effects`.
     """
 
     kind = "sim"
@@ -243,7 +247,7 @@ class SimSource(CameraSource):
 def _build(w: int, h: int, cols: int, rows: int, square: float, border: float, hfov: float,
            distortion: Sequence[float], trajectory: str, distance: float, period: float, ss: int, blur: float,
            noise: float, jpeg: int, exposure: float, motion_blur: str, seed: int) -> object:
-    from rpa_camera.sim import Effects, SimCamera, approach, circle, fronto_distance_m, hover
+    from rpa_camera.sim import Effects, SimCamera, approach, circle, fast, fronto_distance_m, hover, landing
     from rpa_camera.sim.trajectory import StaticTrajectory
     from rpa_camera.target import ChessboardTarget
 
@@ -259,6 +263,10 @@ def _build(w: int, h: int, cols: int, rows: int, square: float, border: float, h
         traj = StaticTrajectory(hover(board, dist, wobble_m=0.0, wobble_deg=0.0).pose(0.0))
     elif trajectory == "approach":
         traj = approach(board, 2.5 * dist, 0.8 * dist, period)
+    elif trajectory == "landing":
+        traj = landing(board, start_height_m=distance if distance > 0 else LANDING_START_M, duration_s=period)
+    elif trajectory == "fast":
+        traj = fast(board, dist)
     else:
         traj = circle(board, 0.3 * dist, dist, period)
     effects = Effects(blur_sigma_px=float(blur), noise_sigma_dn=float(noise), jpeg_quality=int(jpeg),

@@ -75,8 +75,10 @@ from rpa_camera.sim.trajectory import (
     approach,
     as_trajectory,
     circle,
+    fast,
     fronto_distance_m,
     hover,
+    landing,
 )
 
 __all__ = [
@@ -97,7 +99,9 @@ __all__ = [
     "approach",
     "as_trajectory",
     "circle",
+    "fast",
     "fronto_distance_m",
     "hover",
+    "landing",
     "motion_kernel",
 ]

@@ -177,3 +177,77 @@ def circle(target: ChessboardTarget, radius_m: float, distance_m: float, period_
         return look_at(eye, c, up=(0.0, -1.0, 0.0))
 
     return FunctionTrajectory(fn, duration_s=period_s)
+
+
+def _ease(s: float) -> float:
+    """0 -> 1 over ``s`` in [0, 1] with zero speed at both ends (half a cosine); clamped outside."""
+    s = min(max(s, 0.0), 1.0)
+    return 0.5 - 0.5 * math.cos(math.pi * s)
+
+
+def _gusts(t: float, w: float, phase: float) -> float:
+    """A wind-like sway in [-1, 1]: three sines of incommensurate frequencies (no repeat in a flight)."""
+    return (0.6 * math.sin(w * t + phase) + 0.3 * math.sin(2.37 * w * t + 2.0 * phase + 1.0)
+            + 0.1 * math.sin(5.11 * w * t + 3.0 * phase + 2.0))
+
+
+def landing(target: ChessboardTarget, start_height_m: float = 4.0, end_height_m: float = 0.15,
+            duration_s: float = 20.0, offset_m: tuple[float, float] = (0.35, -0.25), sway_m: float = 0.12,
+            yaw_deg: float = 60.0, yaw_sway_deg: float = 4.0, tilt_deg: float = 3.0,
+            gust_period_s: float = 3.0) -> FunctionTrajectory:
+    """A precision landing onto the pad (the board lying face up, the camera looking down at it).
+
+    The height above the pad (``-z`` of the camera in the target frame) goes from ``start_height_m``
+    to ``end_height_m`` over ``duration_s``, easing in and out (zero vertical speed at both ends),
+    then holds. The camera starts ``offset_m`` (x, y) off the pad's centre and converges onto it
+    with the same easing; on top, a wind-like sway of ``sway_m`` (scaled by the height over the
+    start height, so it stays a similar share of the view), small roll/pitch of ``tilt_deg``, and a
+    yaw (about the optical axis) turning ``yaw_deg`` over the descent plus a ``yaw_sway_deg`` wobble.
+    Everything is smooth in ``t``; ``pose(t)`` is a pure function of ``t``.
+    """
+    _check_positive(start_height_m=start_height_m, end_height_m=end_height_m, duration_s=duration_s,
+                    gust_period_s=gust_period_s)
+    if end_height_m >= start_height_m:
+        raise SimError(f"a landing descends: end_height_m ({end_height_m}) must be below start_height_m "
+                       f"({start_height_m})")
+    c = target.center
+    ox, oy = (float(v) for v in offset_m)
+    w = 2.0 * math.pi / gust_period_s
+
+    def fn(t: float) -> Pose:
+        e = _ease(t / duration_s)
+        tt = min(max(t, 0.0), duration_s)  # the sway and yaw hold too once landed
+        h = start_height_m + (end_height_m - start_height_m) * e
+        sway = sway_m * h / start_height_m
+        xy = (1.0 - e) * np.array([ox, oy]) + sway * np.array([_gusts(tt, w, 0.0), _gusts(tt, 0.83 * w, 1.3)])
+        yaw = math.radians(yaw_deg * e + yaw_sway_deg * _gusts(tt, 0.61 * w, 2.1))
+        tilt = math.radians(tilt_deg) * np.array([_gusts(tt, 1.7 * w, 0.4), _gusts(tt, 1.9 * w, 2.6), 0.0])
+        R = so3_exp([0.0, 0.0, yaw]) @ so3_exp(tilt)
+        return Pose(R, c + np.array([xy[0], xy[1], -h]))
+
+    return FunctionTrajectory(fn, duration_s=duration_s)
+
+
+def fast(target: ChessboardTarget, distance_m: float, sweep_m: float | None = None, period_s: float = 2.0,
+         yaw_deg: float = 45.0, duration_s: float | None = None) -> FunctionTrajectory:
+    """Agile small-copter motion ``distance_m`` in front of the board: quick lateral sweeps of
+    ``sweep_m`` (default 0.3 x ``distance_m``) in x, and half of it in y at 1.7x the rate, one x sweep
+    per ``period_s`` (peak speed ``2 pi sweep_m / period_s``), a +-10 % bob in distance, and a yaw
+    about the optical axis of +-``yaw_deg`` at 1.3x the sweep rate (peak rate
+    ``yaw_deg * 2.6 pi / period_s`` deg/s: about 180 deg/s by default). The camera keeps aiming
+    at the board's centre (a gimballed or well-flown camera), so the board stays in view.
+    Motion blur comes from the renderer's effects (``Effects.exposure_s``), not from here.
+    """
+    _check_positive(distance_m=distance_m, period_s=period_s)
+    sweep = 0.3 * distance_m if sweep_m is None else float(sweep_m)
+    c = target.center
+    w = 2.0 * math.pi / period_s
+
+    def fn(t: float) -> Pose:
+        eye = c + np.array([sweep * math.sin(w * t), 0.5 * sweep * math.sin(1.7 * w * t + 0.7),
+                            -distance_m * (1.0 + 0.1 * math.sin(0.9 * w * t + 1.9))])
+        aim = look_at(eye, c, up=(0.0, -1.0, 0.0))
+        yaw = math.radians(yaw_deg) * math.sin(1.3 * w * t)
+        return Pose(aim.R @ so3_exp([0.0, 0.0, yaw]), eye)
+
+    return FunctionTrajectory(fn, duration_s=duration_s)
