@@ -37,13 +37,15 @@ from rpa_common.geometry import Pose
 from rpa_common.rotations import quaternion_angle
 from rpa_common.stamps import header_stamp_s
 
+from rpa_common import names
 from rpa_vision_bringup.stats import StreamStats
 
-VPS_POSE = "/vps/target/pose"
-GROUND_TRUTH = "/camera/ground_truth/target_pose"
-VPS_STATUS = "/vps/status"
-VPS_VEHICLE = "/vps/vehicle/pose"
-CLOCK = "/clock"
+# The topics of a pipeline in the root namespace (bag topics are absolute); see flight_topics().
+VPS_POSE = names.resolve(names.VPS_TARGET_POSE)
+GROUND_TRUTH = names.resolve(names.CAMERA_GROUND_TRUTH)
+VPS_STATUS = names.resolve(names.VPS_STATUS)
+VPS_VEHICLE = names.resolve(names.VPS_VEHICLE_POSE)
+CLOCK = names.CLOCK
 
 THESIS_PERCENT_OF_RANGE = {0.5: 2.0, 1.0: 3.0, 1.5: 9.0, 2.0: 17.0}
 """The thesis's Table 6.8: mean position error in percent of range per 50 cm bin (lower edge, m)."""
@@ -55,6 +57,34 @@ MAX_CLOCK_RATE_DIFF = 0.05
 """Stamps advancing more than 5 % faster or slower than the recorder's clock are not real time."""
 MIN_RATIO_SPAN_S = 2.0
 """Compare the two clocks' rates only over at least this much recording."""
+
+
+@dataclass(frozen=True)
+class FlightTopics:
+    """The absolute bag topics of one pipeline: the VPS estimate, the ground truth, the vehicle
+    pose and the VPS status."""
+
+    estimate: str
+    reference: str
+    vehicle: str
+    status: str
+
+
+def flight_topics(namespace: str = "") -> FlightTopics:
+    """The topics a pipeline started in ``namespace`` (``""``, ``/uav1``) records."""
+    return FlightTopics(*(names.resolve(n, namespace) for n in (
+        names.VPS_TARGET_POSE, names.CAMERA_GROUND_TRUTH, names.VPS_VEHICLE_POSE, names.VPS_STATUS)))
+
+
+def bag_namespaces(topics: Iterable[str]) -> list[str]:
+    """The namespaces (``""`` for the root) under which ``topics`` hold a pipeline's VPS poses or
+    ground truth, sorted: what a bag of one vehicle (or of a fleet) was recorded under."""
+    found = set()
+    for t in topics:
+        for rel in (names.VPS_TARGET_POSE, names.VPS_VEHICLE_POSE, names.CAMERA_GROUND_TRUTH):
+            if t.endswith("/" + rel):
+                found.add(t[:-len(rel) - 1])
+    return sorted(found)
 
 
 def associate(t_a: np.ndarray, t_b: np.ndarray, tol_s: float) -> tuple[np.ndarray, np.ndarray]:

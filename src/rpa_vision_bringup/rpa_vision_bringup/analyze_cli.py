@@ -26,6 +26,7 @@ from rpa_common.errors import UserError
 from rpa_common.stamps import header_stamp_s
 from tqdm import tqdm
 
+from rpa_common import names
 from rpa_vision_bringup import analysis as an
 from rpa_vision_bringup.recording import bag_state, read_bag
 
@@ -34,10 +35,16 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="analyze_flight", description=__doc__.split("\n\n")[0])
     p.add_argument("bag", type=Path, help="rosbag2 folder (with metadata.yaml)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <bag>_analysis)")
-    p.add_argument("--estimate", default=an.VPS_POSE, help=f"estimate topic (default {an.VPS_POSE})")
-    p.add_argument("--reference", default=an.GROUND_TRUTH, help=f"reference topic (default {an.GROUND_TRUTH})")
-    p.add_argument("--vehicle-estimate", default=an.VPS_VEHICLE,
-                   help=f"vehicle pose topic (default {an.VPS_VEHICLE})")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="the pipeline's namespace, e.g. /uav1 (default: the one the bag's VPS topics are "
+                        "under; a bag of several vehicles needs it)")
+    p.add_argument("--estimate", default=None,
+                   help=f"estimate topic (default {names.VPS_TARGET_POSE} in the namespace; relative names "
+                        "resolve there)")
+    p.add_argument("--reference", default=None,
+                   help=f"reference topic (default {names.CAMERA_GROUND_TRUTH} in the namespace)")
+    p.add_argument("--vehicle-estimate", default=None,
+                   help=f"vehicle pose topic (default {names.VPS_VEHICLE_POSE} in the namespace)")
     p.add_argument("--vps-params", type=Path, default=None,
                    help="vps_node's parameters (a ROS params file, vps_node: ros__parameters: ...): the board, "
                         "its placement and the camera extrinsics, for the vehicle truth in map")
@@ -93,9 +100,48 @@ def _message_count(bag: Path) -> int | None:
         return None
 
 
-def _read(bag: Path, pose_topics: Sequence[str]) -> tuple[int, list, dict[str, list], list]:
+def _bag_topics(bag: Path) -> list[str]:
+    """The topics metadata.yaml lists (empty when it cannot be read: an unfinished bag)."""
+    try:
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+        return [t["topic_metadata"]["name"] for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]]
+    except Exception:
+        return []
+
+
+def _namespace(bag: Path, given: str | None) -> str:
+    """The pipeline namespace to analyse in ``bag``: ``--namespace``, else the only one the bag's VPS
+    topics are under (the root when there are none, or when the root is among them)."""
+    if given is not None:
+        try:
+            return names.normalize_namespace(given)
+        except ValueError as exc:
+            raise UserError(f"--namespace: {exc}") from None
+    found = an.bag_namespaces(_bag_topics(bag))
+    if not found or "" in found:
+        return ""
+    if len(found) > 1:
+        raise UserError(f"{bag} holds the pipelines of several namespaces ({', '.join(found)}): "
+                        "choose one with --namespace")
+    print(f"analyze_flight: note: analysing namespace {found[0]} (the only one in {bag.name})", flush=True)
+    return found[0]
+
+
+def _resolve_topics(args: argparse.Namespace) -> None:
+    """--estimate, --reference, --vehicle-estimate and the status topic as absolute bag topics in
+    the namespace (given or detected)."""
+    ns = _namespace(args.bag, args.namespace)
+    default = an.flight_topics(ns)
+    args.estimate = names.resolve(args.estimate, ns) if args.estimate else default.estimate
+    args.reference = names.resolve(args.reference, ns) if args.reference else default.reference
+    args.vehicle_estimate = names.resolve(args.vehicle_estimate, ns) if args.vehicle_estimate else default.vehicle
+    args.status_topic = default.status
+
+
+def _read(bag: Path, pose_topics: Sequence[str], status_topic: str = an.VPS_STATUS
+          ) -> tuple[int, list, dict[str, list], list]:
     """(message count, (topic, stamp, msg) per message with images cut to their header,
-    the messages of each of ``pose_topics``, the VPS status messages)."""
+    the messages of each of ``pose_topics``, the messages of ``status_topic``)."""
     msgs: list[tuple[str, int, object]] = []
     poses: dict[str, list] = {t: [] for t in pose_topics}
     status = []
@@ -110,7 +156,7 @@ def _read(bag: Path, pose_topics: Sequence[str]) -> tuple[int, list, dict[str, l
             msgs.append((m.topic, m.timestamp_ns, _HeaderOnly(m.msg.header)))
         if m.topic in poses:
             poses[m.topic].append(m.msg)
-        if m.topic == an.VPS_STATUS:
+        if m.topic == status_topic:
             status.append(m.msg)
     if n == 0:
         raise UserError(f"bag {bag} holds no messages")
@@ -218,8 +264,9 @@ def _run(argv: Sequence[str] | None) -> int:
     out = _output_folder(args.bag, args.out)
     chain = _check_options(args)
     _unfinished_note(args.bag)
+    _resolve_topics(args)
     topics = (args.estimate, args.reference, args.vehicle_estimate)
-    n, msgs, poses, status = _read(args.bag, topics)
+    n, msgs, poses, status = _read(args.bag, topics, args.status_topic)
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
     report: dict = {"bag": str(args.bag), "messages": n, "topics": an.topic_stats(msgs)}

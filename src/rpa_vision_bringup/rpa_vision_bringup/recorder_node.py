@@ -52,31 +52,32 @@ from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.params import Param, ParamSpec
 
+from rpa_common import names
 from rpa_vision_bringup.recording import BagWriter, normalize_type, offered_qos, reindex
 
 DEFAULT_TOPICS = [
-    "camera/camera_info", "camera/ground_truth/target_pose",
-    "vps/target/pose", "vps/target/pose_cov", "vps/vehicle/pose", "vps/vehicle/pose_cov", "vps/status",
-    "/diagnostics",
+    names.CAMERA_INFO, names.CAMERA_GROUND_TRUTH,
+    names.VPS_TARGET_POSE, names.VPS_TARGET_POSE_COV, names.VPS_VEHICLE_POSE, names.VPS_VEHICLE_POSE_COV,
+    names.VPS_STATUS, names.DIAGNOSTICS,
 ]
 
 # The types of the suite's topics: a recorded topic listed here is subscribed at start.
-DEFAULT_TOPIC_TYPES = [
-    "camera/image_raw:sensor_msgs/msg/Image",
-    "camera/image_raw/compressed:sensor_msgs/msg/CompressedImage",
-    "camera/camera_info:sensor_msgs/msg/CameraInfo",
-    "camera/ground_truth/target_pose:geometry_msgs/msg/PoseStamped",
-    "vps/target/pose:geometry_msgs/msg/PoseStamped",
-    "vps/target/pose_cov:geometry_msgs/msg/PoseWithCovarianceStamped",
-    "vps/vehicle/pose:geometry_msgs/msg/PoseStamped",
-    "vps/vehicle/pose_cov:geometry_msgs/msg/PoseWithCovarianceStamped",
-    "vps/status:rpa_interfaces/msg/VpsStatus",
-    "autopilot/state:rpa_interfaces/msg/AutopilotState",
-    "autopilot/ekf_status:rpa_interfaces/msg/AutopilotEkfStatus",
-    "autopilot/local_position:rpa_interfaces/msg/AutopilotLocalPosition",
-    "autopilot/statustext:rpa_interfaces/msg/AutopilotStatusText",
-    "/diagnostics:diagnostic_msgs/msg/DiagnosticArray",
-]
+DEFAULT_TOPIC_TYPES = [f"{topic}:{msgtype}" for topic, msgtype in (
+    (names.CAMERA_IMAGE, "sensor_msgs/msg/Image"),
+    (names.CAMERA_IMAGE_COMPRESSED, "sensor_msgs/msg/CompressedImage"),
+    (names.CAMERA_INFO, "sensor_msgs/msg/CameraInfo"),
+    (names.CAMERA_GROUND_TRUTH, "geometry_msgs/msg/PoseStamped"),
+    (names.VPS_TARGET_POSE, "geometry_msgs/msg/PoseStamped"),
+    (names.VPS_TARGET_POSE_COV, "geometry_msgs/msg/PoseWithCovarianceStamped"),
+    (names.VPS_VEHICLE_POSE, "geometry_msgs/msg/PoseStamped"),
+    (names.VPS_VEHICLE_POSE_COV, "geometry_msgs/msg/PoseWithCovarianceStamped"),
+    (names.VPS_STATUS, "rpa_interfaces/msg/VpsStatus"),
+    (names.AUTOPILOT_STATE, "rpa_interfaces/msg/AutopilotState"),
+    (names.AUTOPILOT_EKF_STATUS, "rpa_interfaces/msg/AutopilotEkfStatus"),
+    (names.AUTOPILOT_LOCAL_POSITION, "rpa_interfaces/msg/AutopilotLocalPosition"),
+    (names.AUTOPILOT_STATUSTEXT, "rpa_interfaces/msg/AutopilotStatusText"),
+    (names.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
+)]
 
 # Matches reliable and best-effort publishers alike (and volatile and transient-local ones).
 EARLY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,

@@ -59,6 +59,7 @@ from rpa_common.errors import UserError
 from rpa_common.stamps import header_stamp_s
 
 from rpa_camera.camera_sources.sim import TRAJECTORIES
+from rpa_common import names
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
 STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
@@ -120,9 +121,9 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
         "--summary", str(work / "autopilot.json")])
     recorder = ProcessSpec("recorder", "rpa_vision_bringup", "recorder", params={
         "output": str(args.bag or work / "bag"),
-        "topics": ["camera/camera_info", "camera/ground_truth/target_pose", "vps/target/pose",
-                   "vps/target/pose_cov", "vps/vehicle/pose", "vps/vehicle/pose_cov", "vps/status",
-                   "autopilot/state", "autopilot/local_position", "/diagnostics"], **clock})
+        "topics": [names.CAMERA_INFO, names.CAMERA_GROUND_TRUTH, names.VPS_TARGET_POSE,
+                   names.VPS_TARGET_POSE_COV, names.VPS_VEHICLE_POSE, names.VPS_VEHICLE_POSE_COV, names.VPS_STATUS,
+                   names.AUTOPILOT_STATE, names.AUTOPILOT_LOCAL_POSITION, names.DIAGNOSTICS], **clock})
     # Consumers first, so that nothing the camera publishes goes unseen.
     return [monitor, recorder, autopilot, bridge, vps, camera]
 
@@ -237,7 +238,7 @@ def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     connected: list[bool] = []
-    node.create_subscription(AutopilotState, "autopilot/state",
+    node.create_subscription(AutopilotState, names.AUTOPILOT_STATE,
                              lambda m: connected.append(bool(m.connected and m.system_id)), RELIABLE_QOS)
 
     def recorded(topic: str) -> bool:
@@ -249,8 +250,8 @@ def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
             missing = [what for what, ok in (
-                ("the recorder on vps/target/pose", recorded("/vps/target/pose")),
-                ("the recorder on vps/status", recorded("/vps/status")),
+                (f"the recorder on {names.VPS_TARGET_POSE}", recorded(names.resolve(names.VPS_TARGET_POSE))),
+                (f"the recorder on {names.VPS_STATUS}", recorded(names.resolve(names.VPS_STATUS))),
                 ("an autopilot at the bridge", any(connected))) if not ok]
             if not missing:
                 return
