@@ -36,6 +36,8 @@ AUTOPILOT_STATE = "autopilot/state"
 AUTOPILOT_EKF_STATUS = "autopilot/ekf_status"
 AUTOPILOT_LOCAL_POSITION = "autopilot/local_position"
 AUTOPILOT_STATUSTEXT = "autopilot/statustext"
+AUTOPILOT_IMU = "autopilot/imu"
+"""sensor_msgs/Imu: the autopilot's attitude (FLU in ENU) and body rates, stamped on ROS time (TIMESYNC)."""
 
 # --- cnn_node ---------------------------------------------------------------------------------
 CNN_IMAGE_IN = "image_in"
