@@ -1,7 +1,7 @@
 # cnn_node parameters (./rpa run rpa_cnn cnn_node --ros-args --params-file this.yaml).
 # Service: /cnn_node/classify (rpa_interfaces/Classify). Topic mode: image_in -> classification
 # (vision_msgs/Classification), vision_info (latched), overlay (only while subscribed).
-cnn_node:
+/**/cnn_node:                 # any namespace (a bare "cnn_node:" key applies only to /cnn_node)
   ros__parameters:
     # The model exported by `train` (.onnx for onnxruntime, .ts for torch); its metadata
     # (model.json, or the same stem + .json) must lie beside it. Empty or unloadable: the

@@ -15,6 +15,8 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+from rpa_common.names import DIAGNOSTICS
+
 
 def resolve(package: str, executable: str) -> str:
     """``<prefix>/lib/<package>/<executable>``, found through the ament index like ``ros2 run``."""
@@ -119,7 +121,7 @@ def watch_diagnostics(node: Any, name: str) -> dict[str, str]:
         for st in msg.status:
             if st.name == name:
                 values.update({kv.key: kv.value for kv in st.values})  # keys only ever added: safe to read
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, RELIABLE_QOS)
+    node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diagnostics, RELIABLE_QOS)
     return values
 
 
@@ -137,7 +139,7 @@ class DiagnosticsWatch:
         self.level: int | None = None
         self.message = ""
         self.values: dict[str, str] = {}
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, RELIABLE_QOS)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics, RELIABLE_QOS)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for st in msg.status:

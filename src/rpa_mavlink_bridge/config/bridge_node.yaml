@@ -1,7 +1,7 @@
 # bridge_node on a Raspberry Pi wired to a Pixhawk's TELEM2 (see the package README).
 # Start: ./rpa run rpa_mavlink_bridge bridge_node --ros-args --params-file <this file>
 # Values not listed keep their defaults (bridge_node --help lists them all).
-mavlink_bridge:
+/**/mavlink_bridge:           # any namespace (a bare "mavlink_bridge:" key applies only to /mavlink_bridge)
   ros__parameters:
     input_type: pose_cov              # vps/vehicle/pose_cov, PoseWithCovarianceStamped
     status_topic: vps/status          # reset_counter source

@@ -231,7 +231,7 @@ def test_shipped_params_file_loads_and_matches_the_declared_parameters():
     from rpa_mavlink_bridge.bridge_node import PARAMETERS
 
     path = Path(__file__).resolve().parents[1] / "config" / "bridge_node.yaml"
-    values = yaml.safe_load(path.read_text())["mavlink_bridge"]["ros__parameters"]
+    values = yaml.safe_load(path.read_text())["/**/mavlink_bridge"]["ros__parameters"]
     assert set(values) <= {p.name for p in PARAMETERS}
     for k, v in values.items():
         PARAMETERS.check(k, v)  # its type (rclpy refuses another), range and choices

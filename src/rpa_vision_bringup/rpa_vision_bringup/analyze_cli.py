@@ -46,7 +46,7 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument("--vehicle-estimate", default=None,
                    help=f"vehicle pose topic (default {names.VPS_VEHICLE_POSE} in the namespace)")
     p.add_argument("--vps-params", type=Path, default=None,
-                   help="vps_node's parameters (a ROS params file, vps_node: ros__parameters: ...): the board, "
+                   help="vps_node's parameters (a ROS params file, /**/vps_node: ros__parameters: ...): the board, "
                         "its placement and the camera extrinsics, for the vehicle truth in map")
     p.add_argument("--compare", type=Path, default=None, metavar="OLD_BAG",
                    help="compare this run's poses with another bag's, frame by frame by header stamp")
@@ -58,8 +58,8 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def load_vps_params(path: Path) -> dict[str, Any]:
-    """vps_node's parameters from a ROS params file (``vps_node:`` or ``/**:`` with
-    ``ros__parameters``) or a flat mapping of them."""
+    """vps_node's parameters from a ROS params file (``/**/vps_node:``, ``vps_node:`` or ``/**:``
+    with ``ros__parameters``) or a flat mapping of them."""
     if not path.is_file():
         raise UserError(f"--vps-params {path}: no such file")
     try:
@@ -68,7 +68,7 @@ def load_vps_params(path: Path) -> dict[str, Any]:
         raise UserError(f"--vps-params {path}: not YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
         raise UserError(f"--vps-params {path}: expected a mapping of parameters")
-    for key in ("vps_node", "/vps_node", "/**"):
+    for key in ("/**/vps_node", "vps_node", "/vps_node", "/**"):
         node = data.get(key)
         if isinstance(node, dict) and isinstance(node.get("ros__parameters"), dict):
             return node["ros__parameters"]

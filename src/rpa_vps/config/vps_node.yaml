@@ -1,6 +1,6 @@
 # Example parameters of vps_node (ros2 run rpa_vps vps_node --ros-args --params-file vps_node.yaml).
 # Every value here is the default unless said otherwise; see src/rpa_vps/docs/vps.md.
-vps_node:
+/**/vps_node:                 # any namespace (a bare "vps_node:" key applies only to /vps_node)
   ros__parameters:
     # The chessboard: inner corners and square size (the thesis board: 7 x 5, 28 mm).
     # Prefer a board with board_inner_cols + board_inner_rows odd (e.g. 8 x 5): its colouring is not

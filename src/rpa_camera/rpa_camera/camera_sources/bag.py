@@ -34,6 +34,7 @@ from rpa_camera.camera_model import CameraModel
 from rpa_camera.camera_sources.base import CameraSource, EndOfStream, EventSink, Frame, OutputFormat, Pacer
 from rpa_camera.errors import CameraSourceError, ImageCodecError
 from rpa_camera.image_codec import convert, image_to_array
+from rpa_common import names
 
 SCHEME = "bag://"
 IMAGE = "sensor_msgs/msg/Image"
@@ -99,7 +100,7 @@ class BagSource(CameraSource):
             return topic
         if len(images) == 1:
             return images[0]
-        raw = [t for t in images if t.endswith("camera/image_raw")]
+        raw = [t for t in images if t.endswith(names.CAMERA_IMAGE)]
         if len(raw) != 1:
             self.close()
             raise CameraSourceError(
