@@ -45,7 +45,10 @@ class Diagnostics:
 
     def __init__(self, node: Node, name: str, period_s: float = 1.0, hardware_id: str = "") -> None:
         self._node = node
-        self.name = f"{node.get_name()}: {name}"
+        # "<node>: <name>" as diagnostic_updater has it; in a namespace "uav1/<node>: <name>", so that
+        # a fleet's vehicles stay apart on the one, absolute /diagnostics topic.
+        ns = node.get_namespace().strip("/")
+        self.name = f"{ns + '/' if ns else ''}{node.get_name()}: {name}"
         self.hardware_id = hardware_id
         self.counters: dict[str, int] = defaultdict(int)
         self.values: dict[str, str] = {}

@@ -1,0 +1,109 @@
+"""Two vehicles on one DDS domain (issue 13 item 10): namespaced pipelines, no cross-talk.
+
+Each vehicle is its own set of processes in its own namespace (``/uav1``, ``/uav2``): camera_node
+(sim), vps_node, bridge_node and the recorder, and each bridge talks MAVLink to its own autopilot
+peer on its own UDP port. The two cameras hover at different heights over the pad (0.7 m and
+1.3 m), so every VISION_POSITION_ESTIMATE, decoded by pymavlink at each peer, says whose it is.
+The vehicles' frames carry their prefix (``uav1/base_link``) on the shared ``/tf``. Each recorder
+records its own namespace, and ``analyze_flight`` on each bag finds that namespace and reports
+that vehicle's range.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from rpa_common.testing import node_process, ros_context, wait_for
+from tf2_msgs.msg import TFMessage
+
+from rpa_common import names
+from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_vision_bringup.analyze_cli import main as analyze_main
+
+pytestmark = pytest.mark.ros
+
+BOARD = {"board_inner_cols": 7, "board_inner_rows": 5, "board_square_size_m": 0.028}
+HEIGHT_M = {"uav1": 0.7, "uav2": 1.3}
+TIMEOUT_S = 90.0  # a ceiling for a loaded 2-core machine; an idle one gets there in ~15 s
+MIN_VPE = 10
+
+
+def _ns_args(ns: str) -> list[str]:
+    return ["--ros-args", "-r", f"__ns:=/{ns}"]
+
+
+def _vehicle(stack, ns: str, bag, peer: AutopilotPeer) -> list:
+    """Start one vehicle's processes in ``ns`` (consumers first); returns them."""
+    cam_frame, base_frame = names.prefixed_frame(names.CAMERA_FRAME, ns), names.prefixed_frame(names.BASE_FRAME, ns)
+    procs = [
+        stack.enter_context(node_process("rpa_vision_bringup", "recorder", args=_ns_args(ns), params={
+            "output": str(bag), "flush_period_s": 0.2, "fsync": False})),
+        stack.enter_context(node_process("rpa_mavlink_bridge", "bridge_node", args=_ns_args(ns), params={
+            "url": f"udpout:127.0.0.1:{peer.port}", "pose_publisher_node": "vps_node"})),
+        stack.enter_context(node_process("rpa_vps", "vps_node", args=_ns_args(ns), params={
+            **BOARD, "camera_frame_id": cam_frame, "base_frame_id": base_frame,
+            "odom_frame_id": names.prefixed_frame(names.ODOM_FRAME, ns)})),
+        stack.enter_context(node_process("rpa_camera", "camera_node", args=_ns_args(ns), params={
+            **BOARD, "source": "sim", "fps": 10.0, "width": 640, "height": 360, "encoding": "mono8",
+            "frame_id": cam_frame, "sim_trajectory": "static", "sim_distance_m": HEIGHT_M[ns],
+            "sim_timing": "realtime"})),  # one /clock per domain: a fleet sim runs on wall time
+    ]
+    return procs
+
+
+def _tails(procs) -> str:
+    return "\n".join(line for p in procs for line in p.output_lines[-6:])
+
+
+def test_two_namespaced_pipelines_do_not_cross_talk_and_record_and_analyse_apart(tmp_path):
+    from contextlib import ExitStack
+
+    tf_z: dict[str, list[float]] = {"uav1": [], "uav2": []}
+
+    def on_tf(msg: TFMessage) -> None:
+        for t in msg.transforms:
+            ns = t.child_frame_id.split("/", 1)[0]
+            if t.child_frame_id.endswith(names.BASE_FRAME) and ns in tf_z and t.header.frame_id == names.MAP_FRAME:
+                tf_z[ns].append(t.transform.translation.z)
+
+    bags = {ns: tmp_path / f"{ns}_bag" for ns in HEIGHT_M}
+    with ExitStack() as stack:
+        peers = {ns: stack.enter_context(AutopilotPeer(system_id=i + 1, mode="GUIDED_NOGPS", armed=True))
+                 for i, ns in enumerate(HEIGHT_M)}
+        node = stack.enter_context(ros_context("fleet_test"))
+        node.create_subscription(TFMessage, names.TF, on_tf, 50)
+        procs = [p for ns in HEIGHT_M for p in _vehicle(stack, ns, bags[ns], peers[ns])]
+
+        def enough() -> bool:
+            return all(len(p.messages("VISION_POSITION_ESTIMATE")) >= MIN_VPE for p in peers.values()) \
+                and all(len(z) >= 3 for z in tf_z.values())
+
+        assert wait_for(lambda: enough() or any(p.poll() is not None for p in procs), TIMEOUT_S), _tails(procs)
+        assert all(p.poll() is None for p in procs), _tails(procs)
+        vpe = {ns: p.messages("VISION_POSITION_ESTIMATE") for ns, p in peers.items()}
+    assert all(p.returncode == 0 for p in procs), _tails(procs)  # each stopped cleanly (the bags closed)
+
+    for ns, h in HEIGHT_M.items():
+        # NED: a camera h above the pad, looking down, is at down = -h; each peer hears only its own vehicle
+        downs = [m.z for m in vpe[ns]]
+        assert len(downs) >= MIN_VPE and all(abs(z + h) < 0.05 for z in downs), (ns, downs)
+        # /tf is shared: each vehicle's base_link, under its prefix, at its own height
+        assert tf_z[ns] and all(abs(z - h) < 0.05 for z in tf_z[ns]), (ns, tf_z[ns])
+
+    reports = {}
+    for ns in HEIGHT_M:
+        meta = (bags[ns] / "metadata.yaml").read_text()
+        assert f"/{ns}/{names.VPS_TARGET_POSE}" in meta
+        other = next(o for o in HEIGHT_M if o != ns)
+        assert f"/{other}/" not in meta, f"{ns}'s recorder recorded {other}'s topics"
+        out = tmp_path / f"{ns}_analysis"
+        assert analyze_main([str(bags[ns]), "--out", str(out), "--json"]) == 0
+        reports[ns] = json.loads((out / "report.json").read_text())
+    for ns, h in HEIGHT_M.items():
+        acc = reports[ns]["accuracy"]
+        assert acc["matched"] >= 5, acc
+        assert acc["percent_of_range_mean"] < 1.0, acc
+        # every matched frame in the range bin of this vehicle's height (0.5-1.0 m vs 1.0-1.5 m)
+        bins = [b for b in acc["bins"] if b["frames"]]
+        assert [b["range_lo_m"] for b in bins] == [0.5 * int(h / 0.5)], (ns, bins)
