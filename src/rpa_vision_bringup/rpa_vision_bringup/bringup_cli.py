@@ -27,8 +27,10 @@ def _run(argv: Sequence[str] | None) -> int:
     p.add_argument("file", help="bring-up YAML (a path or package://PKG/path)")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0 = run until stopped)")
     p.add_argument("--check", action="store_true", help="validate the file and print the commands, start nothing")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="start every node under this namespace instead of the file's (e.g. uav2: one more vehicle)")
     args = p.parse_args(argv)
-    b = load(resolve_path(args.file, Path.cwd()))
+    b = load(resolve_path(args.file, Path.cwd()), args.namespace)
     if args.check:
         for spec in b.processes:
             print(f"{spec.name}: {' '.join(spec.command())}" + ("  [respawn]" if b.respawn[spec.name] else ""))

@@ -3,7 +3,7 @@
 A bring-up file is the suite's replacement for a launch file (``launch`` is not on
 PyPI). It is YAML::
 
-    namespace: ""            # optional, e.g. uav1 -> /uav1/vps/...
+    namespace: ""            # optional, e.g. uav1 -> /uav1/vps/... (bringup --namespace replaces it)
     env: {ROS_DOMAIN_ID: "7"}
     processes:
       - name: camera          # becomes the node name (__node:=camera)
@@ -30,6 +30,7 @@ import yaml
 from rpa_common.errors import UserError
 from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
 
+from rpa_common import names
 from rpa_vision_bringup.runner import ProcessSpec
 
 
@@ -55,7 +56,8 @@ def resolve_path(path: str, base: Path) -> Path:
     return p if p.is_absolute() else base / p
 
 
-def load(path: str | Path) -> Bringup:
+def load(path: str | Path, namespace: str | None = None) -> Bringup:
+    """The checked bring-up file; ``namespace`` (e.g. ``uav2``) replaces the file's own."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -63,7 +65,7 @@ def load(path: str | Path) -> Bringup:
         raise BringupError(f"bring-up file not found: {path}") from None
     except yaml.YAMLError as exc:
         raise BringupError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
-    return parse(data, path.parent, str(path))
+    return parse(data, path.parent, str(path), namespace)
 
 
 _PROCESS_KEYS = {"name", "package", "executable", "params", "params_file", "args", "remaps", "respawn", "env"}
@@ -98,13 +100,17 @@ def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> 
                        env={str(k): str(v) for k, v in (p.get("env") or {}).items()}, ros_args=extra)
 
 
-def parse(data: Any, base: Path, source: str = "bring-up") -> Bringup:
+def parse(data: Any, base: Path, source: str = "bring-up", namespace: str | None = None) -> Bringup:
     if not isinstance(data, Mapping) or not isinstance(data.get("processes"), list) or not data["processes"]:
         raise BringupError(f"{source}: needs a non-empty 'processes' list")
     unknown = set(data) - {"processes", "namespace", "env"}
     if unknown:
         raise BringupError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}")
-    ns = str(data.get("namespace") or "").strip("/")
+    given = namespace if namespace is not None else str(data.get("namespace") or "")
+    try:
+        ns = names.normalize_namespace(given).strip("/")
+    except ValueError as exc:
+        raise BringupError(f"{source}: {exc}") from None
     env = {str(k): str(v) for k, v in (data.get("env") or {}).items()}
     procs: list[ProcessSpec] = []
     respawn: dict[str, bool] = {}

@@ -76,6 +76,13 @@ def test_bringup_cli_check_and_missing_file(tmp_path):
     out = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--check"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.startswith("mon: /") and "__node:=mon" in out.stdout
+    assert "__ns:=" not in out.stdout
+    ns = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--check",
+                         "--namespace", "/uav2/"], capture_output=True, text=True, timeout=60)
+    assert ns.returncode == 0 and "__ns:=/uav2" in ns.stdout.split(), ns.stdout
+    ns = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--check",
+                         "--namespace", "uav-2"], capture_output=True, text=True, timeout=60)
+    assert ns.returncode == 2 and "namespace 'uav-2'" in ns.stderr and "Traceback" not in ns.stderr
     bad = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(tmp_path / "none.yaml")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2
