@@ -13,12 +13,14 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-pymavlink-pip</exec_depend>
+  <!-- rosdistro's key for pip pymavlink (python3-pymavlink-pip is not a key) -->
+  <exec_depend>python-pymavlink</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
   <test_depend>python3-yaml</test_depend>
+  <test_depend>python3-opencv</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -27,11 +27,14 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- rosbags: no rosdep key in rosdistro (pip only; ./rpa installs it from requirements.in) -->
   <!-- optional, only to read bags with lz4 / zstd chunks (no rosdep key): pip lz4, backports.zstd -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>python3-opencv</test_depend>
+  <!-- mcap (an MCAP reader independent of ours): no rosdep key (pip only, requirements.in) -->
 
   <export>
     <build_type>ament_python</build_type>
