@@ -15,7 +15,7 @@ from rpa_camera.errors import SimError
 from rpa_camera.sim.effects import Effects, apply_effects
 from rpa_camera.sim.renderer import Background, Renderer
 from rpa_camera.sim.trajectory import Trajectory, as_trajectory, fronto_distance_m, hover
-from rpa_camera.target import ChessboardTarget
+from rpa_camera.target import Target
 
 REALTIME_HEADROOM = 0.8  # a frame must render within this fraction of its period
 _ROUNDTRIP_TOL_PX = 1e-3
@@ -79,7 +79,7 @@ class SimCamera:
     ``white_dn`` and ``texel_px`` go to the :class:`Renderer`; ``effects`` to :func:`apply_effects`.
     """
 
-    def __init__(self, camera: CameraModel, target: ChessboardTarget,
+    def __init__(self, camera: CameraModel, target: Target,
                  trajectory: Trajectory | Pose | Callable[[float], Pose] | None = None,
                  effects: Effects | None = None, supersampling: int = 2, background: Background | None = None,
                  target_pose: Pose | None = None, black_dn: float = 25.0, white_dn: float = 225.0,
@@ -101,7 +101,7 @@ class SimCamera:
         return self.renderer.camera
 
     @property
-    def target(self) -> ChessboardTarget:
+    def target(self) -> Target:
         return self.renderer.target
 
     # ---- poses and ground truth --------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Inverse-mapping renderer of a planar target seen through a calibrated (distorted) camera.
+"""Inverse-mapping renderer of a planar target (a chessboard or a ChArUco pad, drawn from its
+``reflectance``) seen through a calibrated (distorted) camera.
 
 Once per camera (:class:`Renderer` construction): ``supersampling**2`` samples per pixel, on a
 rotated grid (every sample of a pixel has its own x and its own y offset, so an edge's
@@ -38,7 +39,7 @@ from rpa_common.geometry import Pose
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import SimError
-from rpa_camera.target import ChessboardTarget
+from rpa_camera.target import CharucoTarget, ChessboardTarget, Target
 
 BACKGROUNDS = ("grey", "gradient", "noise")
 MAX_SUPERSAMPLING = 8
@@ -148,13 +149,13 @@ class Renderer:
     ss=2 is 3.7 M); reuse a Renderer rather than rebuilding it.
     """
 
-    def __init__(self, camera: CameraModel, target: ChessboardTarget, supersampling: int = 2,
+    def __init__(self, camera: CameraModel, target: Target, supersampling: int = 2,
                  background: Background | None = None, black_dn: float = 25.0, white_dn: float = 225.0,
                  texel_px: float | None = None) -> None:
         if not isinstance(camera, CameraModel):
             raise SimError(f"camera must be a CameraModel, got {type(camera).__name__}")
-        if not isinstance(target, ChessboardTarget):
-            raise SimError(f"target must be a ChessboardTarget, got {type(target).__name__}")
+        if not isinstance(target, (ChessboardTarget, CharucoTarget)):
+            raise SimError(f"target must be a ChessboardTarget or a CharucoTarget, got {type(target).__name__}")
         if (isinstance(supersampling, bool) or not isinstance(supersampling, (int, np.integer))
                 or not 1 <= supersampling <= MAX_SUPERSAMPLING):
             raise SimError(f"supersampling must be an integer in 1..{MAX_SUPERSAMPLING}, got {supersampling!r}")
