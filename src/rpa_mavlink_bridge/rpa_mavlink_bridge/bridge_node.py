@@ -12,6 +12,12 @@ Publishes:
   autopilot/ekf_status      rpa_interfaces/AutopilotEkfStatus    (EKF_STATUS_REPORT)
   autopilot/local_position  rpa_interfaces/AutopilotLocalPosition (LOCAL_POSITION_NED, converted to ENU)
   autopilot/statustext      rpa_interfaces/AutopilotStatusText   (STATUSTEXT)
+  autopilot/imu             sensor_msgs/Imu                      (ATTITUDE_QUATERNION, requested at
+                            attitude_rate_hz: FLU body in ENU, FLU rates, stamped on ROS time through
+                            TIMESYNC; no linear acceleration: its covariance[0] is -1)
+Sends, besides VISION_POSITION_ESTIMATE: TIMESYNC (every timesync_period_s, and answers to the
+autopilot's), and with landing_target:=true one LANDING_TARGET per target pose (landing_target_topic,
+geometry_msgs/PoseStamped, the target in the camera frame) for ArduPilot precision landing.
   /diagnostics              rates, drops by reason, link state, reset-counter source
 
 The node only translates: decisions are :class:`~rpa_mavlink_bridge.bridge.VisionBridge`'s,
@@ -39,6 +45,7 @@ from rpa_common.node_main import run_node
 from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import RELIABLE_QOS
 from rpa_common.stamps import header_stamp_ns
+from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
 from rpa_common import names
@@ -50,6 +57,7 @@ from rpa_interfaces.msg import (
     VpsStatus,
 )
 from rpa_mavlink_bridge import conversions, messages
+from rpa_mavlink_bridge.attitude import AttitudeStream, ImuSample, TimeSync, imu_covariances, imu_from_attitude
 from rpa_mavlink_bridge.bridge import (
     COVARIANCE_SOURCES,
     EXPECTED_DROPS,
@@ -61,6 +69,7 @@ from rpa_mavlink_bridge.bridge import (
     VisionBridge,
 )
 from rpa_mavlink_bridge.feeders import Publisher, PublisherGate, fully_qualified, gid_hex
+from rpa_mavlink_bridge.landing import CAMERA_DOWN_RPY_DEG, LandingTargetConfig, LandingTargetSender
 from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
 from rpa_mavlink_bridge.signing import load_signing_key
 
@@ -114,6 +123,29 @@ PARAMETERS = ParamSpec(
     Param("local_position_rate_hz", 5.0, "request LOCAL_POSITION_NED at this rate; 0 = do not request", 0.0, 50.0),
     Param("ekf_status_rate_hz", 2.0, "request EKF_STATUS_REPORT at this rate; 0 = do not request", 0.0, 50.0),
     Param("autopilot_frame_id", names.MAP_FRAME, "frame_id of autopilot/local_position (ENU)"),
+    Param("attitude_rate_hz", 50.0, "request ATTITUDE_QUATERNION at this rate and publish it on autopilot/imu; "
+          "0 = do not request", 0.0, 400.0),
+    Param("attitude_frame_id", names.BASE_FRAME, "frame_id of autopilot/imu (the FLU body)"),
+    Param("attitude_stddev_deg", 0.5, "1-sigma attitude error of the autopilot, each axis (orientation "
+          "covariance of autopilot/imu)", 1e-4, 90.0),
+    Param("gyro_stddev_dps", 0.5, "1-sigma body-rate error, each axis (angular velocity covariance)", 1e-4, 1000.0),
+    Param("timesync_period_s", 1.0, "send TIMESYNC this often to map the autopilot's boot time onto ROS time; "
+          "0 = off (stamps: arrival minus attitude_link_delay_s)", 0.0, 60.0),
+    Param("attitude_link_delay_s", 0.003, "one-way link delay assumed until TIMESYNC has answered (or without it)",
+          0.0, 1.0),
+    Param("landing_target", False, "send LANDING_TARGET (ArduPilot PLND_TYPE 1) for each target pose"),
+    Param("landing_target_topic", names.VPS_TARGET_POSE, "geometry_msgs/PoseStamped: the target in the camera "
+          "optical frame"),
+    Param("landing_target_id", 0, "LANDING_TARGET target_num", 0, 255),
+    Param("landing_target_max_age_s", 0.2, "target poses older than this (stamp vs node clock) are not sent",
+          0.01, 5.0),
+    Param("landing_target_aim_m", [0.0, 0.0, 0.0], "the aim point (pad centre) in the target frame (m)", length=3),
+    Param("landing_target_size_m", [0.0, 0.0], "the pad's size along image x and y (m), for size_x / size_y; "
+          "0 = not sent", length=2),
+    Param("landing_target_position", True, "send the position form too (x, y, z, q, position_valid 1, "
+          "MAV_FRAME_BODY_FRD); ArduPilot then uses it instead of the angles"),
+    Param("camera_rpy_deg", [float(v) for v in CAMERA_DOWN_RPY_DEG], "camera optical frame orientation in "
+          "base_link (deg, as vps_node's): rotates the landing target into body FRD", length=3),
 )
 
 
@@ -147,6 +179,7 @@ class BridgeNode(Node):
             signing_key=key, autopilot_system_id=p["autopilot_system_id"],
             autopilot_component_id=p["autopilot_component_id"]))
         self.url = str(self.link.endpoint)
+        self._setup_attitude_and_landing(p)
         self.announcer = OriginAnnouncer(p["origin_retry_period_s"], p["origin_max_attempts"])
         self.statustext = messages.StatusTextAssembler()
         self.pairing = StatusPairing(p["status_wait_s"], self.bridge.reset)
@@ -167,6 +200,9 @@ class BridgeNode(Node):
         # "connected" alone is not health: the autopilot's heartbeats and the poses must keep coming.
         self.diag.expect_flow("link_autopilot_heartbeats", p["autopilot_timeout_s"], "autopilot heartbeats", ERROR)
         self.diag.expect_flow("sent", max(1.0, p["pose_timeout_s"]), "poses sent", WARN)
+        if p["attitude_rate_hz"] > 0:
+            self.diag.expect_flow("attitude_received", self.attitude.stall_s, "autopilot attitude", ERROR)
+        self.pub_imu = self.create_publisher(Imu, names.AUTOPILOT_IMU, RELIABLE_QOS)
         self.pub_state = self.create_publisher(AutopilotState, names.AUTOPILOT_STATE, RELIABLE_QOS)
         self.pub_ekf = self.create_publisher(AutopilotEkfStatus, names.AUTOPILOT_EKF_STATUS, RELIABLE_QOS)
         self.pub_local = self.create_publisher(AutopilotLocalPosition, names.AUTOPILOT_LOCAL_POSITION, RELIABLE_QOS)
@@ -180,6 +216,12 @@ class BridgeNode(Node):
             self.create_subscription(VpsStatus, p["status_topic"], self._guard(self._on_status), RELIABLE_QOS)
         # the link and the holds run on real time, /clock or not
         steady_timer(self, 0.05, self._guard(self._poll))
+        steady_timer(self, 0.005, self._guard(self._drain))  # the attitude's latency is this period at most
+        if p["timesync_period_s"] > 0:
+            steady_timer(self, p["timesync_period_s"], self._guard(self._send_timesync))
+        if self.landing is not None:
+            self.create_subscription(PoseStamped, p["landing_target_topic"], self._guard(self._on_target_pose),
+                                     RELIABLE_QOS)
         steady_timer(self, 1.0, self._guard(self._update_diagnostics))
         self._hold_timer = steady_timer(self, 0.01, self._guard(self._release_held), autostart=False)
         self.link.start()
@@ -190,6 +232,22 @@ class BridgeNode(Node):
 
     def close(self) -> None:
         self.link.close()
+
+    def _setup_attitude_and_landing(self, p: dict) -> None:
+        try:
+            self.landing = LandingTargetSender(LandingTargetConfig(
+                target_num=p["landing_target_id"], max_age_s=p["landing_target_max_age_s"],
+                aim_m=tuple(p["landing_target_aim_m"]), size_m=tuple(p["landing_target_size_m"]),
+                camera_rpy_deg=tuple(p["camera_rpy_deg"]), position_form=p["landing_target_position"])) \
+                if p["landing_target"] else None
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        self.timesync = TimeSync(link_delay_s=p["attitude_link_delay_s"])
+        self._timesync_pending: dict[int, float] = {}  # ts1 we sent -> monotonic send time
+        self.attitude = AttitudeStream(p["attitude_rate_hz"])
+        self._imu_covariances = imu_covariances(p["attitude_stddev_deg"], p["gyro_stddev_dps"])
+        self._stamp_errors: list[float] = []
+        self._handlers = {"ATTITUDE_QUATERNION": self._on_attitude, "TIMESYNC": self._on_timesync}
 
     def _guard(self, fn: Callable) -> Callable:
         """``fn`` as a callback that never lets an exception reach the executor: logged, counted."""
@@ -302,6 +360,9 @@ class BridgeNode(Node):
                                  (mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT, self.p["ekf_status_rate_hz"])):
                 if rate > 0:
                     self.link.send(messages.set_message_interval(ap.system_id, ap.component_id, msg_id, rate))
+            self._request_attitude(ap, now, new_autopilot=True)
+        elif ap is not None and state == LinkState.CONNECTED:
+            self._request_attitude(ap, now, new_autopilot=False)
         if self.origin is not None and ap is not None and self.announcer.due(now):
             usec = time.time_ns() // 1000
             self.link.send(messages.set_gps_global_origin(ap.system_id, self.origin, usec))
@@ -311,8 +372,7 @@ class BridgeNode(Node):
             self.log.info(
                 f"sent EKF origin / home {self.origin.latitude_deg:.7f}, {self.origin.longitude_deg:.7f}, "
                 f"{self.origin.altitude_m:.1f} m (attempt {self.announcer.attempts})")
-        for t, m in self.link.drain_received():
-            self._on_autopilot_message(t, m)
+        self._drain()
         for st in self.statustext.expire(now):
             self._publish_text(st)
         if self.p["status_topic"]:
@@ -320,11 +380,89 @@ class BridgeNode(Node):
         self.gate.refresh()
         self._mirror_counters(state)
 
+    def _drain(self) -> None:
+        for t, m in self.link.drain_received():
+            self._on_autopilot_message(t, m)
+
+    def _ros_ns_at(self, t_mono: float) -> int:
+        """ROS time of a monotonic instant just past (a message's arrival, read by the link thread)."""
+        return self.get_clock().now().nanoseconds - round((time.monotonic() - t_mono) * 1e9)
+
+    def _request_attitude(self, ap: object, now: float, new_autopilot: bool) -> None:
+        if not self.attitude.request_due(now, new_autopilot):
+            return
+        if not new_autopilot:
+            self.diag.count("attitude_rerequests")
+            self.log.warning(f"no ATTITUDE_QUATERNION for {self.attitude.stall_s:g} s: requesting it again at "
+                             f"{self.attitude.rate_hz:g} Hz", key="attitude_stalled")
+        self.attitude.requested(now)
+        self.link.send(messages.set_message_interval(
+            ap.system_id, ap.component_id, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, self.attitude.rate_hz))
+
+    def _send_timesync(self) -> None:
+        if not self.link.connected:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns <= 0:
+            return  # no /clock yet under use_sim_time
+        cutoff = time.monotonic() - 10.0
+        self._timesync_pending = {k: v for k, v in self._timesync_pending.items() if v > cutoff}
+        self._timesync_pending[now_ns] = time.monotonic()
+        if self.link.send(messages.timesync_request(now_ns)):
+            self.diag.count("timesync_sent")
+
+    def _on_timesync(self, t: float, m: object) -> None:
+        if m.tc1 == 0:  # the autopilot asks for our time
+            self.link.send(messages.timesync_answer(m, self._ros_ns_at(t)))
+            self.diag.count("timesync_answered")
+            return
+        if self._timesync_pending.pop(m.ts1, None) is None:
+            self.diag.count("timesync_unmatched")  # not an answer to one of ours (or a late duplicate)
+            return
+        before = self.timesync.resets
+        if self.timesync.on_answer(m.ts1, m.tc1, self._ros_ns_at(t)):
+            self.diag.count("timesync_answers")
+            if self.timesync.resets != before:
+                self.log.warning("TIMESYNC: the autopilot's clock jumped (reboot?): offset estimate restarted",
+                                 key="timesync_reset")
+        else:
+            self.diag.count("timesync_rejected")
+
+    def _on_attitude(self, t: float, m: object) -> None:
+        a = messages.attitude_quaternion(m)
+        try:
+            q, w = imu_from_attitude(a.q_wxyz, a.rates_frd)
+        except ValueError as exc:
+            self.diag.count("attitude_bad")
+            self.log.warning(f"ATTITUDE_QUATERNION refused: {exc}", key="attitude_bad")
+            return
+        self.attitude.received(time.monotonic())
+        t_recv = self._ros_ns_at(t)
+        stamp, source = self.timesync.stamp_ns(a.time_boot_ms, t_recv)
+        self._stamp_errors.append((t_recv - stamp) / 1e6)
+        self.pub_imu.publish(conversions.imu(self.p["attitude_frame_id"], ImuSample(
+            stamp, tuple(q), tuple(w), source), self._imu_covariances))
+        self.diag.count("attitude_received")
+
+    def _on_target_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        lt, reason = self.landing.process(header_stamp_ns(msg), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w),
+                                          self.get_clock().now().nanoseconds, link_ready=self.link.connected)
+        if lt is None:
+            if reason != "link_down":
+                self.log.warning(f"landing target not sent: {reason}", key=f"landing_target:{reason}")
+            return
+        if not self.link.send(messages.landing_target(lt)):
+            self.diag.count("link_send_failed")
+
     def _mirror_counters(self, state: LinkState) -> None:
         """Copy the core's and the link's counters into the diagnostics (rates follow from them), and the health."""
         d = self.diag
         for k, v in self.bridge.counters.items():
             d.counters[k] = v
+        if self.landing is not None:
+            for k, v in self.landing.counters.items():
+                d.counters[k] = v
         st = self.link.stats()
         if state in (LinkState.OPENING, LinkState.CLOSED) and st.open_failures:
             d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
@@ -366,7 +504,10 @@ class BridgeNode(Node):
         ap = self.link.autopilot
         if ap is not None and m.get_srcComponent() != ap.component_id and mtype != "STATUSTEXT":
             return
-        if mtype == "HEARTBEAT":
+        handler = self._handlers.get(mtype)
+        if handler is not None:
+            handler(t, m)
+        elif mtype == "HEARTBEAT":
             hb = messages.heartbeat_info(m)
             prev, self._heartbeat = self._heartbeat, hb
             if prev is None or (prev.mode, prev.armed) != (hb.mode, hb.armed):
@@ -427,6 +568,14 @@ class BridgeNode(Node):
             self._held_s.clear()
         if self.link.last_error:
             d.set("link_last_error", self.link.last_error)
+        ts = self.timesync
+        d.set("attitude_stamp_source", ts.source)
+        if ts.best is not None:
+            d.set("timesync_offset_ms", ts.best.offset_ns / 1e6)
+            d.set("timesync_rtt_ms", ts.best.rtt_ns / 1e6)
+        if self._stamp_errors:  # arrival minus stamp: the link's delay as TIMESYNC sees it
+            d.set("attitude_age_at_arrival_max_ms", max(self._stamp_errors))
+            self._stamp_errors.clear()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

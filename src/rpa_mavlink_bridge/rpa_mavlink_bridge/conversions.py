@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
-from rpa_common.stamps import stamp_ns
+from rpa_common.stamps import sec_nanosec, stamp_ns
+from sensor_msgs.msg import Imu
 
 from rpa_interfaces.msg import AutopilotEkfStatus, AutopilotLocalPosition, AutopilotState, AutopilotStatusText
+from rpa_mavlink_bridge.attitude import ImuSample
 from rpa_mavlink_bridge.bridge import PoseSample
 from rpa_mavlink_bridge.messages import EkfStatus, HeartbeatInfo, LocalPosition, StatusText
 
@@ -51,3 +53,17 @@ def local_position(header: object, lp: LocalPosition) -> AutopilotLocalPosition:
 
 def status_text(header: object, st: StatusText) -> AutopilotStatusText:
     return AutopilotStatusText(header=header, severity=st.severity, severity_name=st.severity_name, text=st.text)
+
+
+def imu(frame_id: str, s: ImuSample, covariances: tuple[list[float], list[float], list[float]]) -> Imu:
+    """sensor_msgs/Imu of an autopilot attitude (orientation and rates; no linear acceleration)."""
+    m = Imu()
+    m.header.frame_id = frame_id
+    m.header.stamp.sec, m.header.stamp.nanosec = sec_nanosec(s.stamp_ns)
+    o = m.orientation
+    o.x, o.y, o.z, o.w = (float(c) for c in s.orientation_xyzw)
+    w = m.angular_velocity
+    w.x, w.y, w.z = (float(c) for c in s.angular_velocity_flu)
+    m.orientation_covariance, m.angular_velocity_covariance, m.linear_acceleration_covariance = (
+        [float(c) for c in cov] for cov in covariances)
+    return m

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rpa_common.rotations import ned_to_enu
 
 from rpa_mavlink_bridge.bridge import Origin, VisionPosition, VisionSpeed
+from rpa_mavlink_bridge.landing import LandingTarget
 
 _COPTER_TYPES = frozenset({
     mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_TYPE_OCTOROTOR,
@@ -74,7 +75,38 @@ def set_message_interval(target_system: int, target_component: int, message_id: 
         param1=float(message_id), param2=interval_us, param3=0, param4=0, param5=0, param6=0, param7=0)
 
 
+def timesync_request(now_ns: int) -> object:
+    """TIMESYNC asking for the autopilot's time: ``tc1 = 0``, ``ts1`` = our time (ns)."""
+    return mavlink2.MAVLink_timesync_message(tc1=0, ts1=int(now_ns))
+
+
+def timesync_answer(request: object, now_ns: int) -> object:
+    """Our answer to the autopilot's TIMESYNC request: ``tc1`` = our time, ``ts1`` echoed."""
+    return mavlink2.MAVLink_timesync_message(tc1=int(now_ns), ts1=int(request.ts1))
+
+
+def landing_target(t: LandingTarget) -> object:
+    return mavlink2.MAVLink_landing_target_message(
+        time_usec=t.time_usec, target_num=t.target_num, frame=t.frame, angle_x=t.angle_x, angle_y=t.angle_y,
+        distance=t.distance, size_x=t.size_x, size_y=t.size_y, x=t.x, y=t.y, z=t.z, q=list(t.q_wxyz),
+        type=t.type, position_valid=t.position_valid)
+
+
 # ---------------------------------------------------------------- incoming
+@dataclass(frozen=True)
+class Attitude:
+    """ATTITUDE_QUATERNION as it came: FRD body in NED (w, x, y, z), FRD rates (rad/s), boot time (ms)."""
+
+    time_boot_ms: int
+    q_wxyz: tuple[float, float, float, float]
+    rates_frd: tuple[float, float, float]
+
+
+def attitude_quaternion(msg: object) -> Attitude:
+    m = msg
+    return Attitude(int(m.time_boot_ms), (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
+
+
 @dataclass(frozen=True)
 class HeartbeatInfo:
     system_id: int

@@ -78,9 +78,10 @@ def test_pose_cov_to_vision_position_estimate_end_to_end():
         assert (state.mode, state.armed, state.system_id, state.link_state) == ("LOITER", False, 1, "connected")
         assert all(s.mode == "LOITER" and s.system_id == 1 for s in g.got["state"] if s.connected)
         # the bridge asks for the telemetry it republishes (MAV_CMD_SET_MESSAGE_INTERVAL)
-        requests = peer.wait_for("COMMAND_LONG", count=2, where=lambda c: c.command == 511)
+        requests = peer.wait_for("COMMAND_LONG", count=3, where=lambda c: c.command == 511)
         assert {int(c.param1) for c in requests} == {mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                                                     mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT}
+                                                     mavlink2.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                                                     mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION}
 
         # ENU (1, 2, 3), nose east, with a covariance; status says reset counter 7
         cov = np.diag([1.0, 4.0, 9.0, 0.01, 0.02, 0.03])

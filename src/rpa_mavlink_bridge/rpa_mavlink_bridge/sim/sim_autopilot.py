@@ -7,6 +7,18 @@ echoes the newest one back as LOCAL_POSITION_NED at 5 Hz (as if its EKF fused it
 so the bridge's feedback topics carry data. On exit it prints what an EKF would
 care about: message rate, gaps longer than ArduPilot's 300 ms health timeout,
 resets, and whether any covariance claimed certainty (all zeros).
+
+With ``--ground-truth`` it also joins the ROS graph (rclpy, ``use_sim_time`` as the flight
+runs) and reads the sim camera's ground truth (``camera/ground_truth/target_pose``, the
+target in the camera frame at each frame's stamp, from the very trajectory the camera
+renders). From it, :class:`GroundTruth` knows the vehicle's true attitude
+(``T_base_in_map = T_board_in_map @ T_target_in_board @ T_cam_in_target @ T_base_in_cam``,
+orientation only), which it streams as ATTITUDE_QUATERNION at the interval the bridge asks for
+(slerp between frames, with ``--attitude-noise-deg``, ``--attitude-bias-deg`` and
+``--attitude-latency-s``), its boot clock and its TIMESYNC answers running on ROS time; and it
+judges each LANDING_TARGET against the truth at its ``time_usec`` (the image stamp): the angle
+error, and at the end the touchdown offset (where the pad was relative to the camera at the
+last LANDING_TARGET, true and as sent).
 """
 
 from __future__ import annotations
@@ -23,6 +35,111 @@ from rpa_common.cli import SignalStop, cli_main, parse_cli_args
 from rpa_common.errors import UserError
 
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
+CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)  # vps_node's default camera_rpy_deg (downward, image top forward)
+
+
+class GroundTruth:
+    """The sim's truth from the camera's ground truth (no ROS): attitude at any instant between two
+    frames, and the landing target's true direction at a frame's stamp."""
+
+    def __init__(self, camera_rpy_deg=CAMERA_DOWN_RPY_DEG, board_rpy_deg=(0.0, 0.0, 0.0),
+                 aim_m=(0.0, 0.0, 0.0), noise_deg: float = 0.0, bias_deg=(0.0, 0.0), seed: int = 0,
+                 history: int = 600) -> None:
+        import numpy as np
+        from rpa_common.rotations import matrix_from_euler_zyx
+
+        self._np = np
+        r, p, y = (math.radians(v) for v in camera_rpy_deg)
+        self.R_cam_in_base = matrix_from_euler_zyx(r, p, y)
+        r, p, y = (math.radians(v) for v in board_rpy_deg)
+        self.R_target_in_map = matrix_from_euler_zyx(r, p, y) @ np.diag([1.0, -1.0, -1.0])
+        self.aim = np.asarray(aim_m, dtype=float)
+        self.noise_rad = math.radians(noise_deg)
+        self.bias_rad = np.array([math.radians(bias_deg[0]), math.radians(bias_deg[1]), 0.0])
+        self._rng = np.random.default_rng(seed)
+        self.frames: dict[int, tuple] = {}  # stamp_ns -> (R_target_in_cam, t)
+        self._stamps: list[int] = []
+        self._history = history
+        self.angle_errors_deg: list[float] = []
+        self.last_target: tuple | None = None  # (stamp, measured FRD xyz, true FRD xyz, distance)
+
+    def add_frame(self, stamp_ns: int, R_target_in_cam, t) -> None:
+        import bisect
+
+        if stamp_ns in self.frames:
+            return
+        self.frames[stamp_ns] = (self._np.asarray(R_target_in_cam, dtype=float), self._np.asarray(t, dtype=float))
+        bisect.insort(self._stamps, stamp_ns)
+        while len(self._stamps) > self._history:
+            self.frames.pop(self._stamps.pop(0), None)
+
+    def _R_base_in_map(self, stamp_ns: int):
+        R_tc = self.frames[stamp_ns][0]
+        return self.R_target_in_map @ R_tc.T @ self.R_cam_in_base.T
+
+    def attitude(self, t_ns: int):
+        """``((w, x, y, z) FRD in NED, FRD rates)`` at ``t_ns``, with the configured noise and bias; None
+        until a frame at or after ``t_ns`` has arrived (or before the first)."""
+        import bisect
+
+        from rpa_common.rotations import (
+            frd_to_flu,
+            orientation_enu_to_ned,
+            quat_wxyz_from_xyzw,
+            quaternion_from_matrix,
+            slerp,
+            so3_exp,
+            so3_log,
+        )
+
+        s = self._stamps
+        i = bisect.bisect_left(s, t_ns)
+        if i == 0 or i >= len(s):
+            return None
+        a, b = s[i - 1], s[i]
+        Ra, Rb = self._R_base_in_map(a), self._R_base_in_map(b)
+        qa, qb = quaternion_from_matrix(Ra), quaternion_from_matrix(Rb)
+        from rpa_common.rotations import matrix_from_quaternion
+
+        R = matrix_from_quaternion(slerp(qa, qb, (t_ns - a) / (b - a)))
+        rates_flu = so3_log(Ra.T @ Rb) / ((b - a) / 1e9)
+        R_ned = orientation_enu_to_ned(R)
+        err = self.bias_rad + (self._rng.normal(0.0, self.noise_rad, 3) if self.noise_rad > 0 else 0.0)
+        R_ned = R_ned @ so3_exp(err)
+        q = quat_wxyz_from_xyzw(quaternion_from_matrix(R_ned))
+        return tuple(float(c) for c in q), tuple(float(c) for c in frd_to_flu(rates_flu))
+
+    def judge_landing_target(self, m: object) -> None:
+        """Angle error of one LANDING_TARGET against the truth at its stamp (the image's)."""
+        np = self._np
+        stamp = int(m.time_usec) * 1000
+        near = min(self.frames, key=lambda s: abs(s - stamp), default=None)
+        if near is None or abs(near - stamp) > 1_000_000:
+            return
+        R_tc, t = self.frames[near]
+        p = R_tc @ self.aim + t
+        true_dir = p / np.linalg.norm(p)
+        meas = np.array([math.tan(m.angle_x), math.tan(m.angle_y), 1.0])
+        meas /= np.linalg.norm(meas)
+        self.angle_errors_deg.append(math.degrees(math.acos(min(1.0, float(true_dir @ meas)))))
+        R_frd = np.diag([1.0, -1.0, -1.0]) @ self.R_cam_in_base
+        self.last_target = (stamp, (m.x, m.y, m.z), tuple(R_frd @ p), float(m.distance))
+
+    def landing_summary(self) -> dict:
+        e = sorted(self.angle_errors_deg)
+        if not e:
+            return {"landing_targets": 0}
+        out = {"landing_targets": len(e), "angle_error_median_deg": round(e[len(e) // 2], 4),
+               "angle_error_p95_deg": round(e[min(len(e) - 1, int(0.95 * len(e)))], 4),
+               "angle_error_max_deg": round(e[-1], 4)}
+        if self.last_target is not None:
+            _, meas, true, d = self.last_target
+            out["touchdown"] = {
+                "distance_m": round(d, 3),
+                "true_offset_m": [round(true[0], 4), round(true[1], 4)],
+                "sent_offset_m": [round(meas[0], 4), round(meas[1], 4)],
+                "offset_error_m": round(math.hypot(meas[0] - true[0], meas[1] - true[1]), 4)}
+        return out
 
 
 class VpeStats:
@@ -107,6 +224,20 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--armed", action="store_true", help="report the vehicle as armed")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = until SIGINT)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    g = p.add_argument_group("ground truth (ROS)")
+    g.add_argument("--ground-truth", action="store_true",
+                   help="read the sim camera's ground truth over ROS: stream the true attitude as "
+                        "ATTITUDE_QUATERNION and judge LANDING_TARGET against it")
+    g.add_argument("--camera-rpy-deg", type=float, nargs=3, default=CAMERA_DOWN_RPY_DEG,
+                   help="camera optical frame in base_link, as vps_node's camera_rpy_deg")
+    g.add_argument("--board-rpy-deg", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                   help="board frame in map, as vps_node's board_rpy_deg")
+    g.add_argument("--aim-m", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                   help="the landing aim point in the target frame, as the bridge's landing_target_aim_m")
+    g.add_argument("--attitude-noise-deg", type=float, default=0.0, help="1-sigma attitude noise per axis")
+    g.add_argument("--attitude-bias-deg", type=float, nargs=2, default=(0.0, 0.0), help="roll, pitch bias")
+    g.add_argument("--attitude-latency-s", type=float, default=0.01, help="ATTITUDE_QUATERNION sent this late")
+    g.add_argument("--seed", type=int, default=0, help="noise seed")
     return p
 
 
@@ -116,9 +247,13 @@ def _run(argv: Sequence[str] | None) -> int:
     args = parse_cli_args(_parser(), argv)
     if args.duration < 0:
         raise UserError("--duration must be >= 0")
+    if args.attitude_noise_deg < 0 or args.attitude_latency_s < 0:
+        raise UserError("--attitude-noise-deg and --attitude-latency-s must be >= 0")
     stop = SignalStop()
     stats = VpeStats()
-    counts = {"HEARTBEAT": 0, "SET_GPS_GLOBAL_ORIGIN": 0}
+    counts = {"HEARTBEAT": 0, "SET_GPS_GLOBAL_ORIGIN": 0, "TIMESYNC": 0, "LANDING_TARGET": 0}
+    truth = GroundTruth(args.camera_rpy_deg, args.board_rpy_deg, args.aim_m, args.attitude_noise_deg,
+                        args.attitude_bias_deg, args.seed) if args.ground_truth else None
 
     def on_message(t: float, m: object) -> None:
         mtype = m.get_type()
@@ -126,22 +261,93 @@ def _run(argv: Sequence[str] | None) -> int:
             stats.add(t, m)
         elif mtype in counts:
             counts[mtype] += 1
+        if mtype == "LANDING_TARGET" and truth is not None:
+            with ros.lock:
+                truth.judge_landing_target(m)
 
+    ros = _RosTruth(truth) if truth is not None else None
     try:
         peer = AutopilotPeer(args.url, heartbeat_rate_hz=1.0, mode=args.mode, armed=args.armed, confirm_origin=True,
-                             keep=100, on_message=on_message)
+                             keep=100, on_message=on_message,
+                             **({} if ros is None else {"clock_ns": ros.now_ns, "attitude": ros.attitude,
+                                                         "attitude_latency_s": args.attitude_latency_s}))
     except OSError as exc:
+        if ros is not None:
+            ros.close()
         raise UserError(f"cannot open {args.url}: {exc.strerror or exc}") from None
-    print(f"sim_autopilot: ArduCopter stand-in on {args.url}, mode {args.mode}", flush=True)
-    with peer:
-        _echo_until(peer, stats, lambda: stop.requested, args.duration)
+    print(f"sim_autopilot: ArduCopter stand-in on {args.url}, mode {args.mode}"
+          + (", attitude and landing truth from the sim's ground truth" if ros else ""), flush=True)
+    try:
+        with peer:
+            _echo_until(peer, stats, lambda: stop.requested, args.duration)
+    finally:
+        if ros is not None:
+            ros.close()
     summary = stats.summary()
     summary["bridge_heartbeats"] = counts["HEARTBEAT"]
     summary["origin_set"] = bool(counts["SET_GPS_GLOBAL_ORIGIN"])
+    summary["timesync_requests"] = counts["TIMESYNC"]
+    if truth is not None:
+        summary["landing"] = truth.landing_summary()
     print("sim_autopilot: " + json.dumps(summary), flush=True)
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
     return 0
+
+
+class _RosTruth:
+    """The ROS side of ``--ground-truth``: the camera's ground truth into :class:`GroundTruth`, and the
+    node clock (``use_sim_time`` as the flight sets it) as the stand-in's boot clock."""
+
+    def __init__(self, truth: GroundTruth) -> None:
+        import threading
+
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rpa_common.qos import RELIABLE_QOS
+        from rpa_common.rotations import matrix_from_quaternion
+        from rpa_common.stamps import header_stamp_ns
+
+        from rpa_common import names
+
+        self.truth = truth
+        self.lock = threading.Lock()
+        self._ctx = rclpy.Context()
+        rclpy.init(context=self._ctx)
+        self.node = rclpy.create_node("sim_autopilot", context=self._ctx)
+
+        def on_gt(m: PoseStamped) -> None:
+            o, p = m.pose.orientation, m.pose.position
+            with self.lock:
+                truth.add_frame(header_stamp_ns(m), matrix_from_quaternion((o.x, o.y, o.z, o.w)), (p.x, p.y, p.z))
+
+        self.node.create_subscription(PoseStamped, names.CAMERA_GROUND_TRUTH, on_gt, RELIABLE_QOS)
+        self._executor = SingleThreadedExecutor(context=self._ctx)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="sim-autopilot-ros", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        import contextlib
+
+        with contextlib.suppress(Exception):  # the context shut down under it
+            self._executor.spin()
+
+    def now_ns(self) -> int:
+        return self.node.get_clock().now().nanoseconds
+
+    def attitude(self, t_ns: int):
+        with self.lock:
+            return self.truth.attitude(t_ns)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self._ctx)
+        self._thread.join(2.0)
 
 
 def _echo_until(peer: object, stats: VpeStats, stopped: Callable[[], bool], duration_s: float) -> None:
