@@ -45,4 +45,5 @@ def test_pi_bringup_file_is_valid_and_matches_the_nodes_parameters():
     for spec in b.processes:
         if "--params-file" in spec.ros_args:
             data = yaml.safe_load(Path(spec.ros_args[1]).read_text())
-            assert spec.name in data, f"{spec.ros_args[1]} has no section for node '{spec.name}'"
+            # keyed /**/<node>: applied in any namespace (bringup --namespace, a fleet)
+            assert f"/**/{spec.name}" in data, f"{spec.ros_args[1]} has no section for node '/**/{spec.name}'"
