@@ -67,7 +67,9 @@ def test_ambiguous_fit_inflates_the_rotation_covariance():
 
 @pytest.mark.parametrize("seed", [5])
 def test_rendered_sequence_keeps_one_mode(seed):
-    sim = SimCamera(CAMERA, BOARD, effects=Effects(noise_sigma_dn=4.0, blur_sigma_px=0.8, jpeg_quality=70, seed=seed),
+    # Noisy enough that the image cannot always tell the two modes apart (at noise 4, blur 0.8, JPEG 70 the
+    # detector's corners, 0.10 px RMS here, decided every frame; these give 7-12 ambiguous of 20 over seeds 5-7).
+    sim = SimCamera(CAMERA, BOARD, effects=Effects(noise_sigma_dn=5.0, blur_sigma_px=1.0, jpeg_quality=60, seed=seed),
                     supersampling=2)
     pipe = VpsPipeline(BOARD, FrameChain(BOARD, pose_from_xyz_rpy_deg((0, 0, 0), (180, 0, -90))))
     detected = ambiguous = contender = 0

@@ -34,12 +34,27 @@ There is no unbounded full-resolution pass any more: small, far boards are found
 The saddle threshold is lowered for dim, low-contrast frames (it scales with the square
 of the frame's max - min range below 200 DN), because the saddle strength does.
 
-The corners are then refined with ``cornerSubPix`` at the full resolution (or in the
-enlarged window when the ROI was upsampled), with a half-window of 0.45 squares (at most
-``subpix_max_half_win``): a window shorter than a motion blur walks the corner along the
-blur, one that reaches the next corner is pulled by it. A grid whose corners are out of
-line (:func:`grid_is_regular`) is refused; when only the refinement broke it, the
-unrefined corners are kept.
+Cost bounds under motion and near the pad (issue 15 item 6):
+
+- a board whose inner corners the track predicts closer than ``overflow_margin_squares``
+  squares to the frame's edge (or past it) cannot be found whole: the classic detector needs
+  the outer squares too (on the landing descent it found the board at 0.77 squares from the
+  edge, never at 0.16 or less). That frame costs nothing (``last_timing_ms["overflow"]``,
+  ``last_overflow``) and the track coasts;
+- after a whole-frame (``downscaled``) search found nothing, the next ``whole_every - 1``
+  frames skip it (it is the one stage that fails slowly: 50-100 ms on a board cut by the
+  frame edge, or blurred); the saddle clusters and guided windows still run every frame,
+  so a board that forms a cluster is found at once, one found only whole-frame at most
+  ``whole_every - 1`` frames late.
+
+The corners are then refined with ``cornerSubPix`` at the full resolution with a
+half-window of 0.7 of the board's shorter square side, at most that side less 2 px and
+at most ``subpix_max_half_win``: a window shorter than a motion blur walks the corner
+along the blur, one that reaches the next corner is pulled by it. (0.45 squares, refined
+in the upsampled ROI, was 25 % worse on boards of 7-12 px squares than OpenCV's tutorial
+window of 5 px: 0.095 vs 0.074 px RMS; this rule gives 0.059-0.078.) A grid whose corners
+are out of line (:func:`grid_is_regular`) is refused; when only the refinement broke it,
+the unrefined corners are kept.
 
 Corner order: ``findChessboardCorners`` returns the corners row-major, but for a board
 whose colouring is symmetric under a half turn (``inner_cols + inner_rows`` even, e.g.
@@ -92,6 +107,10 @@ class DetectorConfig:
     """The whole frame is searched at the search width only with at most this many times n saddle points."""
     subpix: bool = True
     subpix_max_half_win: int = 8
+    overflow_margin_squares: float = 0.4
+    """A predicted inner corner closer than this many squares to the frame's edge: the board is cut."""
+    whole_every: int = 4
+    """After a failed whole-frame search, it runs again only on every ``whole_every``-th frame (1: always)."""
 
 
 class DetectorPath(StrEnum):
@@ -123,6 +142,7 @@ class ChessboardDetector:
         self.last_timing_ms: dict[str, float] = {}
         self.last_windows = 0
         self.last_over_budget = False
+        self._since_whole_fail: int | None = None  # frames since the last failed whole-frame search
 
     def detect(self, gray: np.ndarray, predicted: np.ndarray | None = None) -> Detection | None:
         """Find the board in the 8-bit ``gray`` image; ``predicted`` (N, 2): where the track expects it."""
@@ -133,12 +153,19 @@ class ChessboardDetector:
         t_start = time.perf_counter()
         h, w = gray.shape[:2]
         n = self.target.n_corners
+        self.last_overflow = False
         if predicted is not None:
             p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
-            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), square_size_px(p, self.target),
-                                     DetectorPath.ROI)
-            timing["roi"] = (time.perf_counter() - t_start) * 1e3
+            sq = square_size_px(p, self.target)
+            edge = cfg.overflow_margin_squares * sq
+            if (p.min(axis=0) < edge).any() or (p.max(axis=0) > np.array([w - 1, h - 1]) - edge).any():
+                self.last_overflow = True  # cut by the frame edge: no search can find it whole
+                timing["overflow"] = (time.perf_counter() - t_start) * 1e3
+                return None
+            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), sq, DetectorPath.ROI)
+            timing["roi"] = (time.perf_counter() - t_start) * 1e3 - timing.get("subpix", 0.0)
             if det is not None:
+                self._since_whole_fail = None
                 return det
         t0 = time.perf_counter()
         scale = cfg.search_width_px / w if cfg.search_width_px and cfg.search_width_px < w else 1.0
@@ -168,9 +195,12 @@ class ChessboardDetector:
             # squares of a tilted board, and shrinking by it makes the foreshortened ones too small.
             sq = spacing / scale if spacing > 0 else math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
             self.last_windows += 1
+            sub0 = timing.get("subpix", 0.0)
             det = self._detect_window(gray, lo_f, hi_f, sq, DetectorPath.GUIDED, fast_check=False)
-            timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3
+            timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3 - \
+                (timing.get("subpix", 0.0) - sub0)
             if det is not None:
+                self._since_whole_fail = None
                 return det
         if clean and not self._spent(t_start):
             return self._whole(gray, scale, clean)
@@ -178,7 +208,17 @@ class ChessboardDetector:
 
     # ---- internals ------------------------------------------------------------------------------
     def _whole(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
-        """The classic detector on the whole frame: at the search width when clean, else at max_window_px."""
+        """The classic detector on the whole frame: at the search width when clean, else at max_window_px;
+        skipped on the frames after a failed one (``whole_every``)."""
+        if self._since_whole_fail is not None and self._since_whole_fail < self.config.whole_every - 1:
+            self._since_whole_fail += 1
+            self.last_timing_ms["downscaled_skipped"] = 0.0
+            return None
+        det = self._whole_search(gray, scale, clean)
+        self._since_whole_fail = None if det is not None else 0
+        return det
+
+    def _whole_search(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
         h, w = gray.shape[:2]
         s = scale if clean else min(scale, math.sqrt(self.config.whole_max_px / (w * h)))
         whole = cv2.resize(gray, (round(w * s), max(1, round(h * s))), interpolation=cv2.INTER_AREA) \
@@ -220,22 +260,17 @@ class ChessboardDetector:
         ok, c = cv2.findChessboardCorners(crop_s, self.target.pattern_size, flags=flags)
         if not ok:
             return None
-        c = c.reshape(-1, 2).astype(np.float64)
-        if a > 1.0 and cfg.subpix:  # refine in the enlarged window, where the corner is better sampled
-            refined = _subpix(crop_s, c, square_size_px(c, self.target), cfg.subpix_max_half_win)
-            if grid_is_regular(refined, self.target) or not grid_is_regular(c, self.target):
-                c = refined
-            c = (c + 0.5) / a - 0.5 + [x0, y0]
-            return Detection(c, path, square_size_px(c, self.target)) if grid_is_regular(c, self.target) else None
-        c = (c + 0.5) / a - 0.5 + [x0, y0]
+        c = (c.reshape(-1, 2).astype(np.float64) + 0.5) / a - 0.5 + [x0, y0]
         return self._finish(gray, c, path)
 
     def _finish(self, gray: np.ndarray, c: np.ndarray, path: DetectorPath) -> Detection | None:
         sq = square_size_px(c, self.target)
         if self.config.subpix:
-            refined = _subpix(gray, c, sq, self.config.subpix_max_half_win)
+            t0 = time.perf_counter()
+            refined = _subpix(gray, c, self.target, self.config.subpix_max_half_win)
             if grid_is_regular(refined, self.target) or not grid_is_regular(c, self.target):
                 c = refined  # else cornerSubPix broke a good grid (it can, on strong motion blur): keep it
+            self.last_timing_ms["subpix"] = self.last_timing_ms.get("subpix", 0.0) + (time.perf_counter() - t0) * 1e3
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
 
 
@@ -332,8 +367,17 @@ def saddle_peaks(gray: np.ndarray, threshold: float) -> tuple[np.ndarray, np.nda
 _NMS_KERNEL = np.ones((5, 5), np.uint8)
 
 
-def _subpix(gray: np.ndarray, c: np.ndarray, square_px: float, max_half: int) -> np.ndarray:
-    half = int(np.clip(round(0.45 * square_px), 2, max_half))
+def subpix_half_window(corners: np.ndarray, target: ChessboardTarget, max_half: int) -> int:
+    """``cornerSubPix``'s half-window for these corners: 0.7 of the shorter square side (the median
+    spacing along rows or along columns, whichever is smaller), at most that side less 2 px."""
+    g = np.asarray(corners, dtype=np.float64).reshape(target.inner_rows, target.inner_cols, 2)
+    side = min(float(np.median(np.linalg.norm(np.diff(g, axis=1), axis=2))),
+               float(np.median(np.linalg.norm(np.diff(g, axis=0), axis=2))))
+    return int(np.clip(min(round(0.7 * side), math.floor(side - 2.0)), 2, max_half))
+
+
+def _subpix(gray: np.ndarray, c: np.ndarray, target: ChessboardTarget, max_half: int) -> np.ndarray:
+    half = subpix_half_window(c, target, max_half)
     pts = np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, pts, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return pts.reshape(-1, 2).astype(np.float64)
