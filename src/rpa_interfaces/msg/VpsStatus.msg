@@ -7,3 +7,4 @@ float32 reprojection_error_px   # RMS reprojection error of the accepted pose (N
 float32 latency_ms              # from image receipt (callback) to publication, in vps_node
 string detector_path            # "roi", "guided", "downscaled" or "" (how the board was found; see rpa_vps docs/vps.md)
 string rejected_reason          # why a detection was rejected by a gate ("" when accepted)
+string attitude_aiding          # the accepted pose: "aided" (roll/pitch constrained by autopilot/imu), "off", or why not: "missing", "stale", "inconsistent" ("" when not detected)

@@ -48,11 +48,19 @@
     gate_reinit_after: 5
     track_timeout_s: 0.5
 
-    # Covariance model (checked for consistency in test/bench/bench_vps.py).
+    # Covariance model (checked for consistency in test/bench/bench_vps.py and bench_vps_aiding.py).
     cov_sigma_floor_px: 0.02
     cov_inflation: 1.0
     cov_focal_sigma_rel: 0.001
     cov_principal_sigma_px: 0.1
+
+    # Attitude aiding: roll/pitch from autopilot/imu (bridge_node) constrain the pose (test/bench/bench_vps_aiding.py).
+    attitude_aiding: true
+    attitude_topic: autopilot/imu
+    attitude_max_age_s: 0.05        # an attitude further than this from the image's stamp is stale
+    attitude_default_sigma_deg: 1.0 # when the Imu's orientation covariance is all zero (unknown)
+    attitude_tilt_sigma_deg: 0.2    # board levelness + camera mounting, added to the attitude's
+    attitude_gate_chi2: 13.8        # refuse an attitude the image disagrees with (2 dof, 99.9 %)
 
     # Detector cost controls.
     detector_search_width_px: 640

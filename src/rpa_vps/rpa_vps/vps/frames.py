@@ -63,11 +63,49 @@ class FrameChain:
     def vehicle(self, T_target_in_cam: Pose) -> Pose:
         return self.T_target_in_map @ T_target_in_cam.inverse() @ self.T_base_in_cam
 
-    def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray) -> tuple[Pose, np.ndarray]:
+    def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray,
+                         mixture: tuple | None = None) -> tuple[Pose, np.ndarray]:
+        """base_link in map and its covariance about it, by :func:`unscented_covariance`.
+
+        ``mixture``: ``(w, (R_a, t_a), (R_b, t_b))``, a two-mode term ``w d d^T`` that
+        ``cov_target_in_cam`` does NOT contain, with ``d`` the pose difference a - b (see
+        :func:`rpa_vps.vps.pose.solve_pose`). Its vehicle counterpart is the difference of the two
+        modes mapped exactly: planar modes lie degrees apart, where a Jacobian would put the other
+        mode's vehicle pose off by centimetres in the directions the image measures to millimetres.
+        """
         out = self.vehicle(T_target_in_cam)
-        J = propagation_jacobian(self.vehicle, T_target_in_cam, out)
-        cov = J @ cov_target_in_cam @ J.T
-        return out, 0.5 * (cov + cov.T)
+        cov = unscented_covariance(self.vehicle, T_target_in_cam, cov_target_in_cam, out)
+        if mixture is not None:
+            w, (Ra, ta), (Rb, tb) = mixture
+            va, vb = self.vehicle(Pose(Ra, ta)), self.vehicle(Pose(Rb, tb))
+            d = pose_error(va.R, va.t, vb.R, vb.t)
+            cov = cov + w * np.outer(d, d)
+        return out, cov
+
+
+def unscented_covariance(f, T_in: Pose, cov_in: np.ndarray, T_out: Pose | None = None) -> np.ndarray:
+    """The covariance of ``f(T_in + e)`` about ``f(T_in)`` for ``e ~ N(0, cov_in)``, to second order.
+
+    Why not ``J C J^T``: inverting a pose turns the target's tilt error ``d`` into a camera
+    position error on a sphere about the board, ``r d`` to first order and ``r d^2 / 2`` along the
+    range to second. Seen face-on at range, ``d`` is a few degrees while the range itself is
+    measured to a few millimetres, so the linearised covariance is a thin ellipsoid that the
+    curved error leaves (NEES/6 of 2-3 at 3.5-4 m on renders). Sigma points at ``+-sqrt(3)``
+    standard deviations along each principal axis, weighted 1/6 (the unscented transform with
+    ``n + kappa = 3``, exact for the second moment of a quadratic ``f`` of a Gaussian), count that
+    term; deviations are taken from ``f(T_in)``, the published pose, so its bias is included.
+    """
+    T_out = f(T_in) if T_out is None else T_out
+    c = 0.5 * (np.asarray(cov_in, dtype=np.float64) + np.asarray(cov_in, dtype=np.float64).T)
+    w, V = np.linalg.eigh(c)
+    S = V * np.sqrt(3.0 * np.clip(w, 0.0, None))  # columns: sqrt(3) sigma along each principal axis
+    out = np.zeros((6, 6))
+    for k in range(6):
+        for sign in (1.0, -1.0):
+            p = f(perturb(T_in, sign * S[:, k]))
+            d = pose_error(p.R, p.t, T_out.R, T_out.t)
+            out += np.outer(d, d) / 6.0
+    return 0.5 * (out + out.T)
 
 
 def perturb(T: Pose, d6: np.ndarray) -> Pose:

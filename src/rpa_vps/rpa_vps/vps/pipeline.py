@@ -39,8 +39,15 @@ from rpa_common.geometry import Pose
 from rpa_common.rotations import rotation_angle
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.target import CharucoTarget, Target
-from rpa_vps.vps.charuco import CharucoDetector
+from rpa_camera.target import ChessboardTarget
+from rpa_vps.vps.aiding import (
+    AidingConfig,
+    AidingGeometry,
+    AidingState,
+    Attitude,
+    solve_pose_aided,
+    tilt_consistency,
+)
 from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, DetectorPath, orient_corners
 from rpa_vps.vps.frames import FrameChain
 from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, solve_pose
@@ -87,6 +94,7 @@ class PipelineConfig:
     ambiguity_ratio: float = 1.5
     ambiguity_gap: float = 20.0
     track_timeout_s: float = 0.5
+    aiding: AidingConfig = field(default_factory=AidingConfig)
 
 
 @dataclass
@@ -111,6 +119,9 @@ class VpsResult:
     estimate: PoseEstimate | None = None
     """The solver's output, also when a gate rejected it."""
     timing_ms: dict[str, float] = field(default_factory=dict)
+    aiding: AidingState = AidingState.OFF
+    """Whether the pose used the attitude prior (:mod:`rpa_vps.vps.aiding`), and if not why."""
+    aiding_detail: str = ""
 
     @property
     def rejected_reason(self) -> str:
@@ -123,12 +134,11 @@ class VpsResult:
 class VpsPipeline:
     """One image stream's VPS state: detector, track and frame chain."""
 
-    def __init__(self, target: Target, frames: FrameChain, config: PipelineConfig = PipelineConfig()) -> None:
+    def __init__(self, target: ChessboardTarget, frames: FrameChain, config: PipelineConfig = PipelineConfig()) -> None:
         self.target = target
         self.frames = frames
         self.config = config
-        self.detector = (CharucoDetector(target) if isinstance(target, CharucoTarget)
-                         else ChessboardDetector(target, config.detector))
+        self.detector = ChessboardDetector(target, config.detector)
         self.state = TrackState.LOST
         self.reset_counter = 0
         self._ever_acquired = False
@@ -138,7 +148,8 @@ class VpsPipeline:
         self._prev_corners: np.ndarray | None = None
         self._corner_dt = 0.0
         self._jump_rejects = 0
-        self._object_points = target.object_points  # this frame's correspondences (ChArUco: a subset)
+        self.aiding_geometry = AidingGeometry(frames.T_target_in_map.R, frames.T_base_in_cam.R,
+                                              config.aiding.tilt_sigma_rad)
 
     def reset(self) -> None:
         """Forget the track (the next pose is a new acquisition)."""
@@ -148,7 +159,10 @@ class VpsPipeline:
         self._jump_rejects = 0
 
     # ---- per frame --------------------------------------------------------------------------
-    def process(self, gray: np.ndarray, camera: CameraModel, stamp_s: float) -> VpsResult:
+    def process(self, gray: np.ndarray, camera: CameraModel, stamp_s: float,
+                attitude: tuple[Attitude | None, AidingState] | None = None) -> VpsResult:
+        """One frame. ``attitude``: the vehicle attitude at ``stamp_s`` and its lookup state
+        (:meth:`rpa_vps.vps.aiding.AttitudeBuffer.at`); None = no aiding this frame."""
         t_start = time.perf_counter()
         cfg = self.config
         if self.state == TrackState.ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
@@ -160,18 +174,18 @@ class VpsPipeline:
         res.timing_ms.update(self.detector.last_timing_ms)
         res.timing_ms["detect"] = (t_det - t_start) * 1e3
         if det is not None:
-            obj = getattr(det, "object_points", None)  # a ChArUco detection names its corners itself
-            corners = det.corners if obj is not None else orient_corners(det.corners, self.target, gray, predicted)
-            self._object_points = self.target.object_points if obj is None else obj
+            corners = orient_corners(det.corners, self.target, gray, predicted)
             res.detector_path = det.path
             prior = self._last.R if self.state == TrackState.ACQUIRED and self._last is not None else None
             try:
-                est = solve_pose(self._object_points, corners, camera, prior_R=prior,
+                est = solve_pose(self.target.object_points, corners, camera, prior_R=prior,
                                  ambiguity_ratio=cfg.ambiguity_ratio, ambiguity_gap=cfg.ambiguity_gap,
                                  cov_model=cfg.covariance)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 est = None
                 res.rejected, res.rejected_detail = Rejection.POSE, str(exc)
+            if est is not None and attitude is not None and cfg.aiding.enabled:
+                est = self._aid(est, corners, camera, attitude, res)
             res.timing_ms["pose"] = (time.perf_counter() - t_det) * 1e3
             if est is not None:
                 res.estimate = est
@@ -187,7 +201,8 @@ class VpsPipeline:
                     res.detected = True
                     res.target_in_cam = Pose(est.R, est.t)
                     res.target_cov = est.cov
-                    res.vehicle_in_map, res.vehicle_cov = self.frames.vehicle_with_cov(res.target_in_cam, est.cov)
+                    res.vehicle_in_map, res.vehicle_cov = self.frames.vehicle_with_cov(
+                        res.target_in_cam, est.extra.get("cov_core", est.cov), est.extra.get("mixture"))
         if not res.detected and self.state == TrackState.ACQUIRED and stamp_s - self._last_stamp > cfg.track_timeout_s:
             self.reset()
         res.track_state = self.state
@@ -196,11 +211,39 @@ class VpsPipeline:
         return res
 
     # ---- internals ------------------------------------------------------------------------------
+    def _aid(self, est: PoseEstimate, corners: np.ndarray, camera: CameraModel,
+             attitude: tuple[Attitude | None, AidingState], res: VpsResult) -> PoseEstimate:
+        """The attitude-aided pose, or ``est`` with ``res.aiding`` saying why not."""
+        att, state = attitude
+        if att is None or state != AidingState.AIDED:
+            res.aiding = state if state != AidingState.AIDED else AidingState.MISSING
+            return est
+        geom = self.aiding_geometry
+        # either planar mode may be the one the attitude agrees with
+        alt = est.extra.get("alternative")
+        chi2 = tilt_consistency(geom, est, att)
+        if alt is not None:
+            chi2 = min(chi2, tilt_consistency(geom, PoseEstimate(alt[0], alt[1], est.cov, est.rms_px,
+                                                                 est.residuals_px), att))
+        if not chi2 <= self.config.aiding.gate_chi2:
+            res.aiding = AidingState.INCONSISTENT
+            res.aiding_detail = f"tilt chi2 {chi2:.1f} > {self.config.aiding.gate_chi2:.1f}"
+            return est
+        try:
+            aided = solve_pose_aided(self.target.object_points, corners, camera, est, geom, att,
+                                     self.config.covariance, starts=[alt] if alt is not None else None)
+        except np.linalg.LinAlgError as exc:
+            res.aiding, res.aiding_detail = AidingState.INCONSISTENT, f"aided solve failed: {exc}"
+            return est
+        aided.extra["tilt_chi2"] = chi2
+        res.aiding = AidingState.AIDED
+        return aided
+
     def _predict(self, stamp_s: float) -> np.ndarray | None:
         c = self._last_corners
         if c is None:
             return None
-        if self._prev_corners is not None and self._prev_corners.shape == c.shape and self._corner_dt > 0:
+        if self._prev_corners is not None and self._corner_dt > 0:
             k = min((stamp_s - self._last_stamp) / self._corner_dt, 3.0)
             return c + k * (c - self._prev_corners)
         return c

@@ -156,15 +156,25 @@ def pose_covariance(obj: np.ndarray, R: np.ndarray, t: np.ndarray, camera: Camer
     s2 = max(s2, model.sigma_floor_px ** 2) * model.inflation
     JtJ = J.T @ J
     info_inv = np.linalg.pinv(JtJ)
-    cov = s2 * info_inv
-    if model.focal_sigma_rel > 0 or model.principal_sigma_px > 0:
-        # pose sensitivity to the intrinsics: d pose = -(J^T J)^-1 J^T J_K d k
-        S = -info_inv @ J.T @ JK
-        ck = np.diag([(model.focal_sigma_rel * camera.fx) ** 2, (model.focal_sigma_rel * camera.fy) ** 2,
-                      model.principal_sigma_px ** 2, model.principal_sigma_px ** 2])
-        cov = cov + S @ ck @ S.T
+    cov = s2 * info_inv + intrinsics_covariance(info_inv, J, JK, camera, model)
     cov = 0.5 * (cov + cov.T)
     return cov, math.sqrt(s2)
+
+
+def intrinsics_covariance(info_inv: np.ndarray, J: np.ndarray, JK: np.ndarray, camera: CameraModel,
+                          model: CovarianceModel) -> np.ndarray:
+    """The pose scatter (6x6) that the stated calibration uncertainty causes.
+
+    A least-squares pose moves with the intrinsics ``k`` as ``d pose = -H^-1 J^T J_K d k``
+    (``H = J^T J``; ``J``, ``J_K`` and ``H`` whitened alike or not at all, the factors cancel),
+    so ``C = S C_k S^T`` with ``S = -H^-1 J^T J_K`` and ``C_k`` from the model.
+    """
+    if model.focal_sigma_rel <= 0 and model.principal_sigma_px <= 0:
+        return np.zeros((6, 6))
+    S = -info_inv @ J.T @ JK
+    ck = np.diag([(model.focal_sigma_rel * camera.fx) ** 2, (model.focal_sigma_rel * camera.fy) ** 2,
+                  model.principal_sigma_px ** 2, model.principal_sigma_px ** 2])
+    return S @ ck @ S.T
 
 
 def _rms(r: np.ndarray) -> float:
@@ -224,6 +234,7 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
         # (the likelihood ratio, tempered for correlated corner errors) ...
         w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * abs(gap) / max(cov_model.mode_temper, 1.0))))
         d = pose_error(other.R, other.t, R, t)
+        pair = ((other.R, other.t), (R, t))
         if ambiguous:
             # ... and no less than a quarter (a 1-sigma of half the separation) when the two fit
             # about equally well. Close to fronto-parallel LM merges the two into one flat
@@ -231,10 +242,13 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
             # measures the separation when it is the wider one.
             d_ippe = pose_error(ippe[1].R, ippe[1].t, ippe[0].R, ippe[0].t) if len(ippe) > 1 else d
             if np.linalg.norm(d_ippe[3:]) > np.linalg.norm(d[3:]):
-                d = d_ippe
+                d, pair = d_ippe, ((ippe[1].R, ippe[1].t), (ippe[0].R, ippe[0].t))
             w = max(w, 0.25)
-        extra.update(mixture_weight=w, mode_separation_deg=math.degrees(float(np.linalg.norm(d[3:]))))
+        extra.update(mixture_weight=w, mode_separation_deg=math.degrees(float(np.linalg.norm(d[3:]))),
+                     alternative=(other.R, other.t))
         if w > 1e-6:
+            # kept apart too: a frame chain maps the two modes exactly, not through a Jacobian
+            extra.update(cov_core=cov, mixture=(w, *pair))
             cov = cov + w * np.outer(d, d)
     return PoseEstimate(R=R, t=t, cov=cov, rms_px=best.rms, residuals_px=res, ambiguous=ambiguous,
                         alternative_rms_px=alt_rms, sigma_px=sigma, flipped_by_prior=flipped, extra=extra)
