@@ -130,3 +130,30 @@ def test_no_charuco_view_is_refused():
     pose = Pose(np.eye(3), [0.0, 0.0, 50.0])  # far too small to read any marker
     img = SimCamera(CAMERA, nested_pad(), supersampling=1).frame_at_pose(pose).image
     assert find_charuco_corners(img, nested_pad()) is None
+
+
+def test_calibrate_camera_cli_with_charuco(tmp_path, capsys):
+    from rpa_camera.calibration.cli import main
+
+    board = CharucoTarget(10, 7, 0.04, 0.03)
+    truth = CameraModel.from_fov(640, 360, 70.0, D=(-0.2, 0.04, 0.0, 0.0, 0.0))
+    sim = SimCamera(truth, board, supersampling=2)
+    rng = np.random.default_rng(5)
+    folder = tmp_path / "views"
+    folder.mkdir()
+    for k in range(12):
+        aim = board.center + np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.06, 0.06), 0.0])
+        eye = aim + rng.uniform(0.25, 0.45) * np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), -1.0])
+        cv2.imwrite(str(folder / f"v{k:02d}.png"),
+                    sim.frame_at_pose(look_at(eye, aim, up=(0.0, -1.0, 0.0)).inverse()).image)
+    out = tmp_path / "cam.yaml"
+    assert main([str(folder), "--charuco", "10x7", "--square-size-m", "0.04", "--marker-size-m", "0.03",
+                 "-o", str(out), "-q"]) == 0
+    assert "ChArUco views" in capsys.readouterr().out
+    cam = CameraModel.load(out)
+    assert cam.fx == pytest.approx(truth.fx, rel=5e-3) and cam.cx == pytest.approx(truth.cx, abs=2.0)
+    # a bad board: one line, exit 2
+    assert main([str(folder), "--charuco", "10x7", "--square-size-m", "0.04", "--marker-size-m", "0.05",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "marker_size_m" in err[0]

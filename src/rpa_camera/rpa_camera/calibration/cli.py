@@ -2,6 +2,7 @@
 
     calibrate_camera FOLDER|VIDEO --pattern 9x6 --square-size-m 0.025 [-o camera_info.yaml]
     calibrate_camera --topic image_raw --pattern 7x5 --square-size-m 0.028
+    calibrate_camera FOLDER --charuco 10x7 --square-size-m 0.04 --marker-size-m 0.03 [--dictionary DICT_4X4_100]
 
 A folder: every image is used (each was chosen by hand). A video, or a live image
 topic: a frame is kept only when it adds coverage (ROS cameracalibrator's rule), and a
@@ -11,6 +12,10 @@ or on Ctrl-C with at least 3 views).
 Writes ``OUT.yaml`` (camera_info, camera_calibration_parsers format), ``OUT_report.json``
 and the PNGs ``OUT_coverage.png``, ``OUT_errors.png``, ``OUT_undistorted.png``.
 Exit codes: 0 calibrated, 1 calibrated but ``--strict`` and warnings, 2 bad input.
+
+``--charuco SQUARES_XxSQUARES_Y`` (a folder of images): a ChArUco board; every view may show any
+part of it (:mod:`rpa_camera.calibration.charuco`). Writes the camera_info YAML and prints the
+RMS and the per-view errors (no coverage report or plots for ChArUco yet).
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from rpa_camera.calibration.report import output_paths, write_outputs
 from rpa_camera.calibration.solve import MODELS, CalibrationConfig
 from rpa_camera.calibration.sources import is_video, iter_folder, iter_video, video_frame_count
 from rpa_camera.errors import CalibrationError
-from rpa_camera.target import ChessboardTarget
+from rpa_camera.target import ARUCO_DICTIONARIES, CharucoTarget, ChessboardTarget
 
 PROG = "calibrate_camera"
 
@@ -61,7 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
                "Docs: src/rpa_camera/docs/calibration.md")
     p.add_argument("source", nargs="?", help="a folder of images or a video file (omit with --topic)")
     p.add_argument("--topic", help="calibrate live from this sensor_msgs/Image topic (runs as a ROS node)")
-    p.add_argument("--pattern", required=True, help="inner corners COLSxROWS, e.g. 9x6 (a 10x7-square board)")
+    p.add_argument("--pattern", help="inner corners COLSxROWS, e.g. 9x6 (a 10x7-square board)")
+    p.add_argument("--charuco", metavar="SXxSY", help="a ChArUco board of SXxSY squares instead of a chessboard "
+                   "(folder input; needs --marker-size-m)")
+    p.add_argument("--marker-size-m", type=float, default=0.0, help="ChArUco marker side in metres")
+    p.add_argument("--dictionary", default="DICT_4X4_100", choices=ARUCO_DICTIONARIES,
+                   help="ChArUco marker dictionary (default: %(default)s); ids from 0")
     p.add_argument("--square-size-m", type=float, required=True, help="side of one square in metres, e.g. 0.025")
     p.add_argument("-o", "--output", default="camera_info.yaml",
                    help="camera_info YAML to write; the report and PNGs go beside it (default: %(default)s)")
@@ -104,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def configs(args: argparse.Namespace, stream: bool) -> tuple[ChessboardTarget, DetectorConfig, CalibrationConfig]:
+    if args.pattern is None:
+        raise CalibrationError("give the board: --pattern COLSxROWS (a chessboard) or --charuco SXxSY")
     cols, rows = parse_pattern(args.pattern)
     if not args.square_size_m > 0:
         raise CalibrationError(f"--square-size-m must be > 0 (metres), got {args.square_size_m}")
@@ -168,6 +180,44 @@ def report(run: CalibrationRun, written: dict[str, Path]) -> None:
         print("no warnings: the set passes every check")
     for key, path in written.items():
         print(f"wrote {key}: {path}")
+
+
+def calibrate_charuco_folder(args: argparse.Namespace) -> int:
+    """``--charuco``: every image of the folder, any part of the board; the YAML and a summary."""
+    from rpa_camera.calibration.charuco import calibrate_charuco, find_charuco_corners
+    from rpa_camera.charuco import CharucoFinder
+
+    if args.topic is not None or not Path(args.source).is_dir():
+        raise CalibrationError("--charuco calibrates from a folder of images")
+    if args.pattern is not None:
+        raise CalibrationError("give --pattern (a chessboard) or --charuco (a ChArUco board), not both")
+    sx, sy = parse_pattern(args.charuco)
+    board = CharucoTarget(sx, sy, args.square_size_m, args.marker_size_m, args.dictionary)
+    finder = CharucoFinder(board)
+    skipped: list[tuple[str, str]] = []
+    views = []
+    n = 0
+    for name, image in iter_folder(args.source, skipped=skipped):
+        n += 1
+        view = find_charuco_corners(image, board, finder)
+        if not args.quiet:
+            print(f"[{n}] {name}: " + ("no board" if view is None else f"{len(view.ids)} corners"), flush=True)
+        if view is not None:
+            views.append((name, view))
+    for name, why in skipped:
+        print(f"{PROG}: warning: skipped {name}: {why}", file=sys.stderr, flush=True)
+    config = CalibrationConfig(fix_aspect_ratio=args.fix_aspect_ratio, zero_tangent_dist=args.zero_tangent_dist,
+                               fix_k3=args.fix_k3, camera_name=args.camera_name)
+    res = calibrate_charuco(views, board, config)
+    c = res.camera
+    path = c.save(args.output)
+    print(f"calibrated {c.width}x{c.height} from {len(views)} ChArUco views of {n} images, RMS {res.rms:.3f} px")
+    print(f"  fx {c.fx:.2f}  fy {c.fy:.2f}  cx {c.cx:.2f}  cy {c.cy:.2f}  (plumb_bob: "
+          + ", ".join(f"{x:.5f}" for x in c.D) + ")")
+    worst = int(res.view_errors_px.argmax())
+    print(f"  worst view {views[worst][0]}: {res.view_errors_px[worst]:.3f} px")
+    print(f"wrote camera_info: {path}")
+    return 0
 
 
 def calibrate_offline(args: argparse.Namespace) -> CalibrationRun:
@@ -252,6 +302,8 @@ def main_impl(argv: Sequence[str] | None) -> int:
     if (args.source is None) == (args.topic is None):
         raise CalibrationError("give exactly one input: a folder or video file, or --topic NAME")
     check_output(args.output)  # before calibrating: a bad -o must not cost the run
+    if args.charuco is not None:
+        return calibrate_charuco_folder(args)
     if args.topic is not None:
         from rpa_camera.calibration.live import calibrate_live
 
