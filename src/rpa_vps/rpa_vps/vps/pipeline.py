@@ -39,7 +39,7 @@ from rpa_common.geometry import Pose
 from rpa_common.rotations import rotation_angle
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.target import ChessboardTarget
+from rpa_camera.target import CharucoTarget, Target
 from rpa_vps.vps.aiding import (
     AidingConfig,
     AidingGeometry,
@@ -48,6 +48,7 @@ from rpa_vps.vps.aiding import (
     solve_pose_aided,
     tilt_consistency,
 )
+from rpa_vps.vps.charuco import CharucoDetector
 from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, DetectorPath, orient_corners
 from rpa_vps.vps.frames import FrameChain
 from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, solve_pose
@@ -134,11 +135,12 @@ class VpsResult:
 class VpsPipeline:
     """One image stream's VPS state: detector, track and frame chain."""
 
-    def __init__(self, target: ChessboardTarget, frames: FrameChain, config: PipelineConfig = PipelineConfig()) -> None:
+    def __init__(self, target: Target, frames: FrameChain, config: PipelineConfig = PipelineConfig()) -> None:
         self.target = target
         self.frames = frames
         self.config = config
-        self.detector = ChessboardDetector(target, config.detector)
+        self.detector = (CharucoDetector(target) if isinstance(target, CharucoTarget)
+                         else ChessboardDetector(target, config.detector))
         self.state = TrackState.LOST
         self.reset_counter = 0
         self._ever_acquired = False
@@ -148,6 +150,7 @@ class VpsPipeline:
         self._prev_corners: np.ndarray | None = None
         self._corner_dt = 0.0
         self._jump_rejects = 0
+        self._object_points = target.object_points  # this frame's correspondences (ChArUco: a subset)
         self.aiding_geometry = AidingGeometry(frames.T_target_in_map.R, frames.T_base_in_cam.R,
                                               config.aiding.tilt_sigma_rad)
 
@@ -174,11 +177,13 @@ class VpsPipeline:
         res.timing_ms.update(self.detector.last_timing_ms)
         res.timing_ms["detect"] = (t_det - t_start) * 1e3
         if det is not None:
-            corners = orient_corners(det.corners, self.target, gray, predicted)
+            obj = getattr(det, "object_points", None)  # a ChArUco detection names its corners itself
+            corners = det.corners if obj is not None else orient_corners(det.corners, self.target, gray, predicted)
+            self._object_points = self.target.object_points if obj is None else obj
             res.detector_path = det.path
             prior = self._last.R if self.state == TrackState.ACQUIRED and self._last is not None else None
             try:
-                est = solve_pose(self.target.object_points, corners, camera, prior_R=prior,
+                est = solve_pose(self._object_points, corners, camera, prior_R=prior,
                                  ambiguity_ratio=cfg.ambiguity_ratio, ambiguity_gap=cfg.ambiguity_gap,
                                  cov_model=cfg.covariance)
             except (ValueError, np.linalg.LinAlgError) as exc:
@@ -230,7 +235,7 @@ class VpsPipeline:
             res.aiding_detail = f"tilt chi2 {chi2:.1f} > {self.config.aiding.gate_chi2:.1f}"
             return est
         try:
-            aided = solve_pose_aided(self.target.object_points, corners, camera, est, geom, att,
+            aided = solve_pose_aided(self._object_points, corners, camera, est, geom, att,
                                      self.config.covariance, starts=[alt] if alt is not None else None)
         except np.linalg.LinAlgError as exc:
             res.aiding, res.aiding_detail = AidingState.INCONSISTENT, f"aided solve failed: {exc}"
@@ -243,7 +248,7 @@ class VpsPipeline:
         c = self._last_corners
         if c is None:
             return None
-        if self._prev_corners is not None and self._corner_dt > 0:
+        if self._prev_corners is not None and self._prev_corners.shape == c.shape and self._corner_dt > 0:
             k = min((stamp_s - self._last_stamp) / self._corner_dt, 3.0)
             return c + k * (c - self._prev_corners)
         return c
