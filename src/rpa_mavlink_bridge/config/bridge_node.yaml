@@ -30,3 +30,15 @@
     origin_altitude_m: 0.0            # AMSL
     local_position_rate_hz: 5.0
     ekf_status_rate_hz: 2.0
+    attitude_rate_hz: 50.0            # ATTITUDE_QUATERNION -> autopilot/imu (vps_node attitude_aiding); 0 = off
+    attitude_stddev_deg: 0.5          # autopilot/imu orientation covariance (1 sigma, each axis)
+    gyro_stddev_dps: 0.5
+    timesync_period_s: 1.0            # TIMESYNC maps the autopilot's boot time onto ROS time
+    attitude_link_delay_s: 0.003      # assumed until TIMESYNC answers
+    landing_target: false             # true for precision landing (PLND_TYPE 1; README: Precision landing)
+    landing_target_max_age_s: 0.2
+    landing_target_id: 0
+    landing_target_aim_m: [0.0, 0.0, 0.0]   # the pad centre in the target frame: ((cols-1)*s/2, (rows-1)*s/2, 0)
+    landing_target_size_m: [0.0, 0.0]       # printed pad size (m), for size_x / size_y; 0 = not sent
+    landing_target_position: true     # position form (BODY_FRD): then PLND_ORIENT 25, PLND_YAW_ALIGN 0
+    camera_rpy_deg: [180.0, 0.0, -90.0]     # as vps_node's: downward camera, image top forward

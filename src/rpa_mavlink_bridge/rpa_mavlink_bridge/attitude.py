@@ -12,7 +12,9 @@ autopilot answers ``tc1 = its boot time (ns), ts1 = t_send`` (echoed), and the a
 ``(t_send + t_recv) / 2``, so ``offset = tc1 - (t_send + t_recv) / 2`` maps boot time onto ROS
 time (``ros = boot - offset``), with an error of at most half the asymmetry of the round trip.
 :class:`TimeSync` keeps the last ``window`` answers and uses the one with the shortest round trip
-(a delayed answer is the usual outlier and it can only make the round trip longer), and starts
+(a delayed answer is the usual outlier and it can only make the round trip longer; on a clock
+that advances in steps, simulated time under ``/clock``, a round trip can even read slightly
+negative, down to ``-step_ns``, and such answers are ranked by the size of their round trip), and starts
 again when a fresh answer disagrees with the estimate by more than its own round trip plus
 ``jump_ns`` (the autopilot rebooted, or its clock jumped). Until a first answer has arrived (an
 autopilot that does not answer TIMESYNC, or ``timesync`` off), the stamp is the arrival time
@@ -85,8 +87,9 @@ class TimeSync:
     """MAVLink TIMESYNC: the autopilot's boot time -> ROS time (see the module docstring)."""
 
     def __init__(self, window: int = 16, jump_ns: int = 100_000_000, link_delay_s: float = 0.003,
-                 max_rtt_ns: int = 1_000_000_000) -> None:
+                 max_rtt_ns: int = 1_000_000_000, step_ns: int = 100_000_000) -> None:
         self.window = window
+        self.step_ns = step_ns
         self.jump_ns = jump_ns
         self.link_delay_ns = round(link_delay_s * 1e9)
         self.max_rtt_ns = max_rtt_ns
@@ -106,10 +109,10 @@ class TimeSync:
     def on_answer(self, ts1_ns: int, tc1_ns: int, t_recv_ns: int) -> bool:
         """An answer to our request (``ts1`` echoed, ``tc1`` the autopilot's time); False if refused."""
         rtt = t_recv_ns - ts1_ns
-        if rtt < 0 or rtt > self.max_rtt_ns or tc1_ns <= 0:
+        if rtt < -self.step_ns or rtt > self.max_rtt_ns or tc1_ns <= 0:
             self.rejected += 1
             return False
-        s = SyncSample(tc1_ns - (ts1_ns + t_recv_ns) / 2.0, rtt, t_recv_ns)
+        s = SyncSample(tc1_ns - (ts1_ns + t_recv_ns) / 2.0, abs(rtt), t_recv_ns)
         best = self.best
         if best is not None and abs(s.offset_ns - best.offset_ns) > self.jump_ns + s.rtt_ns + best.rtt_ns:
             self._samples.clear()  # a reboot or a clock jump: the old answers describe another clock

@@ -90,11 +90,21 @@ def test_timesync_min_rtt_window_recovers_the_offset_under_asymmetric_delays():
     # a sample's stamp: boot time minus the offset
     stamp, src = ts.stamp_ns(5000, 0)
     assert src == "timesync" and abs(stamp - (5000 * 10**6 - offset)) == pytest.approx(abs(err), abs=1)
-    # refused: negative or absurd round trips
-    assert not ts.on_answer(10, 5, 5) and not ts.on_answer(0, 5, 2 * 10**9)
+    # refused: absurd round trips (more than a clock step negative, or over a second)
+    assert not ts.on_answer(2 * 10**8, 5, 5) and not ts.on_answer(0, 5, 2 * 10**9)
     # a reboot: the offset jumps by far more than the round trip -> the window restarts
     assert ts.on_answer(10**13, 1_000_000, 10**13 + 2_000_000)
     assert ts.resets == 1 and abs(ts.best.offset_ns - (1_000_000 - 10**13 - 1_000_000)) < 1
+
+
+def test_timesync_on_a_stepped_clock_keeps_slightly_negative_round_trips():
+    """Simulated time advances in steps (one per frame): the answer can be read back before the clock
+    has moved, the arrival then computed a little before the send. The offset is still right."""
+    boot = 5 * 10**12
+    ts = TimeSync()
+    t = 10**13
+    assert ts.on_answer(t, t - boot, t - 2_000_000)  # read back 2 ms (wall) later, the clock unmoved
+    assert abs(ts.best.offset_ns - (-boot)) <= 1_000_000 and ts.best.rtt_ns == 2_000_000
 
 
 def test_timesync_fallback_is_arrival_minus_the_configured_link_delay():

@@ -78,4 +78,6 @@ def test_ground_truth_judges_a_landing_target_against_the_true_direction():
                                            x=0.01, y=0.0, z=1.5, distance=1.5))
     assert g.angle_errors_deg == [pytest.approx(1.0, abs=1e-6)]
     s = g.landing_summary()
-    assert s["landing_targets"] == 1 and s["touchdown"]["offset_error_m"] == pytest.approx(0.01, abs=1e-9)
+    assert s["landing_targets"] == 1 and s["last_target"]["offset_error_m"] == pytest.approx(0.01, abs=1e-9)
+    # the pad straight below the camera at the last frame, 1.5 m down: no offset
+    assert s["touchdown"]["height_m"] == pytest.approx(1.5) and s["touchdown"]["offset_norm_m"] == pytest.approx(0)

@@ -10,7 +10,11 @@ own process as on the aircraft:
   motion-capture reference);
 - ``vps_node``: the chessboard pose, target-in-camera and vehicle-in-map;
 - ``bridge_node`` (``mavlink_bridge``): VISION_POSITION_ESTIMATE over MAVLink 2 to
-- ``sim_autopilot``: a pymavlink ArduCopter stand-in in GUIDED_NOGPS;
+- ``sim_autopilot``: a pymavlink ArduCopter stand-in in GUIDED_NOGPS. It reads the camera's
+  ground truth, streams the true attitude (``--attitude-noise-deg``, ``--attitude-latency-s``) as
+  ATTITUDE_QUATERNION for the bridge's ``autopilot/imu``, and judges the bridge's LANDING_TARGET
+  (on in every simulated flight) against the truth: the flight prints the attitude stamps' error
+  against the samples' true instants, the landing-target angle error and the touchdown offset;
 - ``recorder``: a rosbag2 (MCAP) bag of the poses, status, ground truth and
   autopilot feedback;
 - ``flight_monitor``: a consumer that measures what arrives over the image topic.
@@ -93,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "realtime: wall-clock stamps, ticks that cannot be rendered in time are dropped")
     p.add_argument("--min-rate", type=float, default=0.95,
                    help="exit code 0 needs the image rate >= this fraction of --fps (default 0.95)")
+    p.add_argument("--attitude-noise-deg", type=float, default=0.5,
+                   help="1-sigma noise of the attitude the stand-in autopilot sends (default 0.5)")
+    p.add_argument("--attitude-latency-s", type=float, default=0.01,
+                   help="the stand-in autopilot sends each attitude sample this late (default 0.01)")
     p.add_argument("--verbose", action="store_true", help="show every node's log lines")
     return p
 
@@ -113,25 +121,43 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     port = free_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
         **BOARD, **clock})
+    aim, size = _pad_aim_and_size()
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True, "pose_publisher_node": "vps_node",
-        "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0, **clock})
+        "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0,
+        # precision landing: LANDING_TARGET for the pad's centre, on every flight (the autopilot judges it)
+        "landing_target": True, "landing_target_aim_m": aim, "landing_target_size_m": size, **clock})
+    # The stand-in autopilot reads the camera's ground truth: the true attitude it streams, and the
+    # truth each LANDING_TARGET is judged against.
     autopilot = ProcessSpec("sim_autopilot", "rpa_mavlink_bridge", "sim_autopilot", args=[
         "--url", f"udpout:127.0.0.1:{port}", "--mode", "GUIDED_NOGPS", "--armed",
-        "--summary", str(work / "autopilot.json")])
+        "--summary", str(work / "autopilot.json"), "--ground-truth", "--aim-m", *map(str, aim),
+        "--attitude-noise-deg", str(args.attitude_noise_deg), "--attitude-latency-s", str(args.attitude_latency_s)],
+        params=clock)
     recorder = ProcessSpec("recorder", "rpa_vision_bringup", "recorder", params={
         "output": str(args.bag or work / "bag"),
         "topics": [names.CAMERA_INFO, names.CAMERA_GROUND_TRUTH, names.VPS_TARGET_POSE,
                    names.VPS_TARGET_POSE_COV, names.VPS_VEHICLE_POSE, names.VPS_VEHICLE_POSE_COV, names.VPS_STATUS,
-                   names.AUTOPILOT_STATE, names.AUTOPILOT_LOCAL_POSITION, names.DIAGNOSTICS], **clock})
+                   names.AUTOPILOT_STATE, names.AUTOPILOT_LOCAL_POSITION, names.AUTOPILOT_IMU,
+                   names.DIAGNOSTICS], **clock})
     # Consumers first, so that nothing the camera publishes goes unseen.
     return [monitor, recorder, autopilot, bridge, vps, camera]
+
+
+def _pad_aim_and_size() -> tuple[list[float], list[float]]:
+    """The pad's centre in its target frame (the landing aim point) and its printed size (m)."""
+    from rpa_camera.target import ChessboardTarget
+
+    board = ChessboardTarget(BOARD["board_inner_cols"], BOARD["board_inner_rows"], BOARD["board_square_size_m"])
+    return [float(v) for v in board.center], [float(v) for v in board.size_m]
 
 
 def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     if args.duration <= 0 or args.fps <= 0 or args.width <= 0 or args.height <= 0 or args.distance < 0:
         raise UserError("--duration, --fps, --width and --height must be positive (--distance >= 0)")
+    if args.attitude_noise_deg < 0 or args.attitude_latency_s < 0:
+        raise UserError("--attitude-noise-deg and --attitude-latency-s must be >= 0")
     if not 0.0 <= args.min_rate <= 1.0:
         raise UserError("--min-rate must be between 0 and 1")
     if args.bag is not None and args.bag.exists():
@@ -302,6 +328,8 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
               f"last NED {ap['last_position_ned_m']} m, yaw {ap['last_yaw_deg']} deg")
     else:
         print("sim_flight: autopilot: received no VISION_POSITION_ESTIMATE")
+    _report_attitude(ap.get("attitude"))
+    _report_landing(ap.get("landing"))
     print(f"sim_flight: bag: {bag}  (analyse again: ./rpa run rpa_vision_bringup analyze_flight {bag})")
     trk = summary.get("vps_track")
     if trk:
@@ -313,6 +341,42 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
     n = ap.get("vision_position_estimates", 0)
     verdict.judge("autopilot", bool(n) and bool(est),
                   f"{n} VISION_POSITION_ESTIMATE received ({len(est)} VPS poses recorded)")
+
+
+def _report_attitude(att: dict | None) -> None:
+    """The autopilot/imu line: its stamps (TIMESYNC) against the true instants of the samples."""
+    if not att or not att.get("attitude_sent"):
+        print("sim_flight: attitude: no ATTITUDE_QUATERNION sent")
+        return
+    line = (f"sim_flight: attitude: {att['attitude_sent']} ATTITUDE_QUATERNION sent {att['latency_ms']:g} ms late "
+            f"with {att['noise_deg']:g} deg noise; {att['imu_matched']} on autopilot/imu")
+    if att.get("imu_matched"):
+        line += (f", stamp minus the true instant median {att['stamp_error_median_ms']:.2f} ms, p95 |error| "
+                 f"{att['stamp_error_p95_abs_ms']:.2f} ms (stamped on arrival: {att['latency_ms']:g} ms or more)")
+    print(line)
+
+
+def _report_landing(lnd: dict | None) -> None:
+    """The precision-landing line: LANDING_TARGET's angle error against the truth at each image's stamp,
+    the last LANDING_TARGET (how far from the pad, its offset error), and the touchdown offset (the pad's
+    centre relative to the camera at the last frame, body FRD, from the truth)."""
+    if not lnd or not lnd.get("landing_targets"):
+        print("sim_flight: landing target: no LANDING_TARGET judged")
+        return
+    line = (f"sim_flight: landing target: {lnd['landing_targets']} LANDING_TARGET, angle error vs truth median "
+            f"{lnd['angle_error_median_deg']:.4f} deg, p95 {lnd['angle_error_p95_deg']:.4f} deg, max "
+            f"{lnd['angle_error_max_deg']:.4f} deg")
+    last, td = lnd.get("last_target"), lnd.get("touchdown")
+    if last:
+        line += (f"; the last one {last['distance_m']:.2f} m from the pad, its offset off by "
+                 f"{100 * last['offset_error_m']:.2f} cm")
+    if td:
+        tx, ty = td["offset_m"]
+        line += (f"; touchdown offset (truth, last frame, {td['height_m']:.2f} m above the pad): "
+                 f"{100 * td['offset_norm_m']:.1f} cm (forward {100 * tx:.1f}, right {100 * ty:.1f} cm)")
+        if td.get("last_target_before_s", 0) > 0.2:
+            line += f", with no LANDING_TARGET for the last {td['last_target_before_s']:.2f} s"
+    print(line)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -28,6 +28,7 @@ import itertools
 import json
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -61,6 +62,10 @@ class GroundTruth:
         self._stamps: list[int] = []
         self._history = history
         self.angle_errors_deg: list[float] = []
+        self.sent: deque = deque(maxlen=400)  # (true instant ns, q_wxyz sent) of each ATTITUDE_QUATERNION
+        self.n_sent = 0
+        self.stamp_errors_ms: list[float] = []  # autopilot/imu stamp minus the sample's true instant
+        self.imu_unmatched = 0
         self.last_target: tuple | None = None  # (stamp, measured FRD xyz, true FRD xyz, distance)
 
     def add_frame(self, stamp_ns: int, R_target_in_cam, t) -> None:
@@ -109,6 +114,32 @@ class GroundTruth:
         q = quat_wxyz_from_xyzw(quaternion_from_matrix(R_ned))
         return tuple(float(c) for c in q), tuple(float(c) for c in frd_to_flu(rates_flu))
 
+    def attitude_sent(self, t_ns: int, q_wxyz) -> None:
+        self.sent.append((t_ns, self._np.asarray(q_wxyz, dtype=float)))
+        self.n_sent += 1
+
+    def imu_received(self, stamp_ns: int, q_wxyz_ned) -> None:
+        """Judge one autopilot/imu stamp: find the sample it came from by its orientation (unique: each
+        sample differs by motion and noise; an ambiguous match is skipped) and compare the instants."""
+        np = self._np
+        q = np.asarray(q_wxyz_ned, dtype=float)
+        d = sorted((min(np.linalg.norm(q - s), np.linalg.norm(q + s)), t) for t, s in self.sent)
+        if not d or d[0][0] > 1e-5 or (len(d) > 1 and d[1][0] < 3e-5):
+            self.imu_unmatched += 1
+            return
+        self.stamp_errors_ms.append((stamp_ns - d[0][1]) / 1e6)
+
+    def attitude_summary(self, latency_s: float) -> dict:
+        e = sorted(self.stamp_errors_ms)
+        out = {"attitude_sent": self.n_sent, "imu_matched": len(e), "imu_unmatched": self.imu_unmatched,
+               "latency_ms": round(1000 * latency_s, 1), "noise_deg": round(math.degrees(self.noise_rad), 3)}
+        if e:
+            a = sorted(abs(x) for x in e)
+            out.update({"stamp_error_median_ms": round(e[len(e) // 2], 3),
+                        "stamp_error_p95_abs_ms": round(a[min(len(a) - 1, int(0.95 * len(a)))], 3),
+                        "stamp_error_max_abs_ms": round(a[-1], 3)})
+        return out
+
     def judge_landing_target(self, m: object) -> None:
         """Angle error of one LANDING_TARGET against the truth at its stamp (the image's)."""
         np = self._np
@@ -126,19 +157,30 @@ class GroundTruth:
         self.last_target = (stamp, (m.x, m.y, m.z), tuple(R_frd @ p), float(m.distance))
 
     def landing_summary(self) -> dict:
+        """The angle errors; the last LANDING_TARGET (its distance and offset error, in body FRD); and the
+        touchdown offset: where the pad's centre was relative to the camera at the last frame (truth)."""
         e = sorted(self.angle_errors_deg)
-        if not e:
-            return {"landing_targets": 0}
-        out = {"landing_targets": len(e), "angle_error_median_deg": round(e[len(e) // 2], 4),
-               "angle_error_p95_deg": round(e[min(len(e) - 1, int(0.95 * len(e)))], 4),
-               "angle_error_max_deg": round(e[-1], 4)}
+        out: dict = {"landing_targets": len(e)}
+        if e:
+            out.update({"angle_error_median_deg": round(e[len(e) // 2], 4),
+                        "angle_error_p95_deg": round(e[min(len(e) - 1, int(0.95 * len(e)))], 4),
+                        "angle_error_max_deg": round(e[-1], 4)})
         if self.last_target is not None:
-            _, meas, true, d = self.last_target
-            out["touchdown"] = {
-                "distance_m": round(d, 3),
+            stamp, meas, true, d = self.last_target
+            out["last_target"] = {
+                "distance_m": round(d, 3), "stamp_ns": stamp,
                 "true_offset_m": [round(true[0], 4), round(true[1], 4)],
                 "sent_offset_m": [round(meas[0], 4), round(meas[1], 4)],
                 "offset_error_m": round(math.hypot(meas[0] - true[0], meas[1] - true[1]), 4)}
+        if self._stamps:
+            last = self._stamps[-1]
+            R_tc, t = self.frames[last]
+            p = (self._np.diag([1.0, -1.0, -1.0]) @ self.R_cam_in_base) @ (R_tc @ self.aim + t)
+            out["touchdown"] = {"stamp_ns": last, "height_m": round(float(p[2]), 3),
+                                "offset_m": [round(float(p[0]), 4), round(float(p[1]), 4)],
+                                "offset_norm_m": round(math.hypot(p[0], p[1]), 4)}
+            if self.last_target is not None:
+                out["touchdown"]["last_target_before_s"] = round((last - self.last_target[0]) / 1e9, 3)
         return out
 
 
@@ -289,6 +331,7 @@ def _run(argv: Sequence[str] | None) -> int:
     summary["timesync_requests"] = counts["TIMESYNC"]
     if truth is not None:
         summary["landing"] = truth.landing_summary()
+        summary["attitude"] = truth.attitude_summary(args.attitude_latency_s)
     print("sim_autopilot: " + json.dumps(summary), flush=True)
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
@@ -306,8 +349,14 @@ class _RosTruth:
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
         from rpa_common.qos import RELIABLE_QOS
-        from rpa_common.rotations import matrix_from_quaternion
+        from rpa_common.rotations import (
+            matrix_from_quaternion,
+            orientation_enu_to_ned,
+            quat_wxyz_from_xyzw,
+            quaternion_from_matrix,
+        )
         from rpa_common.stamps import header_stamp_ns
+        from sensor_msgs.msg import Imu
 
         from rpa_common import names
 
@@ -323,6 +372,15 @@ class _RosTruth:
                 truth.add_frame(header_stamp_ns(m), matrix_from_quaternion((o.x, o.y, o.z, o.w)), (p.x, p.y, p.z))
 
         self.node.create_subscription(PoseStamped, names.CAMERA_GROUND_TRUTH, on_gt, RELIABLE_QOS)
+
+        def on_imu(m: Imu) -> None:
+            o = m.orientation
+            q = quat_wxyz_from_xyzw(quaternion_from_matrix(orientation_enu_to_ned(
+                matrix_from_quaternion((o.x, o.y, o.z, o.w)))))
+            with self.lock:
+                truth.imu_received(header_stamp_ns(m), q)
+
+        self.node.create_subscription(Imu, names.AUTOPILOT_IMU, on_imu, RELIABLE_QOS)
         self._executor = SingleThreadedExecutor(context=self._ctx)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="sim-autopilot-ros", daemon=True)
@@ -339,7 +397,10 @@ class _RosTruth:
 
     def attitude(self, t_ns: int):
         with self.lock:
-            return self.truth.attitude(t_ns)
+            a = self.truth.attitude(t_ns)
+            if a is not None:
+                self.truth.attitude_sent(t_ns, a[0])
+            return a
 
     def close(self) -> None:
         import rclpy
