@@ -253,7 +253,8 @@ class ChessboardDetector:
         a = float(np.clip(cfg.target_square_px / max(sq, 1e-3), 0.2, 2.0))
         a = min(a, math.sqrt(cfg.max_window_px / crop.size))  # bounded input, bounded cost
         if abs(a - 1.0) > 0.1:
-            crop_s = cv2.resize(crop, None, fx=a, fy=a, interpolation=cv2.INTER_AREA if a < 1 else cv2.INTER_CUBIC)
+            # (bilinear when enlarging: the window only feeds the detector; the corners are refined at full size)
+            crop_s = cv2.resize(crop, None, fx=a, fy=a, interpolation=cv2.INTER_AREA if a < 1 else cv2.INTER_LINEAR)
         else:
             crop_s, a = crop, 1.0
         flags = _FLAGS | cv2.CALIB_CB_FAST_CHECK if fast_check else _FLAGS
@@ -268,9 +269,13 @@ class ChessboardDetector:
         if self.config.subpix:
             t0 = time.perf_counter()
             refined = _subpix(gray, c, self.target, self.config.subpix_max_half_win)
-            if grid_is_regular(refined, self.target) or not grid_is_regular(c, self.target):
-                c = refined  # else cornerSubPix broke a good grid (it can, on strong motion blur): keep it
+            regular = grid_is_regular(refined, self.target)
+            if not regular and grid_is_regular(c, self.target):
+                regular = True  # cornerSubPix broke a good grid (it can, on strong motion blur): keep it
+            else:
+                c = refined
             self.last_timing_ms["subpix"] = self.last_timing_ms.get("subpix", 0.0) + (time.perf_counter() - t0) * 1e3
+            return Detection(c, path, sq) if regular else None
         return Detection(c, path, sq) if grid_is_regular(c, self.target) else None
 
 
