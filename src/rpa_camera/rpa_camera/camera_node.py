@@ -57,14 +57,17 @@ from rpa_camera.camera_sources import EndOfStream, Frame, SourceConfig, open_sou
 from rpa_camera.camera_sources.sim import TIMINGS, TRAJECTORIES
 from rpa_camera.errors import CameraError, CameraInfoError, CameraSourceError
 from rpa_camera.image_codec import ENCODINGS, to_compressed_msg, to_msg
+from rpa_camera.target_params import TARGET_PARAMETERS
 from rpa_common import names
 
 DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
                "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
 
 # The board_* and sim_* parameters describe the simulated camera (source:=sim); their values go to
-# rpa_camera.camera_sources.sim.SimSource, board_* as they are, sim_* without the prefix.
+# rpa_camera.camera_sources.sim.SimSource, board_* as they are, sim_* without the prefix; target_type
+# and charuco_* (the ChArUco pad, shared with vps_node) as they are.
 SIM_PARAMETERS: tuple[Param, ...] = (
+    *TARGET_PARAMETERS,
     Param("board_inner_cols", 9, "simulated chessboard: inner corners along x", 2, 100),
     Param("board_inner_rows", 6, "simulated chessboard: inner corners along y", 2, 100),
     Param("board_square_size_m", 0.04, "simulated chessboard: square size (m)", 1e-4, 10.0),
@@ -75,7 +78,7 @@ SIM_PARAMETERS: tuple[Param, ...] = (
           length=5),
     Param("sim_trajectory", "hover", "camera motion", choices=TRAJECTORIES),
     Param("sim_distance_m", 0.0, "camera-board distance (m); 0: the board spans half the image width", 0.0, 1000.0),
-    Param("sim_period_s", 10.0, "duration of approach / period of circle (s)", 0.1, 1e6),
+    Param("sim_period_s", 10.0, "duration of approach and of landing / period of circle (s)", 0.1, 1e6),
     Param("sim_supersampling", 2, "samples per pixel per axis (anti-aliasing)", 1, 8),
     Param("sim_blur_sigma_px", 0.0, "Gaussian optical blur (px)", 0.0, 50.0),
     Param("sim_noise_sigma_dn", 0.0, "Gaussian sensor noise (DN)", 0.0, 255.0),

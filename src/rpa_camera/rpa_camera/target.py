@@ -42,6 +42,7 @@ in the one target frame (:attr:`CharucoTarget.object_points`, indexed by :attr:`
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -460,3 +461,18 @@ def nested_pad(**overrides: object) -> CharucoTarget:
     if unknown:
         raise TargetError(f"unknown pad parameter(s): {', '.join(sorted(unknown))}")
     return charuco_pad(**{**PAD_DEFAULTS, **overrides})  # type: ignore[arg-type]
+
+
+def charuco_from_params(p: Mapping[str, object]) -> CharucoTarget:
+    """The ChArUco pad of the ``charuco_*`` values (missing ones: the defaults); TargetError when bad."""
+    return charuco_pad(**{k: p.get(f"charuco_{k}", v) for k, v in PAD_DEFAULTS.items()})  # type: ignore[arg-type]
+
+
+def target_from_params(p: Mapping[str, object]) -> Target:
+    """The pad ``target_type`` selects: the ChArUco pad, or the chessboard of ``board_inner_cols``,
+    ``board_inner_rows``, ``board_square_size_m`` (and ``board_border_m`` when given, < 0: one square)."""
+    if p.get("target_type", "chessboard") == "charuco":
+        return charuco_from_params(p)
+    border = float(p.get("board_border_m", -1.0))  # type: ignore[arg-type]
+    return ChessboardTarget(p["board_inner_cols"], p["board_inner_rows"], p["board_square_size_m"],  # type: ignore[arg-type]
+                            None if border < 0 else border)

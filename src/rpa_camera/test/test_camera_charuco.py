@@ -157,3 +157,21 @@ def test_calibrate_camera_cli_with_charuco(tmp_path, capsys):
                  "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "marker_size_m" in err[0]
+
+
+def test_sim_source_draws_the_charuco_pad_of_its_parameters():
+    from rpa_camera.camera_sources.base import OutputFormat
+    from rpa_camera.camera_sources.sim import SimSource
+    from rpa_camera.errors import CameraSourceError
+    from rpa_camera.target_params import TARGET_PARAMETERS
+
+    src = SimSource(10.0, OutputFormat(320, 180), trajectory="landing", supersampling=1, target_type="charuco",
+                    charuco_inner_squares=0, charuco_square_size_m=0.1, charuco_marker_size_m=0.07)
+    assert src.sim.target == CharucoTarget(8, 8, 0.1, 0.07, "DICT_4X4_100", border_m=0.03)
+    # the node parameters' defaults are the nested pad
+    defaults = {**{q.name: q.default for q in TARGET_PARAMETERS}, "target_type": "charuco"}
+    assert SimSource(10.0, OutputFormat(160, 90), supersampling=1, **defaults).sim.target == nested_pad()
+    with pytest.raises(CameraSourceError, match="charuco_squares"):
+        SimSource(10.0, OutputFormat(160, 90), supersampling=1, charuco_squares=3)
+    with pytest.raises(CameraSourceError, match="smaller"):
+        SimSource(10.0, OutputFormat(160, 90), supersampling=1, target_type="charuco", charuco_marker_size_m=0.5)

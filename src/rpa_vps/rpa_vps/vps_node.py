@@ -58,14 +58,8 @@ from tf2_msgs.msg import TFMessage
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError, ImageCodecError
 from rpa_camera.image_codec import image_to_array, to_gray
-from rpa_camera.target import (
-    ARUCO_DICTIONARIES,
-    PAD_DEFAULTS,
-    TARGET_TYPES,
-    ChessboardTarget,
-    Target,
-    charuco_pad,
-)
+from rpa_camera.target import target_from_params
+from rpa_camera.target_params import TARGET_PARAMETERS
 from rpa_common import names
 from rpa_interfaces.msg import VpsStatus
 from rpa_vps.vps import (
@@ -98,22 +92,7 @@ PARAMETERS = ParamSpec(
     Param("board_inner_cols", 7, "inner corners per chessboard row", 2, 100),
     Param("board_inner_rows", 5, "inner corners per chessboard column", 2, 100),
     Param("board_square_size_m", 0.028, "chessboard square size (m)", 1e-4, 10.0),
-    Param("target_type", "chessboard", "the pad: chessboard (board_*) or charuco (charuco_*: partial views, no "
-          "half-turn ambiguity, to touchdown)", choices=TARGET_TYPES),
-    Param("charuco_squares_x", PAD_DEFAULTS["squares_x"], "ChArUco squares per row", 3, 100),
-    Param("charuco_squares_y", PAD_DEFAULTS["squares_y"], "ChArUco squares per column", 3, 100),
-    Param("charuco_square_size_m", PAD_DEFAULTS["square_size_m"], "ChArUco square size (m)", 1e-4, 10.0),
-    Param("charuco_marker_size_m", PAD_DEFAULTS["marker_size_m"], "ChArUco marker size (m), < the square",
-          1e-4, 10.0),
-    Param("charuco_dictionary", PAD_DEFAULTS["dictionary"], "ArUco dictionary of the markers (ids from 0)",
-          choices=ARUCO_DICTIONARIES),
-    Param("charuco_border_m", PAD_DEFAULTS["border_m"], "white margin around the squares (m)", 0.0, 10.0),
-    Param("charuco_inner_squares", PAD_DEFAULTS["inner_squares"], "squares per side of the small board printed "
-          "over the pad's centre (ids after the large board's; 0 = none)", 0, 100),
-    Param("charuco_inner_square_size_m", PAD_DEFAULTS["inner_square_size_m"], "inner board square size (m)",
-          0.0, 10.0),
-    Param("charuco_inner_marker_size_m", PAD_DEFAULTS["inner_marker_size_m"], "inner board marker size (m)",
-          0.0, 10.0),
+    *TARGET_PARAMETERS,
     Param("camera_xyz_m", [0.0, 0.0, 0.0], "camera optical frame position in base_link (m)", length=3),
     Param("camera_rpy_deg", [float(v) for v in CAMERA_DOWN_RPY_DEG], "camera optical frame orientation in "
           "base_link: roll, pitch, yaw about fixed x, y, z (deg); 180,0,-90 looks down, -90,0,-90 looks forward",
@@ -203,13 +182,6 @@ class Outcome(StrEnum):
 def rejected_counter(res: VpsResult) -> str:
     """The diagnostics counter of a frame the pipeline rejected: ``rejected_<reason>``."""
     return f"rejected_{res.rejected}"
-
-
-def target_from_params(p: dict) -> Target:
-    """The pad the parameters describe (``target_type``); a bad one raises TargetError (a UserError)."""
-    if p["target_type"] == "charuco":
-        return charuco_pad(*(p[f"charuco_{k}"] for k in PAD_DEFAULTS))
-    return ChessboardTarget(p["board_inner_cols"], p["board_inner_rows"], p["board_square_size_m"])
 
 
 class VpsNode(Node):

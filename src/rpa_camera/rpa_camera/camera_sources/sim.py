@@ -35,7 +35,8 @@ from rpa_common.workers import Worker
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.camera_sources.base import CameraSource, EventSink, Frame, OutputFormat
-from rpa_camera.errors import CameraSourceError, SimError
+from rpa_camera.errors import CameraSourceError, SimError, TargetError
+from rpa_camera.target import PAD_DEFAULTS, Target, target_from_params
 
 TRAJECTORIES = ("hover", "approach", "circle", "static", "landing", "fast")
 LANDING_START_M = 4.0  # the landing trajectory's start height when distance_m is 0
@@ -51,7 +52,9 @@ class SimSource(CameraSource):
     The camera is built at the output size (``width`` x ``height``; default 1280x720, one of
     them 0 keeps 16:9), a pinhole of ``hfov_deg`` with plumb_bob ``distortion`` (k1 k2 p1 p2 k3).
     The board has ``board_inner_cols`` x ``board_inner_rows`` inner corners of ``board_square_size_m``
-    and a white border of ``board_border_m`` (< 0: one square). ``trajectory``: ``hover`` (small wobble),
+    and a white border of ``board_border_m`` (< 0: one square); ``target_type="charuco"`` draws the
+    ChArUco pad of the ``charuco_*`` keywords instead (:func:`rpa_camera.target.target_from_params`).
+    ``trajectory``: ``hover`` (small wobble),
     ``static``, ``approach`` (from 2.5x to 0.8x ``distance_m`` over ``period_s``) or ``circle``
     (radius 0.3x ``distance_m``, one turn per ``period_s``), ``landing`` (from ``distance_m``, default
     4 m, down to 0.15 m above the board over ``period_s``, with offset, sway and yaw:
@@ -69,7 +72,7 @@ class SimSource(CameraSource):
                  trajectory: str = "hover", distance_m: float = 0.0, period_s: float = 10.0,
                  supersampling: int = 2, blur_sigma_px: float = 0.0, noise_sigma_dn: float = 0.0,
                  jpeg_quality: int = 0, exposure_s: float = 0.0, motion_blur: str = "kernel", seed: int = 0,
-                 timing: str = "auto") -> None:
+                 timing: str = "auto", target_type: str = "chessboard", **charuco: object) -> None:
         output = output or OutputFormat()
         w, h = output.width, output.height
         if not (w and h):
@@ -85,11 +88,17 @@ class SimSource(CameraSource):
         self.fps = float(fps)
         self.period = 1.0 / self.fps
         self.trajectory_name = trajectory
+        unknown = [k for k in charuco if k.removeprefix("charuco_") not in PAD_DEFAULTS or not k.startswith("charuco_")]
+        if unknown:
+            raise CameraSourceError(f"sim: unknown parameter(s) {', '.join(sorted(unknown))}")
         try:
-            self.sim = _build(w, h, board_inner_cols, board_inner_rows, board_square_size_m, board_border_m,
-                              hfov_deg, distortion, trajectory, distance_m, period_s, supersampling,
+            board = target_from_params({"target_type": target_type, "board_inner_cols": board_inner_cols,
+                                        "board_inner_rows": board_inner_rows,
+                                        "board_square_size_m": board_square_size_m,
+                                        "board_border_m": board_border_m, **charuco})
+            self.sim = _build(w, h, board, hfov_deg, distortion, trajectory, distance_m, period_s, supersampling,
                               blur_sigma_px, noise_sigma_dn, jpeg_quality, exposure_s, motion_blur, seed)
-        except SimError as exc:
+        except (SimError, TargetError) as exc:
             raise CameraSourceError(f"sim: {exc}") from None
         self.requested_timing = timing
         self.timing = timing
@@ -244,18 +253,16 @@ class SimSource(CameraSource):
             self._error(self.timing_message)
 
 
-def _build(w: int, h: int, cols: int, rows: int, square: float, border: float, hfov: float,
+def _build(w: int, h: int, board: Target, hfov: float,
            distortion: Sequence[float], trajectory: str, distance: float, period: float, ss: int, blur: float,
            noise: float, jpeg: int, exposure: float, motion_blur: str, seed: int) -> object:
     from rpa_camera.sim import Effects, SimCamera, approach, circle, fast, fronto_distance_m, hover, landing
     from rpa_camera.sim.trajectory import StaticTrajectory
-    from rpa_camera.target import ChessboardTarget
 
     d = [float(x) for x in distortion]
     if len(d) != 5:
         raise SimError(f"distortion needs 5 plumb_bob coefficients (k1 k2 p1 p2 k3), got {len(d)}")
     cam = CameraModel.from_fov(w, h, hfov, D=d, camera_name="sim")
-    board = ChessboardTarget(int(cols), int(rows), float(square), None if border < 0 else float(border))
     dist = distance if distance > 0 else fronto_distance_m(board, hfov, 0.5)
     if trajectory == "hover":
         traj = hover(board, dist)
