@@ -63,6 +63,7 @@ from rpa_common.errors import UserError
 from rpa_common.stamps import header_stamp_s
 
 from rpa_camera.camera_sources.sim import TRAJECTORIES
+from rpa_camera.target import TARGET_TYPES
 from rpa_common import names
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
@@ -84,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
+    p.add_argument("--target", default="chessboard", choices=TARGET_TYPES,
+                   help="the pad: chessboard (9x6 inner corners, 40 mm squares; default) or charuco (the 1.02 m "
+                        "nested ChArUco pad, seen to touchdown)")
     p.add_argument("--trajectory", default="hover", choices=TRAJECTORIES,
                    help="sim camera trajectory (default hover)")
     p.add_argument("--distance", type=float, default=0.0,
@@ -109,7 +113,7 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
         "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
-        **BOARD, "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
+        **BOARD, "target_type": args.target, "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
     # The camera is the clock on simulated time; every other ROS node follows /clock.
     clock = {"use_sim_time": True} if args.timing == "sim_time" else {}
     monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
@@ -120,8 +124,8 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
 
     port = free_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
-        **BOARD, **clock})
-    aim, size = _pad_aim_and_size()
+        **BOARD, "target_type": args.target, **clock})
+    aim, size = _pad_aim_and_size(args.target)
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True, "pose_publisher_node": "vps_node",
         "origin_latitude_deg": 47.3977, "origin_longitude_deg": 8.5456, "origin_altitude_m": 488.0,
@@ -144,11 +148,11 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
     return [monitor, recorder, autopilot, bridge, vps, camera]
 
 
-def _pad_aim_and_size() -> tuple[list[float], list[float]]:
+def _pad_aim_and_size(target_type: str = "chessboard") -> tuple[list[float], list[float]]:
     """The pad's centre in its target frame (the landing aim point) and its printed size (m)."""
-    from rpa_camera.target import ChessboardTarget
+    from rpa_camera.target import target_from_params
 
-    board = ChessboardTarget(BOARD["board_inner_cols"], BOARD["board_inner_rows"], BOARD["board_square_size_m"])
+    board = target_from_params({**BOARD, "target_type": target_type})
     return [float(v) for v in board.center], [float(v) for v in board.size_m]
 
 
