@@ -130,7 +130,7 @@ def _namespace(bag: Path, given: str | None) -> str:
 def _resolve_topics(args: argparse.Namespace) -> None:
     """--estimate, --reference, --vehicle-estimate and the status topic as absolute bag topics in
     the namespace (given or detected)."""
-    ns = _namespace(args.bag, args.namespace)
+    args.ns = ns = _namespace(args.bag, args.namespace)
     default = an.flight_topics(ns)
     args.estimate = names.resolve(args.estimate, ns) if args.estimate else default.estimate
     args.reference = names.resolve(args.reference, ns) if args.reference else default.reference
@@ -237,14 +237,22 @@ def _add_vehicle_accuracy(args: argparse.Namespace, chain: Any, report: dict, po
 def _add_compare(args: argparse.Namespace, report: dict, poses: dict, series: dict, tol: float,
                  skipped: list[str]) -> None:
     _unfinished_note(args.compare)
-    _, _, old, _ = _read(args.compare, (args.estimate, args.vehicle_estimate))
+    # The old bag may be of another namespace (a /uav1 flight replayed in the root): the same
+    # topics in its own one.
+    old_ns = args.ns if args.ns in an.bag_namespaces(_bag_topics(args.compare)) else _namespace(args.compare, None)
+    prefix = args.ns + "/"
+
+    def in_old(topic: str) -> str:
+        return names.resolve(topic[len(prefix):], old_ns) if topic.startswith(prefix) else topic
+
+    _, _, old, _ = _read(args.compare, (in_old(args.estimate), in_old(args.vehicle_estimate)))
     report["compare"] = {"old_bag": str(args.compare)}
     for name, topic in (("target", args.estimate), ("vehicle", args.vehicle_estimate)):
-        if not poses[topic] or not old[topic]:
-            skipped.append(f"compare {name} skipped: no messages on {topic} in "
-                           f"{'this bag' if not poses[topic] else args.compare}")
+        if not poses[topic] or not old[in_old(topic)]:
+            where = f"{topic} in this bag" if not poses[topic] else f"{in_old(topic)} in {args.compare}"
+            skipped.append(f"compare {name} skipped: no messages on {where}")
             continue
-        report["compare"][name] = an.compare(series[topic], an.PoseSeries.from_msgs(old[topic]), tol)
+        report["compare"][name] = an.compare(series[topic], an.PoseSeries.from_msgs(old[in_old(topic)]), tol)
 
 
 def _write_tum(folder: Path, args: argparse.Namespace, report: dict, series: dict, truth: Any) -> None:

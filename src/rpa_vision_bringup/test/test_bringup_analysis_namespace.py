@@ -65,3 +65,14 @@ def test_a_fleet_bag_needs_the_namespace_and_each_gives_its_own_accuracy(tmp_pat
         assert rep["accuracy"]["position_error_mean_m"] == pytest.approx(want, abs=1e-9)
     assert analyze_main([str(tmp_path / "b"), "--namespace", "1bad", "--out", str(tmp_path / "y")]) == 2
     assert "--namespace" in capsys.readouterr().err
+
+
+def test_compare_finds_the_old_bags_own_namespace(tmp_path):
+    # a /uav1 flight replayed through a root-namespace vps_node: compared topic by topic
+    _fleet_bag(tmp_path / "old", {"/uav1": 0.01})
+    _fleet_bag(tmp_path / "new", {"": 0.03})
+    out = tmp_path / "o"
+    assert analyze_main([str(tmp_path / "new"), "--compare", str(tmp_path / "old"), "--out", str(out)]) == 0
+    cmp = json.loads((out / "report.json").read_text())["compare"]["target"]
+    assert cmp["both"] == 30 and cmp["only_new"] == cmp["only_old"] == 0, cmp
+    assert cmp["position_difference_m"]["x"]["mean"] == pytest.approx(0.02, abs=1e-9), cmp
