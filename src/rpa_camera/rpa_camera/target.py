@@ -50,8 +50,49 @@ import numpy as np
 from rpa_camera.errors import TargetError
 
 
+class _GridOutline:
+    """The outline of a board of ``inner_cols`` x ``inner_rows`` inner corners of ``square_size_m``
+    with a white ``border_m`` (the chessboard's and the ChArUco board's; the frame of the module doc)."""
+
+    inner_cols: int
+    inner_rows: int
+    square_size_m: float
+    border_m: float | None
+
+    @property
+    def squares_extent_m(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the black/white squares (without the border)."""
+        sq = self.square_size_m
+        return (-sq, self.inner_cols * sq, -sq, self.inner_rows * sq)
+
+    @property
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the whole printed board, white border included."""
+        x0, x1, y0, y1 = self.squares_extent_m
+        b = float(self.border_m)
+        return (x0 - b, x1 + b, y0 - b, y1 + b)
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """``(width, height)`` of the whole printed board, white border included."""
+        x0, x1, y0, y1 = self.extent_m
+        return (x1 - x0, y1 - y0)
+
+    @property
+    def outline_points(self) -> np.ndarray:
+        """(4, 3) corners of the printed board (border included), clockwise seen from the front."""
+        x0, x1, y0, y1 = self.extent_m
+        return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) centre of the inner-corner grid (= centre of the printed board)."""
+        return np.array([(self.inner_cols - 1) * self.square_size_m / 2.0,
+                         (self.inner_rows - 1) * self.square_size_m / 2.0, 0.0])
+
+
 @dataclass(frozen=True)
-class ChessboardTarget:
+class ChessboardTarget(_GridOutline):
     """A planar chessboard of ``inner_cols`` x ``inner_rows`` inner corners.
 
     ``border_m`` is the white margin around the outer squares (``None``: one square).
@@ -102,37 +143,6 @@ class ChessboardTarget:
         pts[:, 0] = c.reshape(-1) * self.square_size_m
         pts[:, 1] = r.reshape(-1) * self.square_size_m
         return pts
-
-    @property
-    def squares_extent_m(self) -> tuple[float, float, float, float]:
-        """``(x_min, x_max, y_min, y_max)`` of the black/white squares (without the border)."""
-        sq = self.square_size_m
-        return (-sq, self.inner_cols * sq, -sq, self.inner_rows * sq)
-
-    @property
-    def extent_m(self) -> tuple[float, float, float, float]:
-        """``(x_min, x_max, y_min, y_max)`` of the whole printed board, white border included."""
-        x0, x1, y0, y1 = self.squares_extent_m
-        b = float(self.border_m)
-        return (x0 - b, x1 + b, y0 - b, y1 + b)
-
-    @property
-    def size_m(self) -> tuple[float, float]:
-        """``(width, height)`` of the whole printed board, white border included."""
-        x0, x1, y0, y1 = self.extent_m
-        return (x1 - x0, y1 - y0)
-
-    @property
-    def outline_points(self) -> np.ndarray:
-        """(4, 3) corners of the printed board (border included), clockwise seen from the front."""
-        x0, x1, y0, y1 = self.extent_m
-        return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
-
-    @property
-    def center(self) -> np.ndarray:
-        """(3,) centre of the inner-corner grid (= centre of the printed board)."""
-        return np.array([(self.inner_cols - 1) * self.square_size_m / 2.0,
-                         (self.inner_rows - 1) * self.square_size_m / 2.0, 0.0])
 
     # ---- appearance ---------------------------------------------------------------------------
     def reflectance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -204,7 +214,7 @@ class CharucoLevel:
 
 
 @dataclass(frozen=True)
-class CharucoTarget:
+class CharucoTarget(_GridOutline):
     """A ChArUco board of ``squares_x`` x ``squares_y`` squares of ``square_size_m`` with markers of
     ``marker_size_m`` from ``dictionary`` (ids from ``first_id``), a white ``border_m`` (None: one
     square) and optionally an ``inner`` ChArUco board printed over its centre (a nested pad; same
@@ -358,32 +368,6 @@ class CharucoTarget:
         out = (tuple(levels), np.vstack(all_pts))
         object.__setattr__(self, "_layout_cache", out)
         return out
-
-    @property
-    def squares_extent_m(self) -> tuple[float, float, float, float]:
-        sq = self.square_size_m
-        return (-sq, self.inner_cols * sq, -sq, self.inner_rows * sq)
-
-    @property
-    def extent_m(self) -> tuple[float, float, float, float]:
-        x0, x1, y0, y1 = self.squares_extent_m
-        b = float(self.border_m)
-        return (x0 - b, x1 + b, y0 - b, y1 + b)
-
-    @property
-    def size_m(self) -> tuple[float, float]:
-        x0, x1, y0, y1 = self.extent_m
-        return (x1 - x0, y1 - y0)
-
-    @property
-    def outline_points(self) -> np.ndarray:
-        x0, x1, y0, y1 = self.extent_m
-        return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
-
-    @property
-    def center(self) -> np.ndarray:
-        return np.array([(self.inner_cols - 1) * self.square_size_m / 2.0,
-                         (self.inner_rows - 1) * self.square_size_m / 2.0, 0.0])
 
     # ---- appearance ---------------------------------------------------------------------------
     def reflectance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

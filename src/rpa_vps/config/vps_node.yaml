@@ -9,6 +9,20 @@
     board_inner_rows: 5
     board_square_size_m: 0.028
 
+    # The pad: chessboard (the board_* above) or charuco (a ChArUco pad: partial views, no half-turn
+    # ambiguity, to touchdown). The charuco_* defaults are the 1.02 m nested pad: 8 x 8 squares of
+    # 12 cm with a 6 x 6 board of 3 cm squares over its centre (inner_squares 0: none).
+    target_type: chessboard
+    charuco_squares_x: 8
+    charuco_squares_y: 8
+    charuco_square_size_m: 0.12
+    charuco_marker_size_m: 0.09
+    charuco_dictionary: DICT_4X4_100
+    charuco_border_m: 0.03
+    charuco_inner_squares: 6
+    charuco_inner_square_size_m: 0.03
+    charuco_inner_marker_size_m: 0.0225
+
     # Camera optical frame in base_link (FLU): position (m) and roll, pitch, yaw about the
     # fixed x, y, z axes (deg). 180, 0, -90: looking straight down, image top = vehicle front.
     # -90, 0, -90: looking forward along base_link x, image up = vehicle up.
