@@ -16,7 +16,11 @@ time (``ros = boot - offset``), with an error of at most half the asymmetry of t
 that advances in steps, simulated time under ``/clock``, a round trip can even read slightly
 negative, down to ``-step_ns``, and such answers are ranked by the size of their round trip), and starts
 again when a fresh answer disagrees with the estimate by more than its own round trip plus
-``jump_ns`` (the autopilot rebooted, or its clock jumped). Until a first answer has arrived (an
+``jump_ns`` (the autopilot rebooted, or its clock jumped). A sample whose mapped stamp is more
+than ``max_age_ns`` before its arrival, or after it, means the estimate no longer fits (a reboot
+since the last answer): it is stamped on arrival instead (source ``stale``) and counted, and the
+node asks for the time at once. ``time_boot_ms`` is a uint32 and wraps after 49.7 days: it is
+unwrapped against the estimate. Until a first answer has arrived (an
 autopilot that does not answer TIMESYNC, or ``timesync`` off), the stamp is the arrival time
 minus ``link_delay_s``, a configured estimate of the link's one-way delay (serial at 921600 baud:
 a 40-byte message takes 0.4 ms on the wire; the autopilot's scheduler adds up to one loop,
@@ -87,8 +91,11 @@ class TimeSync:
     """MAVLink TIMESYNC: the autopilot's boot time -> ROS time (see the module docstring)."""
 
     def __init__(self, window: int = 16, jump_ns: int = 100_000_000, link_delay_s: float = 0.003,
-                 max_rtt_ns: int = 1_000_000_000, step_ns: int = 100_000_000) -> None:
+                 max_rtt_ns: int = 1_000_000_000, step_ns: int = 100_000_000,
+                 max_age_ns: int = 1_000_000_000) -> None:
         self.window = window
+        self.max_age_ns = max_age_ns
+        self.implausible = 0  # samples the estimate mapped implausibly (stamped on arrival instead)
         self.step_ns = step_ns
         self.jump_ns = jump_ns
         self.link_delay_ns = round(link_delay_s * 1e9)
@@ -122,10 +129,19 @@ class TimeSync:
         return True
 
     def stamp_ns(self, time_boot_ms: int, t_recv_ns: int) -> tuple[int, str]:
-        """ROS time of an autopilot sample, and how it was found ("timesync" or "arrival")."""
+        """ROS time of an autopilot sample, and how it was found ("timesync", "arrival" before any answer,
+        or "stale": the estimate put it implausibly far from its arrival, so it is stamped on arrival)."""
+        arrival = t_recv_ns - self.link_delay_ns
         if self.best is None:
-            return t_recv_ns - self.link_delay_ns, "arrival"
-        return round(time_boot_ms * 1_000_000 - self.best.offset_ns), "timesync"
+            return arrival, "arrival"
+        boot_ns = time_boot_ms * 1_000_000
+        wrap = (1 << 32) * 1_000_000
+        boot_ns += round((t_recv_ns + self.best.offset_ns - boot_ns) / wrap) * wrap  # uint32 ms wrapped
+        stamp = round(boot_ns - self.best.offset_ns)
+        if not -self.step_ns <= t_recv_ns - stamp <= self.max_age_ns:
+            self.implausible += 1
+            return arrival, "stale"
+        return stamp, "timesync"
 
 
 class AttitudeStream:

@@ -172,12 +172,15 @@ class BridgeNode(Node):
         if p["rate_cap_hz"] < 4.0:
             self.log.warning(f"rate_cap_hz {p['rate_cap_hz']} is below the 4 Hz ArduPilot needs", throttle=False)
         key = load_signing_key(p["signing_key_file"]) if p["signing_key_file"] else None
+        # The link thread wakes the executor for each message (the attitude is stamped at its arrival
+        # and published at once); the 50 ms poll drains too, should a wake-up be missed.
+        self._rx_wake = self.create_guard_condition(self._guard(self._drain))
         self.link = MavlinkLink(LinkConfig(
             url=p["url"], baud=p["baud"], system_id=p["system_id"], component_id=p["component_id"],
             heartbeat_rate_hz=p["heartbeat_rate_hz"], autopilot_timeout_s=p["autopilot_timeout_s"],
             reconnect_period_s=p["reconnect_period_s"], reconnect_max_period_s=p["reconnect_max_period_s"],
             signing_key=key, autopilot_system_id=p["autopilot_system_id"],
-            autopilot_component_id=p["autopilot_component_id"]))
+            autopilot_component_id=p["autopilot_component_id"]), on_receive=self._rx_wake.trigger)
         self.url = str(self.link.endpoint)
         self._setup_attitude_and_landing(p)
         self.announcer = OriginAnnouncer(p["origin_retry_period_s"], p["origin_max_attempts"])
@@ -216,7 +219,6 @@ class BridgeNode(Node):
             self.create_subscription(VpsStatus, p["status_topic"], self._guard(self._on_status), RELIABLE_QOS)
         # the link and the holds run on real time, /clock or not
         steady_timer(self, 0.05, self._guard(self._poll))
-        steady_timer(self, 0.005, self._guard(self._drain))  # the attitude's latency is this period at most
         if p["timesync_period_s"] > 0:
             steady_timer(self, p["timesync_period_s"], self._guard(self._send_timesync))
         if self.landing is not None:
@@ -244,6 +246,7 @@ class BridgeNode(Node):
             raise UserError(str(exc)) from None
         self.timesync = TimeSync(link_delay_s=p["attitude_link_delay_s"])
         self._timesync_pending: dict[int, float] = {}  # ts1 we sent -> monotonic send time
+        self._timesync_last_s = -math.inf
         self.attitude = AttitudeStream(p["attitude_rate_hz"])
         self._imu_covariances = imu_covariances(p["attitude_stddev_deg"], p["gyro_stddev_dps"])
         self._stamp_errors: list[float] = []
@@ -407,7 +410,7 @@ class BridgeNode(Node):
             return  # no /clock yet under use_sim_time
         cutoff = time.monotonic() - 10.0
         self._timesync_pending = {k: v for k, v in self._timesync_pending.items() if v > cutoff}
-        self._timesync_pending[now_ns] = time.monotonic()
+        self._timesync_pending[now_ns] = self._timesync_last_s = time.monotonic()
         if self.link.send(messages.timesync_request(now_ns)):
             self.diag.count("timesync_sent")
 
@@ -423,6 +426,7 @@ class BridgeNode(Node):
         if self.timesync.on_answer(m.ts1, m.tc1, self._ros_ns_at(t)):
             self.diag.count("timesync_answers")
             if self.timesync.resets != before:
+                self.diag.count("timesync_resets")
                 self.log.warning("TIMESYNC: the autopilot's clock jumped (reboot?): offset estimate restarted",
                                  key="timesync_reset")
         else:
@@ -439,6 +443,12 @@ class BridgeNode(Node):
         self.attitude.received(time.monotonic())
         t_recv = self._ros_ns_at(t)
         stamp, source = self.timesync.stamp_ns(a.time_boot_ms, t_recv)
+        if source == "stale":
+            self.diag.count("attitude_stamp_implausible")
+            self.log.warning("ATTITUDE_QUATERNION's time_boot_ms does not fit the TIMESYNC offset (autopilot "
+                             "rebooted?): stamped on arrival, asking for the time again", key="attitude_stale_sync")
+            if time.monotonic() - self._timesync_last_s > 0.2:
+                self._send_timesync()
         self._stamp_errors.append((t_recv - stamp) / 1e6)
         self.pub_imu.publish(conversions.imu(self.p["attitude_frame_id"], ImuSample(
             stamp, tuple(q), tuple(w), source), self._imu_covariances))

@@ -140,7 +140,10 @@ class _Shared:
 class MavlinkLink:
     """A MAVLink 2 endpoint with identity, heartbeat, autopilot detection and reconnect."""
 
-    def __init__(self, config: LinkConfig, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, config: LinkConfig, clock: Callable[[], float] = time.monotonic,
+                 on_receive: Callable[[], None] | None = None) -> None:
+        """``on_receive()`` is called (on the link thread; it must not block) each time a message joins
+        :meth:`drain_received`'s queue, e.g. an rclpy guard condition's ``trigger``."""
         if not 1 <= config.system_id <= 255:
             raise UserError(f"system_id {config.system_id} must be 1..255")
         if not 1 <= config.component_id <= 255:
@@ -148,6 +151,7 @@ class MavlinkLink:
         if config.signing_key is not None and len(config.signing_key) != 32:
             raise UserError("the MAVLink 2 signing key must be 32 bytes")
         self.config = config
+        self._on_receive = on_receive
         self.endpoint = parse_url(config.url, config.baud)
         self._clock = clock
         self._lock = threading.Lock()     # guards _shared (state, counters)
@@ -514,6 +518,11 @@ class MavlinkLink:
                 ap = sh.autopilot
         if ap is not None and src_sys == ap.system_id:
             self._rx.append((now, m))
+            if self._on_receive is not None:
+                try:
+                    self._on_receive()
+                except Exception as exc:  # the node's hook must never take the link down
+                    self._record_error(exc, "on_receive")
 
     def _signature_ok(self, m: object) -> bool:
         """With signing on: count and refuse what is unsigned, wrongly signed or replayed."""

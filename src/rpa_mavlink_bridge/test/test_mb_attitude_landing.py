@@ -88,7 +88,7 @@ def test_timesync_min_rtt_window_recovers_the_offset_under_asymmetric_delays():
     err = best.offset_ns - offset
     assert abs(err) <= max(worst_asym) and best.rtt_ns < 62e6 and abs(err) < best.rtt_ns / 2 + 1
     # a sample's stamp: boot time minus the offset
-    stamp, src = ts.stamp_ns(5000, 0)
+    stamp, src = ts.stamp_ns(5000, 5000 * 10**6 - offset + 3_000_000)  # arriving 3 ms after it was taken
     assert src == "timesync" and abs(stamp - (5000 * 10**6 - offset)) == pytest.approx(abs(err), abs=1)
     # refused: absurd round trips (more than a clock step negative, or over a second)
     assert not ts.on_answer(2 * 10**8, 5, 5) and not ts.on_answer(0, 5, 2 * 10**9)
@@ -105,6 +105,19 @@ def test_timesync_on_a_stepped_clock_keeps_slightly_negative_round_trips():
     t = 10**13
     assert ts.on_answer(t, t - boot, t - 2_000_000)  # read back 2 ms (wall) later, the clock unmoved
     assert abs(ts.best.offset_ns - (-boot)) <= 1_000_000 and ts.best.rtt_ns == 2_000_000
+
+
+def test_timesync_unwraps_time_boot_ms_and_refuses_a_mapping_that_no_longer_fits():
+    ms32 = (1 << 32) * 10**6  # time_boot_ms wraps after 2^32 ms
+    boot0 = 10**12
+    ts = TimeSync()
+    t = boot0 + ms32 - 5 * 10**9  # 5 s before the wrap, in the autopilot's clock: boot0 + that
+    assert ts.on_answer(t, t - boot0, t)
+    after = t + 10 * 10**9  # 10 s later: time_boot_ms has wrapped to 5 s
+    wrapped_ms = ((after - boot0) // 10**6) % (1 << 32)
+    assert ts.stamp_ns(wrapped_ms, after + 2_000_000) == (after, "timesync")
+    # the autopilot rebooted since the last answer: boot time 3 s maps 49 days back -> arrival, counted
+    assert ts.stamp_ns(3000, after) == (after - ts.link_delay_ns, "stale") and ts.implausible == 1
 
 
 def test_timesync_fallback_is_arrival_minus_the_configured_link_delay():

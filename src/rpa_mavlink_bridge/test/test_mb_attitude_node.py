@@ -99,6 +99,16 @@ def test_attitude_reaches_autopilot_imu_stamped_by_timesync_not_by_arrival():
         assert wait_for(lambda: len(got) > n1 + 20, 10)
         assert wait_for(lambda: diag.counter("attitude_rerequests") >= 1, 5), diag.values
 
+        # a reboot: boot time restarts and the stream must be asked for again; the next TIMESYNC answer
+        # disagrees with the estimate by far more than its round trip, which restarts it
+        peer.reboot()
+        assert wait_for(lambda: diag.counter("timesync_resets") >= 1, 10), diag.values
+        n2 = len(got)
+        assert wait_for(lambda: len(got) >= n2 + 50, 10)
+        late = [(stamp_ns(m.header.stamp) - (t0 + (math.pi / 2 - _enu_yaw(m)) / YAW_RATE * 1e9)) / 1e6
+                for m in got[n2 + 25:]]
+        assert abs(statistics.median(late)) < 5.0, late[:10]
+
 
 K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
 AIM = (0.16, 0.10, 0.0)

@@ -158,6 +158,11 @@ class AutopilotPeer:
         """Stop every stream asked for (as a rebooted ArduPilot does)."""
         self.intervals_us.clear()
 
+    def reboot(self) -> None:
+        """As a rebooted autopilot: boot time from 1 s again, and no stream asked for."""
+        self.forget_intervals()
+        self._boot_ns = None
+
     def heartbeat(self) -> object:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
         return mavlink2.MAVLink_heartbeat_message(
