@@ -35,7 +35,7 @@ class CharucoCorners:
 class CharucoFinder:
     """Finds a pad's ChArUco corners; build once per pad (it holds OpenCV's detectors)."""
 
-    def __init__(self, target: CharucoTarget, min_markers: int = 1) -> None:
+    def __init__(self, target: CharucoTarget, min_markers: int = 2) -> None:
         if not isinstance(target, CharucoTarget):
             raise TypeError(f"a ChArUco finder needs a CharucoTarget, got {type(target).__name__}")
         self.target = target

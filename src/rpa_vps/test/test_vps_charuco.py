@@ -83,8 +83,7 @@ def test_nothing_to_see_is_no_detection(sim):
 
 def test_pipeline_holds_the_pad_over_a_descent_to_touchdown():
     traj = landing(PAD, 4.0, 0.15, 10.0)
-    sim = SimCamera(CameraModel.from_fov(640, 360, 70.0, D=(-0.25, 0.05, 0.0, 0.0, 0.0)), PAD, traj,
-                    supersampling=1)
+    sim = SimCamera(CAMERA, PAD, traj, supersampling=1)
     pipe = VpsPipeline(PAD, FrameChain(PAD, pose_from_xyz_rpy_deg([0.0, 0.0, 0.0], CAMERA_DOWN_RPY_DEG)))
     got, heights = [], []
     for t in np.linspace(0.0, 10.0, 26):
@@ -95,8 +94,7 @@ def test_pipeline_holds_the_pad_over_a_descent_to_touchdown():
         assert str(res.detector_path) == "charuco"
         got.append(np.linalg.norm(res.target_in_cam.t - f.T_target_in_cam.t) / np.linalg.norm(f.T_target_in_cam.t))
     got, heights = np.array(got), np.array(heights)
-    # 640 x 360 without supersampling: the 1 m pad is 80 px wide at 4 m
-    assert got.max() < 0.03 and got[heights < 1.0].max() < 0.01, (got, heights)
+    assert got.max() < 0.01 and got[heights < 1.0].max() < 0.002, (got, heights)
     assert heights.min() == pytest.approx(0.15) and heights.max() == pytest.approx(4.0)
     assert pipe.reset_counter == 0
 

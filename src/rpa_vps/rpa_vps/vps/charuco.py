@@ -38,8 +38,10 @@ class CharucoPath(StrEnum):
 class CharucoConfig:
     min_corners: int = 4
     """Fewer corners than this (or all on one line) is no detection: PnP needs four non-collinear points."""
-    min_markers: int = 1
-    """A board's corners are interpolated only with at least this many of its markers (OpenCV's ``minMarkers``)."""
+    min_markers: int = 2
+    """Markers beside a corner needed to interpolate it (OpenCV's ``minMarkers``; a corner has two). 1 also
+    takes a board's rim corners seen beside one marker, whose refinement window reaches past the board:
+    measured on the nested pad's small board at 1.2-1.6 m, 2-3 px off (RMS 0.5-0.8 px) against 0.1-0.7 px."""
 
 
 @dataclass
