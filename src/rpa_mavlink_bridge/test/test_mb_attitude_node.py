@@ -157,3 +157,7 @@ def test_landing_target_end_to_end_against_opencv_projection_and_staleness():
         send(node.get_clock().now().nanoseconds - 500_000_000)
         assert wait_for(lambda: diag.counter("landing_target_dropped_stale") == 1, 5), diag.values
         assert len(peer.messages("LANDING_TARGET")) == 1
+        # the autopilot's own TIMESYNC request (tc1 = 0) is answered with our time, its ts1 echoed
+        peer.send(mavlink2.MAVLink_timesync_message(tc1=0, ts1=424242))
+        ans = peer.wait_for("TIMESYNC", timeout_s=5, where=lambda m: m.ts1 == 424242 and m.tc1 != 0)
+        assert ans and abs(ans[0].tc1 - time.time_ns()) < 2 * 10**9, [m.tc1 for m in ans]
