@@ -19,6 +19,9 @@ Per frame, through the full chain (render -> VpsPipeline with our calibration ->
 the unaided pose (the baseline, our pipeline as today) and the aided pose, with the attitude = the
 true base_link attitude with 0.5 deg (1 sigma) roll and pitch noise, covariance (0.5 deg)^2. Vehicle
 position error in % of range (mean and median) and NEES/6 (mean and median; honest = 1, goal 0.5-2).
+"att. floor %" is the attitude noise itself as a position error (|tilt error| x range, in % of range):
+with 0.5 deg per axis its mean is 1.25 x 0.5 deg = 1.09 % of range, the floor of any aided solve
+once the image's own tilt information has faded (far, face-on).
 
 Writes bench_results/vps_aiding.json and .png. ``--quick``: fewer frames per bin and calibration views.
 """
@@ -87,7 +90,6 @@ def run(camera, n_per_bin: int, seed: int, progress: bool) -> list[dict]:
     key = 0
     for rig, geo, c in cases:
         chain = chain_for(rig)
-        pipe = VpsPipeline(BOARD, chain)
         for _ in range(n_per_bin):
             key += 1
             d = float(rng.uniform(c - 0.25, c + 0.25))
@@ -101,9 +103,11 @@ def run(camera, n_per_bin: int, seed: int, progress: bool) -> list[dict]:
             noise = np.radians(ATT_SIGMA_DEG) * rng.normal(size=2)
             att = Attitude(0.0, quaternion_from_matrix(so3_exp([noise[0], noise[1], 0.0]) @ vt.R),
                            np.eye(2) * math.radians(ATT_SIGMA_DEG) ** 2)
-            rec = {"rig": rig, "geometry": geo, "bin_m": float(c), "range_m": d, "visible": f.all_corners_visible}
+            rec = {"rig": rig, "geometry": geo, "bin_m": float(c), "range_m": d, "visible": f.all_corners_visible,
+                   # the attitude's own tilt error as a vehicle position error (lever arm = the range)
+                   "attitude_floor_pct": float(100 * np.linalg.norm(noise))}
             for mode, a in (("unaided", None), ("aided", (att, AidingState.AIDED))):
-                pipe.reset()
+                pipe = VpsPipeline(BOARD, chain)  # every frame on its own: no track, no detector history
                 res = pipe.process(gray, camera, key / 30.0, attitude=a)
                 rec[f"{mode}_ok"] = bool(res.detected)
                 rec[f"{mode}_state"] = str(res.aiding)
@@ -127,7 +131,9 @@ def table(recs: list[dict]) -> list[dict]:
         for geo in ("face_on", "oblique"):
             for c in BINS_M:
                 sel = [r for r in recs if r["rig"] == rig and r["geometry"] == geo and r["bin_m"] == float(c)]
-                row = {"rig": rig, "geometry": geo, "bin_m": float(c), "frames": len(sel)}
+                row = {"rig": rig, "geometry": geo, "bin_m": float(c), "frames": len(sel),
+                       "attitude_floor_pct": float(np.mean([r["attitude_floor_pct"] for r in sel])) if sel
+                       else math.nan}
                 for mode in ("unaided", "aided"):
                     ok = [r for r in sel if r[f"{mode}_ok"]]
                     e = np.array([r[f"{mode}_err_pct"] for r in ok])
@@ -151,7 +157,7 @@ def print_table(rows: list[dict]) -> None:
     print(f"\nVehicle (base_link in map) position error, % of range, and NEES/6 (honest = 1, goal 0.5-2); "
           f"attitude noise {ATT_SIGMA_DEG} deg")
     print("  rig      geometry  bin m | n  | det% u/a  | err % mean u / a  | err % median u / a | "
-          "NEES/6 mean u / a | NEES/6 median u / a | aided %")
+          "NEES/6 mean u / a | NEES/6 median u / a | aided % | att. floor %")
     for r in rows:
         print(f"  {r['rig']:8s} {r['geometry']:8s} {r['bin_m']:4.1f}  | {r['frames']:2d} | "
               f"{r['unaided_det_pct']:3.0f} {r['aided_det_pct']:3.0f}   | "
@@ -159,7 +165,7 @@ def print_table(rows: list[dict]) -> None:
               f"{_f(r['unaided_err_median_pct'])} / {_f(r['aided_err_median_pct'])}    | "
               f"{_f(r['unaided_nees6_mean'])} / {_f(r['aided_nees6_mean'])}   | "
               f"{_f(r['unaided_nees6_median'])} / {_f(r['aided_nees6_median'])}     | "
-              f"{_f(r['aided_used_pct'], '3.0f')}")
+              f"{_f(r['aided_used_pct'], '3.0f')}     | {_f(r['attitude_floor_pct'])}")
 
 
 def verdicts(rows: list[dict]) -> dict:
@@ -172,8 +178,9 @@ def verdicts(rows: list[dict]) -> dict:
             "unaided_err_mean_max_pct": max(r["unaided_err_mean_pct"] for r in sel),
             "nees6_bins_outside_0.5_2": sum(not 0.5 <= r[f"{m}_nees6_mean"] <= 2.0 for r in sel
                                             for m in ("unaided", "aided")),
-            "median_ratio_unaided_over_aided": float(np.median([r["unaided_err_median_pct"] / r["aided_err_median_pct"]
-                                                                for r in sel])),
+            "face_on_2.5_4m_ratio_unaided_over_aided": float(np.median(
+                [r["unaided_err_mean_pct"] / r["aided_err_mean_pct"] for r in sel
+                 if r["geometry"] == "face_on" and r["bin_m"] >= 2.5])),
         }
     return out
 
@@ -230,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     v = verdicts(rows)
     for rig, s in v.items():
         print(f"  {rig}: worst bin aided mean {s['aided_err_mean_max_pct']:.2f} % (median "
-              f"{s['aided_err_median_max_pct']:.2f} %), unaided {s['unaided_err_mean_max_pct']:.2f} %; median "
-              f"ratio unaided/aided {s['median_ratio_unaided_over_aided']:.1f}x; NEES/6 bins outside 0.5-2: "
+              f"{s['aided_err_median_max_pct']:.2f} %), unaided {s['unaided_err_mean_max_pct']:.2f} %; face-on "
+              f"2.5-4 m unaided/aided {s['face_on_2.5_4m_ratio_unaided_over_aided']:.1f}x; NEES/6 bins outside 0.5-2: "
               f"{s['nees6_bins_outside_0.5_2']}")
     result = {"bench": "vps_aiding", "quick": args.quick, "frames_per_bin": n, "attitude_sigma_deg": ATT_SIGMA_DEG,
               "oblique_deg": OBLIQUE_DEG, "calibration": {k: v for k, v in calib.items() if k != "yaml"},

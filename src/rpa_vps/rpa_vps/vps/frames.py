@@ -17,9 +17,10 @@ The vehicle pose is ``T_base_in_map = T_board_in_map @ T_target_in_board @ T_cam
 
 Covariances are 6x6 in ROS order (x, y, z, roll, pitch, yaw), position in the parent
 frame and a small rotation about the parent's fixed axes (left perturbation, as in
-:mod:`rpa_vps.vps.pose`). They are carried through the chain with its Jacobian, so the
+:mod:`rpa_vps.vps.pose`). They are carried through the chain by an unscented transform
+(:func:`unscented_covariance`; the planar problem's two modes each mapped exactly), so the
 weakly observed rotation of a small target at range shows up, as it must, as position
-uncertainty of the vehicle (lever arm = the range).
+uncertainty of the vehicle (lever arm = the range), curvature included.
 """
 
 from __future__ import annotations
@@ -67,45 +68,65 @@ class FrameChain:
                          mixture: tuple | None = None) -> tuple[Pose, np.ndarray]:
         """base_link in map and its covariance about it, by :func:`unscented_covariance`.
 
-        ``mixture``: ``(w, (R_a, t_a), (R_b, t_b))``, a two-mode term ``w d d^T`` that
-        ``cov_target_in_cam`` does NOT contain, with ``d`` the pose difference a - b (see
-        :func:`rpa_vps.vps.pose.solve_pose`). Its vehicle counterpart is the difference of the two
-        modes mapped exactly: planar modes lie degrees apart, where a Jacobian would put the other
-        mode's vehicle pose off by centimetres in the directions the image measures to millimetres.
+        ``mixture``: ``(w, (R_a, t_a), (R_b, t_b))``: the planar problem's other mode ``a`` (offset
+        from the chosen one as ``a`` is from ``b``) with weight ``w``, which ``cov_target_in_cam``
+        (the core, one mode's spread) does NOT contain (see :func:`rpa_vps.vps.pose.solve_pose`).
+        The result is then the second moment about the published pose of the two-component
+        mixture, each component mapped exactly: ``(1 - w) C(T) + w M(a)``, ``C(T)`` the core's
+        vehicle covariance at the published mode and ``M(a)`` the second moment of the other
+        mode's (its offset, its own spread), both by :func:`unscented_covariance`. A
+        Jacobian at one mode cannot do it: far face-on the modes lie degrees apart, and the other
+        mode's vehicle pose and spread turn by as much, centimetres into directions the image
+        measures to millimetres.
         """
         out = self.vehicle(T_target_in_cam)
         cov = unscented_covariance(self.vehicle, T_target_in_cam, cov_target_in_cam, out)
         if mixture is not None:
             w, (Ra, ta), (Rb, tb) = mixture
-            va, vb = self.vehicle(Pose(Ra, ta)), self.vehicle(Pose(Rb, tb))
-            d = pose_error(va.R, va.t, vb.R, vb.t)
-            cov = cov + w * np.outer(d, d)
+            # the other mode, placed relative to the published one as a is to b
+            Ta = _moved(T_target_in_cam, Pose(Ra, ta), Pose(Rb, tb))
+            cov_a = unscented_covariance(self.vehicle, Ta, cov_target_in_cam, about=out)
+            cov = (1.0 - w) * cov + w * cov_a
         return out, cov
 
 
-def unscented_covariance(f, T_in: Pose, cov_in: np.ndarray, T_out: Pose | None = None) -> np.ndarray:
-    """The covariance of ``f(T_in + e)`` about ``f(T_in)`` for ``e ~ N(0, cov_in)``, to second order.
+def unscented_covariance(f, T_in: Pose, cov_in: np.ndarray, T_out: Pose | None = None,
+                         about: Pose | None = None) -> np.ndarray:
+    """The covariance of ``f(T_in + e)`` about ``f(T_in)`` (``T_out``, or ``about`` when given: the
+    second moment about another pose) for ``e ~ N(0, cov_in)``, to second order.
 
     Why not ``J C J^T``: inverting a pose turns the target's tilt error ``d`` into a camera
     position error on a sphere about the board, ``r d`` to first order and ``r d^2 / 2`` along the
     range to second. Seen face-on at range, ``d`` is a few degrees while the range itself is
     measured to a few millimetres, so the linearised covariance is a thin ellipsoid that the
-    curved error leaves (NEES/6 of 2-3 at 3.5-4 m on renders). Sigma points at ``+-sqrt(3)``
-    standard deviations along each principal axis, weighted 1/6 (the unscented transform with
-    ``n + kappa = 3``, exact for the second moment of a quadratic ``f`` of a Gaussian), count that
-    term; deviations are taken from ``f(T_in)``, the published pose, so its bias is included.
+    curved error leaves. Sigma points at ``+-sqrt(3)`` standard deviations along each principal
+    axis, weighted 1/6 (the unscented transform with ``n + kappa = 3``: exact for the linear part
+    and for the square terms of each principal direction; it misses the cross terms, e.g. 1/4 of
+    the range variance when two tilts are equally uncertain) count that term; deviations are
+    taken from ``f(T_in)``, the published pose, so its bias is included. At 4 m face-on with 3 deg
+    of tilt uncertainty the Jacobian's covariance is 60x too small in its thinnest direction,
+    this one within 0.96-1.32 of a Monte Carlo through the exact chain
+    (test_vps_cov_propagation.py).
     """
-    T_out = f(T_in) if T_out is None else T_out
+    T_out = about if about is not None else (f(T_in) if T_out is None else T_out)
     c = 0.5 * (np.asarray(cov_in, dtype=np.float64) + np.asarray(cov_in, dtype=np.float64).T)
     w, V = np.linalg.eigh(c)
     S = V * np.sqrt(3.0 * np.clip(w, 0.0, None))  # columns: sqrt(3) sigma along each principal axis
-    out = np.zeros((6, 6))
-    for k in range(6):
-        for sign in (1.0, -1.0):
-            p = f(perturb(T_in, sign * S[:, k]))
-            d = pose_error(p.R, p.t, T_out.R, T_out.t)
-            out += np.outer(d, d) / 6.0
+    D = np.empty((12, 6))
+    for k in range(12):
+        p = f(perturb(T_in, S[:, k // 2] if k % 2 == 0 else -S[:, k // 2]))
+        D[k] = pose_error(p.R, p.t, T_out.R, T_out.t)
+    out = D.T @ D / 6.0
+    if about is not None:  # the centre point's weight, 1 - 12/6 = -1, times its deviation from ``about``
+        c0 = f(T_in)
+        d0 = pose_error(c0.R, c0.t, T_out.R, T_out.t)
+        out -= np.outer(d0, d0)
     return 0.5 * (out + out.T)
+
+
+def _moved(T: Pose, a: Pose, b: Pose) -> Pose:
+    """``T`` moved by the pose difference ``a - b`` (the 6-vector convention below)."""
+    return perturb(T, pose_error(a.R, a.t, b.R, b.t))
 
 
 def perturb(T: Pose, d6: np.ndarray) -> Pose:
