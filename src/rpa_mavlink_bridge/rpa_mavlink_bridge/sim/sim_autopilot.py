@@ -35,8 +35,9 @@ from pathlib import Path
 from rpa_common.cli import SignalStop, cli_main, parse_cli_args
 from rpa_common.errors import UserError
 
+from rpa_mavlink_bridge.landing import CAMERA_DOWN_RPY_DEG  # vps_node's default camera_rpy_deg
+
 EKF_TIMEOUT_S = 0.3  # ArduPilot: external navigation unhealthy after 300 ms without data
-CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)  # vps_node's default camera_rpy_deg (downward, image top forward)
 
 
 class GroundTruth:
