@@ -200,6 +200,9 @@ def plot(rows: list[dict], path: Path) -> None:
             ax[0, j].plot(c, [r["aided_err_mean_pct"] for r in sel], "b" + ls, marker="o", label=f"aided {geo}")
             ax[1, j].plot(c, [r["unaided_nees6_mean"] for r in sel], "r" + ls, marker="o", label=f"unaided {geo}")
             ax[1, j].plot(c, [r["aided_nees6_mean"] for r in sel], "b" + ls, marker="o", label=f"aided {geo}")
+        sel = [r for r in rows if r["rig"] == rig and r["geometry"] == "face_on"]
+        ax[0, j].plot([r["bin_m"] for r in sel], [r["attitude_floor_pct"] for r in sel], color="0.5", ls="-.",
+                      label="attitude noise x range (floor)")
         ax[0, j].axhline(GOAL_PCT, color="k", ls=":", label="goal 1 %")
         ax[0, j].set(title=f"{rig}: vehicle position error (mean, % of range)", ylabel="%", yscale="log")
         ax[1, j].axhspan(0.5, 2.0, color="g", alpha=0.1, label="0.5-2")

@@ -97,6 +97,22 @@ def test_a_tight_prior_pulls_the_tilt_onto_the_attitude_and_a_loose_one_leaves_t
     assert np.sqrt(tight.cov[3, 3]) < 0.05 * DEG and np.sqrt(est.cov[3, 3]) > 0.1 * DEG
 
 
+def test_an_anisotropic_attitude_covariance_constrains_its_own_axis():
+    """Tight about the world's x axis, loose about y: the x tilt follows the attitude, the y tilt
+    stays the image's (an oblique view, where the image's two tilt errors are nearly uncorrelated)."""
+    rng = np.random.default_rng(12)
+    T_cam_in_target = Pose(so3_exp([0.25, -0.1, 0.2]), BOARD.center + np.array([-0.3, 0.2, -1.2]))
+    truth = T_cam_in_target.inverse()  # oblique: one planar mode, a near-linear problem
+    px = corners(truth, rng, 0.1)
+    vt = CHAIN.vehicle(truth)
+    off = so3_exp([0.4 * DEG, 0.4 * DEG, 0.0]) @ vt.R
+    att = Attitude(0.0, quaternion_from_matrix(off), np.diag([(0.001 * DEG) ** 2, (60 * DEG) ** 2]))
+    est, a = aided(px, att)
+    r_a, r_u = tilt_residual(GEOM, a.R, att), tilt_residual(GEOM, est.R, att)
+    assert abs(r_a[0]) < 0.005 * DEG < 0.05 * DEG < abs(r_u[0])
+    assert abs(r_u[0]) > 0.3 * DEG and abs(r_a[1] - r_u[1]) < 0.02 * abs(r_u[0])
+
+
 def test_the_prior_leaves_yaw_free():
     rng = np.random.default_rng(8)
     truth = face_on(rng, 2.5)

@@ -52,6 +52,7 @@ from rpa_vps.vps.pose import (
     _project,
     _rms,
     intrinsics_covariance,
+    mixture_weight,
     pose_error,
     reprojection_jacobian,
 )
@@ -289,7 +290,7 @@ def solve_pose_aided(object_points: np.ndarray, image_points: np.ndarray, camera
         # the other mode, weighted by its tempered likelihood (as the unaided mixture)
         other = fits[1]
         gap = other.cost - best.cost
-        w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * abs(gap) / max(cov_model.mode_temper, 1.0))))
+        w = mixture_weight(gap, cov_model)
         d = pose_error(other.R, other.t, best.R, best.t)
         extra.update(mixture_weight=w, cost_gap=gap)
         if w > 1e-6:

@@ -177,6 +177,12 @@ def intrinsics_covariance(info_inv: np.ndarray, J: np.ndarray, JK: np.ndarray, c
     return S @ ck @ S.T
 
 
+def mixture_weight(gap: float, model: CovarianceModel) -> float:
+    """The other planar mode's weight from the gap of the (whitened) sums of squares, its likelihood
+    ratio tempered by ``model.mode_temper`` for correlated corner errors."""
+    return 1.0 / (1.0 + math.exp(min(50.0, 0.5 * abs(gap) / max(model.mode_temper, 1.0))))
+
+
 def _rms(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
 
@@ -232,7 +238,7 @@ def solve_pose(object_points: np.ndarray, image_points: np.ndarray, camera: Came
         # The planar likelihood is bimodal: add the other mode's spread (a two-component
         # mixture about the chosen mode), weighted by how plausible the image finds it
         # (the likelihood ratio, tempered for correlated corner errors) ...
-        w = 1.0 / (1.0 + math.exp(min(50.0, 0.5 * abs(gap) / max(cov_model.mode_temper, 1.0))))
+        w = mixture_weight(gap, cov_model)
         d = pose_error(other.R, other.t, R, t)
         pair = ((other.R, other.t), (R, t))
         if ambiguous:
