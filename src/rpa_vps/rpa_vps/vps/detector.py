@@ -48,13 +48,16 @@ Cost bounds under motion and near the pad (issue 15 item 6):
   ``whole_every - 1`` frames late.
 
 The corners are then refined with ``cornerSubPix`` at the full resolution with a
-half-window of 0.7 of the board's shorter square side, at most that side less 2 px and
-at most ``subpix_max_half_win``: a window shorter than a motion blur walks the corner
-along the blur, one that reaches the next corner is pulled by it. (0.45 squares, refined
-in the upsampled ROI, was 25 % worse on boards of 7-12 px squares than OpenCV's tutorial
-window of 5 px: 0.095 vs 0.074 px RMS; this rule gives 0.059-0.078.) A grid whose corners
-are out of line (:func:`grid_is_regular`) is refused; when only the refinement broke it,
-the unrefined corners are kept.
+half-window of half the board's shorter square side but at least 5 px (OpenCV's tutorial
+window), at most that side less 2 px and at most ``subpix_max_half_win``: a window
+shorter than a motion blur walks the corner along the blur, one that reaches the next
+corner is pulled by it. (0.45 squares refined in the
+upsampled ROI was 25 % worse on boards of 7-12 px squares than OpenCV's tutorial window
+of 5 px: 0.095 vs 0.074 px RMS, and 4 px 0.086; 0.7 of the side was better still on a
+straight approach but four times worse on the landing descent, 0.19 vs 0.05 % of range at
+2.5-3 m.) A grid
+whose corners are out of line (:func:`grid_is_regular`) is refused; when only the
+refinement broke it, the unrefined corners are kept.
 
 Corner order: ``findChessboardCorners`` returns the corners row-major, but for a board
 whose colouring is symmetric under a half turn (``inner_cols + inner_rows`` even, e.g.
@@ -373,12 +376,13 @@ _NMS_KERNEL = np.ones((5, 5), np.uint8)
 
 
 def subpix_half_window(corners: np.ndarray, target: ChessboardTarget, max_half: int) -> int:
-    """``cornerSubPix``'s half-window for these corners: 0.7 of the shorter square side (the median
-    spacing along rows or along columns, whichever is smaller), at most that side less 2 px."""
+    """``cornerSubPix``'s half-window for these corners: half the shorter square side (the median
+    spacing along rows or along columns, whichever is smaller) but at least 5 px, at most that side
+    less 2 px."""
     g = np.asarray(corners, dtype=np.float64).reshape(target.inner_rows, target.inner_cols, 2)
     side = min(float(np.median(np.linalg.norm(np.diff(g, axis=1), axis=2))),
                float(np.median(np.linalg.norm(np.diff(g, axis=0), axis=2))))
-    return int(np.clip(min(round(0.7 * side), math.floor(side - 2.0)), 2, max_half))
+    return int(np.clip(min(max(round(0.5 * side), 5), math.floor(side - 2.0)), 2, max_half))
 
 
 def _subpix(gray: np.ndarray, c: np.ndarray, target: ChessboardTarget, max_half: int) -> np.ndarray:
