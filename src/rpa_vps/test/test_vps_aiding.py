@@ -21,6 +21,7 @@ from rpa_vps.vps.aiding import (
     AidingState,
     Attitude,
     AttitudeBuffer,
+    _tilt_jacobian,
     attitude_from_imu,
     solve_pose_aided,
     tilt_consistency,
@@ -111,6 +112,20 @@ def test_an_anisotropic_attitude_covariance_constrains_its_own_axis():
     r_a, r_u = tilt_residual(GEOM, a.R, att), tilt_residual(GEOM, est.R, att)
     assert abs(r_a[0]) < 0.005 * DEG < 0.05 * DEG < abs(r_u[0])
     assert abs(r_u[0]) > 0.3 * DEG and abs(r_a[1] - r_u[1]) < 0.02 * abs(r_u[0])
+
+
+def test_tilt_jacobian_matches_central_differences():
+    rng = np.random.default_rng(4)
+    truth = face_on(rng, 1.5)
+    att = attitude_of(so3_exp([0.01, -0.02, 0.5]) @ CHAIN.vehicle(truth).R, DEG)
+    geom = AidingGeometry(so3_exp([0.1, 0.2, -0.3]) @ CHAIN.T_target_in_map.R, CHAIN.T_base_in_cam.R)
+    J = _tilt_jacobian(geom, truth.R, att)
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = 1e-6
+        num = (tilt_residual(geom, so3_exp(d) @ truth.R, att) - tilt_residual(geom, so3_exp(-d) @ truth.R, att)) / 2e-6
+        np.testing.assert_allclose(J[:, 3 + k], num, atol=1e-8)
+    assert not np.any(J[:, :3])
 
 
 def test_the_prior_leaves_yaw_free():

@@ -41,9 +41,10 @@ import math
 from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
-from rpa_common.rotations import matrix_from_quaternion, slerp, so3_exp, unit_quaternion
+from rpa_common.rotations import matrix_from_quaternion, skew, slerp, so3_exp, unit_quaternion
 
 from rpa_camera.camera_model import CameraModel
 from rpa_vps.vps.pose import (
@@ -85,7 +86,7 @@ class Attitude:
     tilt_cov: np.ndarray
     """2x2 covariance (rad^2) of the rotation about the world's x and y axes."""
 
-    @property
+    @cached_property
     def R(self) -> np.ndarray:
         return matrix_from_quaternion(self.q_xyzw)
 
@@ -181,14 +182,17 @@ def tilt_residual(geom: AidingGeometry, R_target_in_cam: np.ndarray, att: Attitu
     return np.array([v[1], -v[0]])
 
 
-def _tilt_jacobian(geom: AidingGeometry, R: np.ndarray, att: Attitude, eps: float = 1e-7) -> np.ndarray:
-    """d tilt_residual / d [dt, dtheta] (2x6; the translation columns are zero)."""
+def _tilt_jacobian(geom: AidingGeometry, R: np.ndarray, att: Attitude) -> np.ndarray:
+    """d tilt_residual / d [dt, dtheta] (2x6; the translation columns are zero).
+
+    ``up_in_base = R_base_in_cam^T R R_target_in_map^T e_z``; with ``R -> expm([d]x) R`` it moves
+    by ``R_base_in_cam^T (d x u)`` with ``u = R R_target_in_map^T e_z`` (map's up in the camera),
+    i.e. ``-R_base_in_cam^T [u]x d``; the residual takes rows 1 and -0 of ``R_att`` times that.
+    """
+    u = R @ (geom.R_target_in_map.T @ E_Z)
+    dv = att.R @ geom.R_base_in_cam.T @ -skew(u)
     Jp = np.zeros((2, 6))
-    for k in range(3):
-        d = np.zeros(3)
-        d[k] = eps
-        Jp[:, 3 + k] = (tilt_residual(geom, so3_exp(d) @ R, att) - tilt_residual(geom, so3_exp(-d) @ R, att)) \
-            / (2 * eps)
+    Jp[0, 3:], Jp[1, 3:] = dv[1], -dv[0]
     return Jp
 
 
@@ -223,41 +227,40 @@ def _whitened_prior(geom: AidingGeometry, att: Attitude) -> np.ndarray:
 
 
 def _aided_lm(obj: np.ndarray, img: np.ndarray, camera: CameraModel, R: np.ndarray, t: np.ndarray,
-              geom: AidingGeometry, att: Attitude, sigma_px: float, iterations: int = 30) -> _Fit:
+              geom: AidingGeometry, att: Attitude, sigma_px: float, iterations: int = 20) -> _Fit:
     W = _whitened_prior(geom, att)
 
-    def evaluate(R, t):
-        proj, J, JK = reprojection_jacobian(obj, R, t, camera)
+    def cost_of(R, t) -> float:
+        proj, _ = _project(obj, R, t, camera)
         r = (img - proj).reshape(-1)
         rp = W @ tilt_residual(geom, R, att)
-        return r, rp, J, JK, float(r @ r) / sigma_px ** 2 + float(rp @ rp)
+        return float(r @ r) / sigma_px ** 2 + float(rp @ rp)
 
-    r, rp, J, JK, cost = evaluate(R, t)
     lam = 1e-3
+    cost = cost_of(R, t)
     for _ in range(iterations):
-        Jw = J / sigma_px
-        Jp = W @ _tilt_jacobian(geom, R, att)
+        proj, J, JK = reprojection_jacobian(obj, R, t, camera)
+        r = (img - proj).reshape(-1) / sigma_px
+        rp = W @ tilt_residual(geom, R, att)
+        Jw, Jp = J / sigma_px, W @ _tilt_jacobian(geom, R, att)
         H = Jw.T @ Jw + Jp.T @ Jp
-        g = Jw.T @ (r / sigma_px) - Jp.T @ rp
-        improved = False
+        g = Jw.T @ r - Jp.T @ rp
         for _ in range(10):
             delta = np.linalg.solve(H + lam * np.diag(np.diag(H)), g)
             R2, t2 = so3_exp(delta[3:]) @ R, t + delta[:3]
-            e2 = evaluate(R2, t2)
-            if e2[4] < cost:
-                R, t = R2, t2
-                r, rp, J, JK, cost_new = e2
-                step_small = cost - cost_new < 1e-10 * max(cost, 1.0)
-                cost = cost_new
-                lam = max(lam / 10, 1e-9)
-                improved = True
+            cost2 = cost_of(R2, t2)
+            if cost2 < cost:
                 break
             lam *= 10
-        if not improved or step_small or np.linalg.norm(delta) < 1e-12:
+        else:
+            break  # no step lowers the cost: at the minimum
+        R, t, gain, cost = R2, t2, cost - cost2, cost2
+        lam = max(lam / 10, 1e-9)
+        if gain < 1e-9 * max(cost, 1.0) or np.linalg.norm(delta) < 1e-10:
             break
-    Jw = J / sigma_px
-    Jp = W @ _tilt_jacobian(geom, R, att)
-    return _Fit(R, t, cost, r, Jw.T @ Jw + Jp.T @ Jp, Jw, JK / sigma_px)
+    proj, J, JK = reprojection_jacobian(obj, R, t, camera)
+    Jw, Jp = J / sigma_px, W @ _tilt_jacobian(geom, R, att)
+    return _Fit(R, t, cost, (img - proj).reshape(-1), Jw.T @ Jw + Jp.T @ Jp, Jw, JK / sigma_px)
 
 
 def solve_pose_aided(object_points: np.ndarray, image_points: np.ndarray, camera: CameraModel,

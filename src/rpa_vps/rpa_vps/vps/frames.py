@@ -62,7 +62,11 @@ class FrameChain:
         self.T_base_in_cam = T_cam_in_base.inverse()
 
     def vehicle(self, T_target_in_cam: Pose) -> Pose:
-        return self.T_target_in_map @ T_target_in_cam.inverse() @ self.T_base_in_cam
+        """``T_target_in_map @ T_target_in_cam^-1 @ T_base_in_cam``, in plain numpy (the covariance
+        evaluates it a couple of dozen times a frame)."""
+        A, B, R, t = self.T_target_in_map, self.T_base_in_cam, T_target_in_cam.R, T_target_in_cam.t
+        AR = A.R @ R.T
+        return Pose._raw(AR @ B.R, AR @ (B.t - t) + A.t)
 
     def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray,
                          mixture: tuple | None = None) -> tuple[Pose, np.ndarray]:

@@ -235,8 +235,10 @@ class VpsPipeline:
             res.aiding_detail = f"tilt chi2 {chi2:.1f} > {self.config.aiding.gate_chi2:.1f}"
             return est
         try:
+            # the other mode is refined too only when the image did not already rule it out
+            contender = alt is not None and est.alternative_rms_px <= 3.0 * self.config.ambiguity_ratio * est.rms_px
             aided = solve_pose_aided(self._object_points, corners, camera, est, geom, att,
-                                     self.config.covariance, starts=[alt] if alt is not None else None)
+                                     self.config.covariance, starts=[alt] if contender else None)
         except np.linalg.LinAlgError as exc:
             res.aiding, res.aiding_detail = AidingState.INCONSISTENT, f"aided solve failed: {exc}"
             return est
