@@ -18,7 +18,9 @@ Pads (same width, lying face up, the same trajectory relative to their centre):
 
 A frame "holds a pose" when the method returns one (the pipeline: accepted by its gates). Gap:
 the longest time between consecutive frames with a pose (the start and the end count as poses
-missing before / after). Error: |t - t_true| / range of the target in the camera frame. Goal:
+missing before / after). Error: |t - t_true| / range of the target in the camera frame; vehicle
+error: the same for the camera in the target frame (``-R^T t``, what the autopilot is sent; the
+weakly observed tilt of a small pad seen face-on shows here). Goal:
 >= 99 % of frames and no gap over 100 ms on the charuco pad. Prints a table, writes
 bench_results/landing.json and landing.png (availability and error vs height). ``--quick``: 8 s.
 """
@@ -92,7 +94,8 @@ def run(duration_s: float, fps: float) -> dict:
              "chessboard": VpsPipeline(BOARD, FrameChain(BOARD, down))}
     plain = OpenCvCharuco()
     n = round(duration_s * fps) + 1
-    rec = {m: {"ok": np.zeros(n, bool), "err": np.full(n, np.nan), "ms": np.full(n, np.nan)} for m in METHODS}
+    rec = {m: {"ok": np.zeros(n, bool), "err": np.full(n, np.nan), "veh": np.full(n, np.nan),
+               "ms": np.full(n, np.nan)} for m in METHODS}
     heights = np.zeros(n)
     ts = np.arange(n) / fps
     for k in tqdm(range(n), desc="landing frames", unit="frame", file=sys.stdout, mininterval=5.0):
@@ -111,7 +114,9 @@ def run(duration_s: float, fps: float) -> dict:
                 rec[m]["ms"][k] = (time.perf_counter() - t0) * 1e3
                 if got is not None:
                     rec[m]["ok"][k] = True
-                    rec[m]["err"][k] = np.linalg.norm(got[1] - truth.t) / np.linalg.norm(truth.t)
+                    rng = np.linalg.norm(truth.t)
+                    rec[m]["err"][k] = np.linalg.norm(got[1] - truth.t) / rng
+                    rec[m]["veh"][k] = np.linalg.norm(got[0].T @ got[1] - truth.R.T @ truth.t) / rng
     return summarise(rec, heights, ts, fps, duration_s)
 
 
@@ -138,9 +143,11 @@ def summarise(rec: dict, heights: np.ndarray, ts: np.ndarray, fps: float, durati
         for hi, lo in BINS:
             sel = (heights <= hi) & (heights >= lo - 1e-9)
             e = r["err"][sel & ok]
+            v = r["veh"][sel & ok]
             bins[f"{hi:g}-{lo:g} m"] = {"frames": int(sel.sum()),
                                         "availability": float(ok[sel].mean()) if sel.any() else None,
-                                        "median_err_pct": float(np.median(e) * 100) if e.size else None}
+                                        "median_err_pct": float(np.median(e) * 100) if e.size else None,
+                                        "median_vehicle_err_pct": float(np.median(v) * 100) if v.size else None}
         gap = longest_gap_s(ok, ts, 1.0 / fps)
         e = r["err"][ok]
         out["methods"][m] = {
@@ -148,9 +155,12 @@ def summarise(rec: dict, heights: np.ndarray, ts: np.ndarray, fps: float, durati
             "gaps_over_100ms": int(_gaps_over(ok, ts, 1.0 / fps, 0.1)),
             "median_err_pct": float(np.median(e) * 100) if e.size else None,
             "p95_err_pct": float(np.percentile(e, 95) * 100) if e.size else None,
+            "median_vehicle_err_pct": float(np.median(r["veh"][ok]) * 100) if e.size else None,
+            "p95_vehicle_err_pct": float(np.percentile(r["veh"][ok], 95) * 100) if e.size else None,
             "median_ms": float(np.nanmedian(r["ms"])), "p95_ms": float(np.nanpercentile(r["ms"], 95)),
             "lowest_pose_height_m": float(heights[ok].min()) if ok.any() else None,
-            "bins": bins, "ok": ok.tolist(), "err": [None if math.isnan(x) else float(x) for x in r["err"]]}
+            "bins": bins, "ok": ok.tolist(), "err": [None if math.isnan(x) else float(x) for x in r["err"]],
+            "vehicle_err": [None if math.isnan(x) else float(x) for x in r["veh"]]}
     c, b = out["methods"]["charuco"], out["methods"]["chessboard"]
     out["goal"] = {"availability >= 0.99": c["availability"] >= 0.99,
                    "longest gap <= 100 ms": c["longest_gap_ms"] <= 100.0}
@@ -168,22 +178,26 @@ def _gaps_over(ok: np.ndarray, ts: np.ndarray, period: float, limit_s: float) ->
 
 def table(res: dict) -> str:
     lines = [f"{'method':<11} {'poses':>7} {'longest gap':>12} {'gaps>100ms':>10} {'lowest':>7} "
-             f"{'err med':>8} {'err p95':>8} {'ms med':>7} {'ms p95':>7}"]
+             f"{'err med':>8} {'err p95':>8} {'veh med':>8} {'veh p95':>8} {'ms med':>7} {'ms p95':>7}"]
     for m, r in res["methods"].items():
         low = "-" if r["lowest_pose_height_m"] is None else f"{r['lowest_pose_height_m']:.2f} m"
         med = "-" if r["median_err_pct"] is None else f"{r['median_err_pct']:.3f}%"
         p95 = "-" if r["p95_err_pct"] is None else f"{r['p95_err_pct']:.3f}%"
+        vm = "-" if r["median_vehicle_err_pct"] is None else f"{r['median_vehicle_err_pct']:.2f}%"
+        vp = "-" if r["p95_vehicle_err_pct"] is None else f"{r['p95_vehicle_err_pct']:.2f}%"
         lines.append(f"{m:<11} {r['availability'] * 100:6.1f}% {r['longest_gap_ms']:9.0f} ms "
-                     f"{r['gaps_over_100ms']:>10} {low:>7} {med:>8} {p95:>8} {r['median_ms']:7.1f} {r['p95_ms']:7.1f}")
+                     f"{r['gaps_over_100ms']:>10} {low:>7} {med:>8} {p95:>8} {vm:>8} {vp:>8} {r['median_ms']:7.1f} "
+                     f"{r['p95_ms']:7.1f}")
     lines.append("")
-    lines.append(f"{'height bin':<12}" + "".join(f"{m + ' poses / err':>26}" for m in res["methods"]))
+    lines.append(f"{'height bin':<12}" + "".join(f"{m + ' poses / err / vehicle':>34}" for m in res["methods"]))
     for key in res["methods"]["charuco"]["bins"]:
         row = f"{key:<12}"
         for r in res["methods"].values():
             b = r["bins"][key]
             av = "-" if b["availability"] is None else f"{b['availability'] * 100:.1f}%"
             er = "-" if b["median_err_pct"] is None else f"{b['median_err_pct']:.3f}%"
-            row += f"{av + ' / ' + er:>26}"
+            ve = "-" if b["median_vehicle_err_pct"] is None else f"{b['median_vehicle_err_pct']:.2f}%"
+            row += f"{av + ' / ' + er + ' / ' + ve:>34}"
         lines.append(row)
     return "\n".join(lines)
 
