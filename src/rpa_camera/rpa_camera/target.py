@@ -104,21 +104,10 @@ class ChessboardTarget(_GridOutline):
     border_m: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("inner_cols", "inner_rows"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2:
-                raise TargetError(f"chessboard {name} must be an integer >= 2, got {v!r}")
-            object.__setattr__(self, name, int(v))
+        _set_counts(self, ("inner_cols", "inner_rows"), 2, "chessboard")
         sq = _positive_float("square_size_m", self.square_size_m)
         object.__setattr__(self, "square_size_m", sq)
-        border = sq if self.border_m is None else self.border_m
-        try:
-            border = float(border)
-        except (TypeError, ValueError):
-            raise TargetError(f"chessboard border_m must be a number, got {self.border_m!r}") from None
-        if not math.isfinite(border) or border < 0:
-            raise TargetError(f"chessboard border_m must be >= 0, got {border}")
-        object.__setattr__(self, "border_m", border)
+        object.__setattr__(self, "border_m", _border(self.border_m, sq, "chessboard"))
 
     @property
     def description(self) -> str:
@@ -184,6 +173,25 @@ def grid_is_regular(corners: np.ndarray, target: ChessboardTarget, tolerance: fl
     return worst <= tolerance * sq
 
 
+def _set_counts(obj: object, names: tuple[str, ...], minimum: int, what: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+            raise TargetError(f"{what} {name} must be an integer >= {minimum}, got {v!r}")
+        object.__setattr__(obj, name, int(v))
+
+
+def _border(v: object, square: float, what: str) -> float:
+    """A white border in metres, >= 0 (None: one square)."""
+    try:
+        border = square if v is None else float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise TargetError(f"{what} border_m must be a number, got {v!r}") from None
+    if not math.isfinite(border) or border < 0:
+        raise TargetError(f"{what} border_m must be >= 0, got {border}")
+    return border
+
+
 def _positive_float(name: str, v: object, what: str = "chessboard") -> float:
     try:
         f = float(v)  # type: ignore[arg-type]
@@ -230,11 +238,7 @@ class CharucoTarget(_GridOutline):
     inner: CharucoTarget | None = None
 
     def __post_init__(self) -> None:
-        for name in ("squares_x", "squares_y"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 3:
-                raise TargetError(f"charuco {name} must be an integer >= 3, got {v!r}")
-            object.__setattr__(self, name, int(v))
+        _set_counts(self, ("squares_x", "squares_y"), 3, "charuco")
         sq = _positive_float("square_size_m", self.square_size_m, "charuco")
         mk = _positive_float("marker_size_m", self.marker_size_m, "charuco")
         if mk >= sq:
@@ -249,14 +253,7 @@ class CharucoTarget(_GridOutline):
         if self.first_id + self.n_markers > self.dictionary_size:
             raise TargetError(f"charuco board needs marker ids {self.first_id}..{self.first_id + self.n_markers - 1} "
                               f"but {self.dictionary} has {self.dictionary_size}")
-        border = sq if self.border_m is None else self.border_m
-        try:
-            border = float(border)
-        except (TypeError, ValueError):
-            raise TargetError(f"charuco border_m must be a number, got {self.border_m!r}") from None
-        if not math.isfinite(border) or border < 0:
-            raise TargetError(f"charuco border_m must be >= 0, got {border}")
-        object.__setattr__(self, "border_m", border)
+        object.__setattr__(self, "border_m", _border(self.border_m, sq, "charuco"))
         if self.inner is not None:
             self._check_inner(self.inner)
 
