@@ -251,6 +251,34 @@ def so3_log(R: ArrayLike) -> np.ndarray:
     return n * math.atan2(s, c)
 
 
+def so3_exp_many(W: ArrayLike) -> np.ndarray:
+    """:func:`so3_exp` of each row of ``W`` (N, 3): the (N, 3, 3) matrices, vectorised."""
+    W = np.asarray(W, dtype=np.float64).reshape(-1, 3)
+    theta2 = np.einsum("ni,ni->n", W, W)
+    K = np.zeros((len(W), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -W[:, 2], W[:, 1], -W[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = W[:, 2], -W[:, 1], W[:, 0]
+    small = theta2 < 1e-12
+    theta = np.sqrt(np.where(small, 1.0, theta2))
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(theta) / theta)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(theta)) / np.where(small, 1.0, theta2))
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def so3_log_many(Rs: ArrayLike) -> np.ndarray:
+    """:func:`so3_log` of each of the (N, 3, 3) matrices ``Rs``: the (N, 3) rotation vectors,
+    vectorised (the few within ~25 deg of the half turn go through :func:`so3_log`)."""
+    Rs = np.asarray(Rs, dtype=np.float64).reshape(-1, 3, 3)
+    c = (np.trace(Rs, axis1=1, axis2=2) - 1.0) / 2.0
+    v = 0.5 * np.stack([Rs[:, 2, 1] - Rs[:, 1, 2], Rs[:, 0, 2] - Rs[:, 2, 0], Rs[:, 1, 0] - Rs[:, 0, 1]], axis=1)
+    s = np.linalg.norm(v, axis=1)
+    scale = np.where(s < 1e-15, 1.0, np.arctan2(s, c) / np.where(s < 1e-15, 1.0, s))
+    out = v * scale[:, None]
+    for k in np.flatnonzero(c <= -0.9):
+        out[k] = so3_log(Rs[k])
+    return out
+
+
 def rotation_angle(Ra: ArrayLike, Rb: ArrayLike) -> float:
     """Angle (rad, in [0, pi]) of the rotation between ``Ra`` and ``Rb``: ``|so3_log(Ra^T Rb)|``."""
     return float(np.linalg.norm(so3_log(np.asarray(Ra, dtype=np.float64).T @ np.asarray(Rb, dtype=np.float64))))

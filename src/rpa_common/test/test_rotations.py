@@ -303,3 +303,21 @@ def test_mavlink_attitude_quaternion_is_wxyz_with_yaw_clockwise_from_above():
         peer = QuaternionBase(list(_via_mavlink(q_wxyz)))  # float32 on the wire
         for a, b in zip(peer.euler, rpy, strict=True):
             assert same_angle(a, b) < 1e-5
+
+
+def test_vectorised_exp_and_log_agree_with_opencv_rodrigues_and_the_scalar_ones():
+    rng = np.random.default_rng(21)
+    axes = rng.normal(size=(60, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    near_half_turn = [2.9, 3.0, 3.1, 3.14, math.pi - 1e-9, math.pi - 1e-6, math.pi - 1e-4]
+    angles = np.concatenate([[0.0, 1e-9, 1e-7], rng.uniform(0, math.pi - 1e-3, 50), near_half_turn])
+    W = axes * angles[:, None]
+    Rs = rot.so3_exp_many(W)
+    for w, R in zip(W, Rs, strict=True):
+        np.testing.assert_allclose(R, cv2.Rodrigues(w.reshape(3, 1))[0], atol=1e-12)
+        np.testing.assert_allclose(R, rot.so3_exp(w), atol=1e-15)
+    back = rot.so3_log_many(Rs)
+    for b, R in zip(back, Rs, strict=True):
+        np.testing.assert_allclose(b, rot.so3_log(R), atol=1e-12)
+        np.testing.assert_allclose(rot.so3_exp(b), R, atol=1e-12)
+    np.testing.assert_allclose(back[:53], W[:53], atol=1e-9)  # away from the half turn: the same vector

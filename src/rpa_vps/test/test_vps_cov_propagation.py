@@ -12,7 +12,7 @@ from rpa_common.rotations import so3_exp
 
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, pose_error, pose_from_xyz_rpy_deg
-from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, perturb, propagation_jacobian
+from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, perturb, propagation_jacobian, unscented_covariance
 
 BOARD = ChessboardTarget(7, 5, 0.028)
 CHAIN = FrameChain(BOARD, pose_from_xyz_rpy_deg((0.05, 0.0, -0.02), CAMERA_DOWN_RPY_DEG))
@@ -68,3 +68,12 @@ def test_two_mode_mixture_is_the_moment_of_both_modes_mapped_exactly():
     J = propagation_jacobian(CHAIN.vehicle, T)
     lin = J @ (CORE + w * np.outer(d, d)) @ J.T
     assert spread(lin, ref).max() > 5.0, spread(lin, ref)  # over-confident in some direction
+
+
+def test_the_vectorised_chain_gives_the_generic_loops_covariance():
+    other = Pose(so3_exp([math.radians(12.0), 0.0, 0.0]) @ T.R, T.t + np.array([0.0, 0.01, 0.0]))
+    out = CHAIN.vehicle(T)
+    np.testing.assert_allclose(CHAIN.vehicle_with_cov(T, CORE)[1], unscented_covariance(CHAIN.vehicle, T, CORE),
+                               rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(unscented_covariance(CHAIN.vehicle, other, CORE, about=out, errors=CHAIN.errors_many),
+                               unscented_covariance(CHAIN.vehicle, other, CORE, about=out), rtol=1e-9, atol=1e-15)

@@ -30,7 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from rpa_common.geometry import Pose
-from rpa_common.rotations import matrix_from_euler_zyx, so3_exp
+from rpa_common.rotations import matrix_from_euler_zyx, so3_exp, so3_exp_many, so3_log_many
 
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.pose import pose_error
@@ -68,6 +68,16 @@ class FrameChain:
         AR = A.R @ R.T
         return Pose._raw(AR @ B.R, AR @ (B.t - t) + A.t)
 
+    def errors_many(self, T_in: Pose, d6: np.ndarray, T_ref: Pose) -> np.ndarray:
+        """``pose_error(vehicle(perturb(T_in, d)), T_ref)`` for each row ``d`` of ``d6`` (N, 6), vectorised."""
+        A, B = self.T_target_in_map, self.T_base_in_cam
+        Rs = so3_exp_many(d6[:, 3:]) @ T_in.R
+        ts = T_in.t + d6[:, :3]
+        AR = A.R @ np.transpose(Rs, (0, 2, 1))
+        Rv = AR @ B.R
+        tv = np.einsum("nij,nj->ni", AR, B.t - ts) + A.t
+        return np.hstack([tv - T_ref.t, so3_log_many(Rv @ T_ref.R.T)])
+
     def vehicle_with_cov(self, T_target_in_cam: Pose, cov_target_in_cam: np.ndarray,
                          mixture: tuple | None = None) -> tuple[Pose, np.ndarray]:
         """base_link in map and its covariance about it, by :func:`unscented_covariance`.
@@ -84,20 +94,21 @@ class FrameChain:
         measures to millimetres.
         """
         out = self.vehicle(T_target_in_cam)
-        cov = unscented_covariance(self.vehicle, T_target_in_cam, cov_target_in_cam, out)
+        cov = unscented_covariance(self.vehicle, T_target_in_cam, cov_target_in_cam, out, errors=self.errors_many)
         if mixture is not None:
             w, (Ra, ta), (Rb, tb) = mixture
             # the other mode, placed relative to the published one as a is to b
             Ta = _moved(T_target_in_cam, Pose(Ra, ta), Pose(Rb, tb))
-            cov_a = unscented_covariance(self.vehicle, Ta, cov_target_in_cam, about=out)
+            cov_a = unscented_covariance(self.vehicle, Ta, cov_target_in_cam, about=out, errors=self.errors_many)
             cov = (1.0 - w) * cov + w * cov_a
         return out, cov
 
 
 def unscented_covariance(f, T_in: Pose, cov_in: np.ndarray, T_out: Pose | None = None,
-                         about: Pose | None = None) -> np.ndarray:
+                         about: Pose | None = None, errors=None) -> np.ndarray:
     """The covariance of ``f(T_in + e)`` about ``f(T_in)`` (``T_out``, or ``about`` when given: the
-    second moment about another pose) for ``e ~ N(0, cov_in)``, to second order.
+    second moment about another pose) for ``e ~ N(0, cov_in)``, to second order. ``errors``: an
+    optional vectorised ``(T_in, d6 (N, 6), T_ref) -> pose_error(f(perturb(T_in, d)), T_ref)`` rows.
 
     Why not ``J C J^T``: inverting a pose turns the target's tilt error ``d`` into a camera
     position error on a sphere about the board, ``r d`` to first order and ``r d^2 / 2`` along the
@@ -116,10 +127,15 @@ def unscented_covariance(f, T_in: Pose, cov_in: np.ndarray, T_out: Pose | None =
     c = 0.5 * (np.asarray(cov_in, dtype=np.float64) + np.asarray(cov_in, dtype=np.float64).T)
     w, V = np.linalg.eigh(c)
     S = V * np.sqrt(3.0 * np.clip(w, 0.0, None))  # columns: sqrt(3) sigma along each principal axis
-    D = np.empty((12, 6))
-    for k in range(12):
-        p = f(perturb(T_in, S[:, k // 2] if k % 2 == 0 else -S[:, k // 2]))
-        D[k] = pose_error(p.R, p.t, T_out.R, T_out.t)
+    signs = np.repeat([[1.0], [-1.0]], 6, axis=1).T.reshape(12, 1)  # +s0, -s0, +s1, -s1, ...
+    d6 = np.repeat(S.T, 2, axis=0) * signs
+    if errors is not None:
+        D = errors(T_in, d6, T_out)
+    else:
+        D = np.empty((12, 6))
+        for k in range(12):
+            p = f(perturb(T_in, d6[k]))
+            D[k] = pose_error(p.R, p.t, T_out.R, T_out.t)
     out = D.T @ D / 6.0
     if about is not None:  # the centre point's weight, 1 - 12/6 = -1, times its deviation from ``about``
         c0 = f(T_in)
