@@ -85,9 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
-    p.add_argument("--target", default="chessboard", choices=TARGET_TYPES,
-                   help="the pad: chessboard (9x6 inner corners, 40 mm squares; default) or charuco (the 1.02 m "
-                        "nested ChArUco pad, seen to touchdown)")
+    p.add_argument("--target", default=None, choices=TARGET_TYPES,
+                   help="the pad: chessboard (9x6 inner corners, 40 mm squares; the default) or charuco (the "
+                        "1.02 m nested ChArUco pad, seen to touchdown; the default for --trajectory landing, "
+                        "where a chessboard overflows the frame below about 1 m)")
     p.add_argument("--trajectory", default="hover", choices=TRAJECTORIES,
                    help="sim camera trajectory (default hover)")
     p.add_argument("--distance", type=float, default=0.0,
@@ -109,10 +110,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _resolve_defaults(args: argparse.Namespace) -> argparse.Namespace:
+    """The pad a trajectory needs when --target is not given."""
+    if args.target is None:
+        args.target = "charuco" if args.trajectory == "landing" else "chessboard"
+    return args
+
+
 def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
+    args = _resolve_defaults(args)
     camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
         "sim_trajectory": args.trajectory, "sim_distance_m": args.distance,
+        # a descent spans the whole flight, so a landing reaches 0.15 m whatever --duration is
+        **({"sim_period_s": args.duration} if args.trajectory == "landing" else {}),
         **BOARD, "target_type": args.target, "sim_timing": args.timing, **({} if args.ideal else WIFI_CAMERA)})
     # The camera is the clock on simulated time; every other ROS node follows /clock.
     clock = {"use_sim_time": True} if args.timing == "sim_time" else {}

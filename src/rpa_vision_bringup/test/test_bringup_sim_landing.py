@@ -9,8 +9,23 @@ import pytest
 from rpa_vision_bringup import sim_flight
 
 
+def test_a_landing_flies_the_charuco_pad_by_default_for_the_whole_flight(tmp_path: Path):
+    args = sim_flight.build_parser().parse_args(["--trajectory", "landing", "--duration", "23"])
+    specs = {s.name: s for s in sim_flight.plan(args, tmp_path)}
+    assert specs["camera"].params["target_type"] == specs["vps_node"].params["target_type"] == "charuco"
+    assert specs["camera"].params["sim_period_s"] == 23.0  # the descent reaches 0.15 m at the flight's end
+    # the nested pad: 8 x 8 squares of 12 cm with a 3 cm border; its 7 x 7 inner corners start one square in
+    bridge = specs["mavlink_bridge"].params
+    assert bridge["landing_target_aim_m"] == pytest.approx([0.36, 0.36, 0.0])
+    assert bridge["landing_target_size_m"] == pytest.approx([1.02, 1.02])
+    hover = sim_flight.plan(sim_flight.build_parser().parse_args([]), tmp_path)
+    assert {s.name: s for s in hover}["camera"].params["target_type"] == "chessboard"
+    assert "sim_period_s" not in {s.name: s for s in hover}["camera"].params
+
+
 def test_plan_turns_the_landing_target_on_for_the_pad_centre_and_gives_the_autopilot_the_truth(tmp_path: Path):
-    args = sim_flight.build_parser().parse_args(["--trajectory", "landing", "--attitude-noise-deg", "0.3"])
+    args = sim_flight.build_parser().parse_args(["--trajectory", "landing", "--target", "chessboard",
+                                                 "--attitude-noise-deg", "0.3"])
     specs = {s.name: s for s in sim_flight.plan(args, tmp_path)}
     bridge, ap = specs["mavlink_bridge"].params, specs["sim_autopilot"]
     # the 9 x 6 board of 40 mm squares: centre of its inner-corner grid, printed size with one-square border
