@@ -37,6 +37,7 @@ calibration views (about a quarter of the time). The machine is shared: timings 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import subprocess
@@ -53,9 +54,11 @@ from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera
+from rpa_camera.sim import trajectory as sim_trajectory
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
-from rpa_vps.vps.baseline import thesis_pose
+from rpa_vps.vps import pose as vps_pose
+from rpa_vps.vps.baseline import opencv_tutorial_pose, thesis_pose
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,6 +68,28 @@ BOARD = ChessboardTarget(7, 5, 0.028)
 CALIB_BOARD = ChessboardTarget(9, 6, 0.04)
 STREAM = dict(blur_sigma_px=0.8, noise_sigma_dn=2.5, jpeg_quality=50)
 BINS_M = np.arange(0.5, 4.01, 0.5)  # bin centres; a bin spans +-0.25 m
+BASELINES = {"base": thesis_pose, "tut": opencv_tutorial_pose}
+"""The two baselines, run on the same frame with the same calibration: ``base`` the thesis's pipeline (weak),
+``tut`` plain OpenCV done the tutorial's way (strong)."""
+WHO = ("ours", "base", "tut")
+LABEL = {"ours": "ours", "base": "thesis", "tut": "OpenCV tutorial"}
+NOTES = (
+    "the baselines run on the frame after ours, in the same process, on a fresh gray conversion; their "
+    "latency is their own call's wall time.",
+    "target error against the strong baseline (why ours may not beat it in a far bin): on squares under about "
+    "10 px (beyond ~2.5 m here) both refine the corners with the same 5 px cornerSubPix half-window (ours: half "
+    "the shorter square side, at least 5 px) and both minimise the same reprojection error (IPPE + LM against "
+    "iterative solvePnP with the distortion), so they reach about the same pose: a tie within the frame-to-frame "
+    "scatter, compared on the frames both found. A larger window (0.7 of the side) won on the straight approach "
+    "but was 4x worse on the landing descent (0.19 vs 0.05 % of range at 2.5-3 m), so ours keeps 5 px there. "
+    "Where ours is clearly ahead is detection (100 % against 64-96 % beyond 3 m) and the frames the tutorial "
+    "needs the whole frame for (its p95 latency).",
+    "landing_4m: below ~0.25 m above the pad the 7 x 5 chessboard overflows the frame and no chessboard "
+    "detector can find it (path 'none', ~14 % of that run); the predicted overflow makes those frames cost "
+    "~0.1 ms, and after the track times out the slow whole-frame search runs on 1 frame in 4. ChArUco "
+    "(target_type charuco) is the pad for the last half metre.",
+)
+"""Written down with the measured figures (issue 15 item 7): why ours does not beat a baseline where it does not."""
 THESIS_TABLE_6_8 = {0.5: 2.0, 1.0: 3.0, 1.5: 9.0, 2.0: 17.0}  # % difference vs Otus, thesis Table 6.8
 
 
@@ -130,7 +155,18 @@ def make_runs(speed: float) -> list[Run]:
 
     return [Run("x_approach", s(14.0), approach), Run("y_sweep", s(8.0), y_sweep), Run("z_sweep", s(8.0), z_sweep),
             Run("free_3d", s(15.0), free), Run("landing", s(12.0), landing, landing=True),
-            Run("absent", s(3.0), away, wobble=False)]
+            Run("absent", s(3.0), away, wobble=False),
+            # issue 15 item 6: the sim's own fast-motion and landing trajectories (rpa_camera.sim.trajectory)
+            Run("fast", s(9.0), sim_trajectory.fast(BOARD, 1.5).pose),
+            Run("landing_4m", s(20.0), sim_trajectory.landing(BOARD, duration_s=s(20.0)).pose, landing=True)]
+
+
+MOTION_RUNS = ("fast", "landing_4m")
+"""The runs whose latency per detector path is shown (goal: p95 <= 8 ms per frame)."""
+LATENCY_GOAL_P95_MS = 8.0
+STAGES = ("roi", "saddle", "clusters", "guided", "downscaled", "subpix", "detect", "pose", "covariance", "total")
+"""Per-stage timing keys of VpsResult.timing_ms (and the bench's covariance hook); ``detect`` includes the
+search stages and ``subpix``, ``pose`` includes ``covariance``."""
 
 
 # ---- calibration through our own tool ----------------------------------------------------------------
@@ -179,8 +215,37 @@ class Rec:
     base_ms: float = 0.0
     base_err_t: float = math.nan
     base_err_v: float = math.nan
+    tut_ok: bool = False
+    tut_ms: float = 0.0
+    tut_err_t: float = math.nan
+    tut_err_v: float = math.nan
+    timing: dict = field(default_factory=dict)
+    """ours: the pipeline's per-stage ms (VpsResult.timing_ms, plus ``covariance`` from the profiling hook)."""
     est_range_m: float = math.nan
     extra: dict = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def covariance_timer():
+    """Profiling hook: time ``rpa_vps.vps.pose.pose_covariance`` (called inside ``solve_pose``) while active;
+    yields the list of ms per call."""
+    inner = getattr(vps_pose, "pose_covariance", None)
+    spent: list[float] = []
+    if inner is None:
+        yield spent
+        return
+
+    def timed(*a, **kw):
+        t0 = time.perf_counter()
+        try:
+            return inner(*a, **kw)
+        finally:
+            spent.append((time.perf_counter() - t0) * 1e3)
+    vps_pose.pose_covariance = timed
+    try:
+        yield spent
+    finally:
+        vps_pose.pose_covariance = inner
 
 
 def chain_for(run: Run) -> FrameChain:
@@ -206,8 +271,10 @@ def evaluate(run: Run, sim: SimCamera, camera: CameraModel, progress: bool) -> l
         vtruth = chain.vehicle(truth)
         a = time.perf_counter()
         gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
-        res = pipe.process(gray, camera, t)
+        with covariance_timer() as cov_ms:
+            res = pipe.process(gray, camera, t)
         r.ours_ms = (time.perf_counter() - a) * 1e3
+        r.timing = dict(res.timing_ms, covariance=sum(cov_ms), to_gray=r.ours_ms - res.timing_ms["total"])
         r.ours_path, r.reset_counter = res.detector_path or "", res.reset_counter
         if res.detected:
             r.ours_ok = True
@@ -216,19 +283,21 @@ def evaluate(run: Run, sim: SimCamera, camera: CameraModel, progress: bool) -> l
             r.ours_err_t, r.ours_err_v = float(np.linalg.norm(e[:3])), float(np.linalg.norm(ev[:3]))
             r.nees_t, r.nees_v = nees(e, res.target_cov), nees(ev, res.vehicle_cov)
             r.est_range_m = float(np.linalg.norm(res.target_in_cam.apply(BOARD.center)))
-        a = time.perf_counter()
-        gray_b = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
-        b = thesis_pose(gray_b, BOARD, camera)
-        r.base_ms = (time.perf_counter() - a) * 1e3
-        if b is not None:
-            r.base_ok = True
-            r.base_err_t = float(np.linalg.norm(b.t - truth.t))
-            r.base_err_v = float(np.linalg.norm(chain.vehicle(b).t - vtruth.t))
+        for who, baseline in BASELINES.items():
+            a = time.perf_counter()
+            gray_b = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+            b = baseline(gray_b, BOARD, camera)
+            setattr(r, f"{who}_ms", (time.perf_counter() - a) * 1e3)
+            if b is not None:
+                setattr(r, f"{who}_ok", True)
+                setattr(r, f"{who}_err_t", float(np.linalg.norm(b.t - truth.t)))
+                setattr(r, f"{who}_err_v", float(np.linalg.norm(chain.vehicle(b).t - vtruth.t)))
         recs.append(r)
         if progress and (k % 60 == 0 or k == n - 1):
             print(f"  {run.name:11s} frame {k + 1:4d}/{n}  range {r.range_m:4.2f} m  "
                   f"ours {'ok' if r.ours_ok else '--'} {r.ours_ms:5.1f} ms  "
-                  f"baseline {'ok' if r.base_ok else '--'} {r.base_ms:6.1f} ms  "
+                  f"thesis {'ok' if r.base_ok else '--'} {r.base_ms:6.1f} ms  "
+                  f"tutorial {'ok' if r.tut_ok else '--'} {r.tut_ms:6.1f} ms  "
                   f"({time.monotonic() - t_wall:.0f} s)", flush=True)
     return recs
 
@@ -272,15 +341,33 @@ def bin_table(recs: list[Rec]) -> list[dict]:
         if not sel:
             continue
         row = {"bin_m": float(c), "frames": len(sel)}
-        for who in ("ours", "base"):
+        for who in WHO:
             ok = [r for r in sel if getattr(r, f"{who}_ok")]
             row[f"{who}_det_pct"] = 100.0 * len(ok) / len(sel)
             for out in ("t", "v"):
                 e = np.array([getattr(r, f"{who}_err_{out}") for r in ok])
                 rng = np.array([r.range_m for r in ok])
                 row[f"{who}_{out}_mean_cm"] = float(100 * e.mean()) if e.size else math.nan
+                row[f"{who}_{out}_median_cm"] = float(100 * np.median(e)) if e.size else math.nan
                 row[f"{who}_{out}_max_cm"] = float(100 * e.max()) if e.size else math.nan
                 row[f"{who}_{out}_pct"] = float(100 * np.mean(e / rng)) if e.size else math.nan
+                row[f"{who}_{out}_median_pct"] = float(100 * np.median(e / rng)) if e.size else math.nan
+        row["per_run_t_median_pct"] = {}  # run: (frames both found, ours, tutorial) median target error % of range
+        for run in dict.fromkeys(r.run for r in sel):
+            both = [r for r in sel if r.run == run and r.ours_ok and r.tut_ok]
+            if both:
+                row["per_run_t_median_pct"][run] = (
+                    len(both), float(100 * np.median([r.ours_err_t / r.range_m for r in both])),
+                    float(100 * np.median([r.tut_err_t / r.range_m for r in both])))
+        both = [r for r in sel if r.ours_ok and r.tut_ok]  # like for like: the frames both found
+        row["common_frames_tut"] = len(both)
+        row["ratio_t_ours_tut_common"] = float(np.median([r.ours_err_t / r.range_m for r in both])
+                                               / np.median([r.tut_err_t / r.range_m for r in both])) \
+            if both else math.nan
+        for who in ("base", "tut"):  # ours / baseline, medians: < 1 means ours is better
+            for out in ("t", "v"):
+                row[f"ratio_{out}_ours_{who}"] = row[f"ours_{out}_median_cm"] / row[f"{who}_{out}_median_cm"] \
+                    if row[f"{who}_{out}_median_cm"] > 0 else math.nan
         rows.append(row)
     return rows
 
@@ -289,7 +376,7 @@ def summary(recs: list[Rec]) -> dict:
     out: dict = {}
     present = [r for r in recs if r.visible]
     absent = [r for r in recs if r.run == "absent"]
-    for who in ("ours", "base"):
+    for who in WHO:
         ms_p = np.array([getattr(r, f"{who}_ms") for r in present])
         ms_a = np.array([getattr(r, f"{who}_ms") for r in absent])
         processed_all, rates = [], []
@@ -315,6 +402,9 @@ def summary(recs: list[Rec]) -> dict:
         out[who]["det_pct_0.5_2.5m"] = 100.0 * len(ok) / max(len(sel), 1)
         e = np.array([getattr(r, f"{who}_err_t") / r.range_m for r in ok])
         out[who]["target_err_pct_0.5_2.5m"] = float(100 * e.mean()) if e.size else math.nan
+        out[who]["target_err_median_pct_0.5_2.5m"] = float(100 * np.median(e)) if e.size else math.nan
+        evv = np.array([getattr(r, f"{who}_err_v") / r.range_m for r in ok])
+        out[who]["vehicle_err_median_pct_0.5_2.5m"] = float(100 * np.median(evv)) if evv.size else math.nan
         ev = np.array([getattr(r, f"{who}_err_t") for r in ok])
         out[who]["target_err_mean_cm_0.5_2.5m"] = float(100 * ev.mean()) if ev.size else math.nan
     nt = np.array([r.nees_t for r in recs if r.ours_ok])
@@ -330,10 +420,13 @@ def summary(recs: list[Rec]) -> dict:
             "frames": len(rr), "visible": len(vis),
             "ours_det_pct": 100 * sum(r.ours_ok for r in vis) / max(len(vis), 1),
             "base_det_pct": 100 * sum(r.base_ok for r in vis) / max(len(vis), 1),
+            "tut_det_pct": 100 * sum(r.tut_ok for r in vis) / max(len(vis), 1),
             "ours_t_mean_cm": _mean_cm([r.ours_err_t for r in rr if r.ours_ok]),
             "ours_v_mean_cm": _mean_cm([r.ours_err_v for r in rr if r.ours_ok]),
             "base_t_mean_cm": _mean_cm([r.base_err_t for r in rr if r.base_ok]),
             "base_v_mean_cm": _mean_cm([r.base_err_v for r in rr if r.base_ok]),
+            "tut_t_mean_cm": _mean_cm([r.tut_err_t for r in rr if r.tut_ok]),
+            "tut_v_mean_cm": _mean_cm([r.tut_err_v for r in rr if r.tut_ok]),
             "ours_resets": int(rr[-1].reset_counter) if rr else 0,
             "ours_nees_t": _mean([r.nees_t for r in rr if r.ours_ok]),
             "paths": {p: sum(r.ours_path == p for r in rr) for p in ("roi", "guided", "downscaled", "full", "")},
@@ -357,51 +450,123 @@ def _f(x: float, fmt: str = "5.1f") -> str:
 def print_tables(rows: list[dict], s: dict, calib: dict) -> None:
     print(f"\ncamera_info from calibrate_camera ({calib['views']} rendered views): fx {calib['fx_err_pct']:+.2f} %, "
           f"fy {calib['fy_err_pct']:+.2f} %, cx {calib['cx_err_px']:+.2f} px, cy {calib['cy_err_px']:+.2f} px, "
-          f"k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f})")
-    print("\nPer 50 cm range bin (Table 6.8 analogue); target = board in camera frame, vehicle = base_link in map")
-    print("        |        | detected % |  target error: mean / max cm  (% of range)  | vehicle error: mean / max cm"
-          " | thesis")
-    print("  bin m | frames | ours  base |          ours          |        baseline      |    ours     |  baseline  "
-          "|  T6.8 %")
+          f"k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f}); all three pipelines use it")
+    print("\nPer 50 cm range bin (Table 6.8 analogue), same frames for all: ours, thesis = the thesis pipeline (weak "
+          "baseline),\ntutorial = plain OpenCV the tutorial's way (strong baseline). Errors: MEDIAN 3-D position "
+          "error; ratio = ours / baseline (< 1: ours better)")
+    print("        |        |    detected %     | target in camera: median % of range (max cm) | ratio ours/  |"
+          " vehicle in map: median cm    | ratio ours/  | thesis")
+    print("  bin m | frames | ours thesis tutor |    ours     |    thesis     |   tutorial    | thesis tutor |"
+          "  ours   thesis  tutorial  | thesis tutor | T6.8 %")
     for r in rows:
-        print(f"  {r['bin_m']:4.1f}  | {r['frames']:6d} | {_f(r['ours_det_pct'])} {_f(r['base_det_pct'])} | "
-              f"{_f(r['ours_t_mean_cm'], '5.2f')} / {_f(r['ours_t_max_cm'], '5.2f')} "
-              f"({_f(r['ours_t_pct'], '5.2f')}%) | "
-              f"{_f(r['base_t_mean_cm'], '5.1f')} / {_f(r['base_t_max_cm'], '5.1f')} "
-              f"({_f(r['base_t_pct'], '4.1f')}%) | "
-              f"{_f(r['ours_v_mean_cm'], '4.1f')} / {_f(r['ours_v_max_cm'], '5.1f')} | "
-              f"{_f(r['base_v_mean_cm'], '4.1f')} / {_f(r['base_v_max_cm'], '5.1f')} | "
+        print(f"  {r['bin_m']:4.1f}  | {r['frames']:6d} | {_f(r['ours_det_pct'], '4.0f')} "
+              f"{_f(r['base_det_pct'], '5.0f')}  {_f(r['tut_det_pct'], '5.0f')} | "
+              f"{_f(r['ours_t_median_pct'], '5.3f')} ({_f(r['ours_t_max_cm'], '4.1f')}) | "
+              f"{_f(r['base_t_median_pct'], '6.3f')} ({_f(r['base_t_max_cm'], '5.1f')}) | "
+              f"{_f(r['tut_t_median_pct'], '6.3f')} ({_f(r['tut_t_max_cm'], '5.1f')}) | "
+              f"{_f(r['ratio_t_ours_base'], '5.2f')}  {_f(r['ratio_t_ours_tut'], '5.2f')} | "
+              f"{_f(r['ours_v_median_cm'], '6.2f')} {_f(r['base_v_median_cm'], '7.2f')} "
+              f"{_f(r['tut_v_median_cm'], '8.2f')}   | {_f(r['ratio_v_ours_base'], '5.2f')}  "
+              f"{_f(r['ratio_v_ours_tut'], '5.2f')} | "
               f"{_f(THESIS_TABLE_6_8.get(float(r['bin_m']), math.nan), '4.0f')}")
-    o, b = s["ours"], s["base"]
-    print("\nOver the run (30 fps stream, newest-frame policy)          ours        baseline   target")
+    worse = [r["bin_m"] for r in rows if not r["ratio_t_ours_tut_common"] < 1.0]
+    print("  target error ratio ours / tutorial on the frames both found: "
+          + ", ".join(f"{r['bin_m']:.1f} m {r['ratio_t_ours_tut_common']:.2f}" for r in rows))
+    print(f"  target error: ours beats the strong baseline (frames both found) in {len(rows) - len(worse)} of "
+          f"{len(rows)} bins"
+          + (f"; not at {', '.join(f'{b:.1f}' for b in worse)} m (see NOTES below)" if worse else ""))
+    for r in rows:
+        if r["bin_m"] in worse:
+            runs = ", ".join(f"{run} {a:.3f}/{b:.3f} ({n})" for run, (n, a, b) in r["per_run_t_median_pct"].items())
+            print(f"    {r['bin_m']:.1f} m by run, median % ours/tutorial (frames): {runs}")
+    o, b, u = s["ours"], s["base"], s["tut"]
+    print("\nOver the run (30 fps stream, newest-frame policy)       ours          thesis        tutorial   target")
+
+    def rate(x: dict) -> str:
+        return f"{x['update_min_hz']:.0f}/{x['update_mean_hz']:.1f}/{x['update_max_hz']:.0f}"
+
+    def lat(x: dict, k: str) -> str:
+        return f"{x[f'latency_{k}_median_ms']:.1f} / {x[f'latency_{k}_p95_ms']:.1f}"
     lines = [
-        ("update rate min / mean / max (Hz)",
-         f"{o['update_min_hz']:.0f}/{o['update_mean_hz']:.1f}/{o['update_max_hz']:.0f}",
-         f"{b['update_min_hz']:.0f}/{b['update_mean_hz']:.1f}/{b['update_max_hz']:.0f}", "thesis 1/12/42"),
-        ("frames processed (%)", f"{o['frames_processed_pct']:.1f}", f"{b['frames_processed_pct']:.1f}", "100"),
-        ("latency, board present: median / p95 (ms)",
-         f"{o['latency_present_median_ms']:.1f} / {o['latency_present_p95_ms']:.1f}",
-         f"{b['latency_present_median_ms']:.1f} / {b['latency_present_p95_ms']:.1f}", "median <= 5"),
-        ("latency, board absent: median / p95 (ms)",
-         f"{o['latency_absent_median_ms']:.1f} / {o['latency_absent_p95_ms']:.1f}",
-         f"{b['latency_absent_median_ms']:.1f} / {b['latency_absent_p95_ms']:.1f}", "median <= 5"),
-        ("detected 0.5-2.5 m (%)", f"{o['det_pct_0.5_2.5m']:.1f}", f"{b['det_pct_0.5_2.5m']:.1f}", ">= 99"),
-        ("target error 0.5-2.5 m (% of range)", f"{o['target_err_pct_0.5_2.5m']:.2f}",
-         f"{b['target_err_pct_0.5_2.5m']:.2f}", "<= 1"),
-        ("target error 0.5-2.5 m (mean cm)", f"{o['target_err_mean_cm_0.5_2.5m']:.2f}",
-         f"{b['target_err_mean_cm_0.5_2.5m']:.2f}", "thesis 18"),
+        ("update rate min / mean / max (Hz)", rate(o), rate(b), rate(u), "thesis 1/12/42"),
+        ("frames processed (%)", *(f"{x['frames_processed_pct']:.1f}" for x in (o, b, u)), "100"),
+        ("latency, board present: median / p95 (ms)", *(lat(x, "present") for x in (o, b, u)), "median <= 5"),
+        ("latency, board absent: median / p95 (ms)", *(lat(x, "absent") for x in (o, b, u)), "median <= 5"),
+        ("detected 0.5-2.5 m (%)", *(f"{x['det_pct_0.5_2.5m']:.1f}" for x in (o, b, u)), ">= 99"),
+        ("target error 0.5-2.5 m, median (% of range)",
+         *(f"{x['target_err_median_pct_0.5_2.5m']:.3f}" for x in (o, b, u)), "<= 1"),
+        ("target error 0.5-2.5 m, mean (% of range)", *(f"{x['target_err_pct_0.5_2.5m']:.3f}" for x in (o, b, u)),
+         "<= 1"),
+        ("target error 0.5-2.5 m (mean cm)", *(f"{x['target_err_mean_cm_0.5_2.5m']:.2f}" for x in (o, b, u)),
+         "thesis 18"),
+        ("vehicle error 0.5-2.5 m, median (% of range)",
+         *(f"{x['vehicle_err_median_pct_0.5_2.5m']:.3f}" for x in (o, b, u)), "<= 1"),
         ("NEES mean / 6: target, vehicle", f"{o['nees_target_ratio']:.2f}, {o['nees_vehicle_ratio']:.2f}", "n/a",
-         "0.5 - 2"),
+         "n/a", "0.5 - 2"),
     ]
-    for name, a, c, tgt in lines:
-        print(f"  {name:46s} {a:>15s} {c:>15s}   {tgt}")
-    print("\nPer run           frames  det% ours/base  target cm ours/base  vehicle cm ours/base  resets  NEES/6")
+    for name, a, c, d, tgt in lines:
+        print(f"  {name:46s} {a:>13s} {c:>15s} {d:>15s}   {tgt}")
+    print("  ratios ours / baseline (medians): target error "
+          f"{o['target_err_median_pct_0.5_2.5m'] / b['target_err_median_pct_0.5_2.5m']:.2f} (thesis), "
+          f"{o['target_err_median_pct_0.5_2.5m'] / u['target_err_median_pct_0.5_2.5m']:.2f} (tutorial); "
+          f"vehicle error {o['vehicle_err_median_pct_0.5_2.5m'] / b['vehicle_err_median_pct_0.5_2.5m']:.2f}, "
+          f"{o['vehicle_err_median_pct_0.5_2.5m'] / u['vehicle_err_median_pct_0.5_2.5m']:.2f}; latency present "
+          f"{o['latency_present_median_ms'] / b['latency_present_median_ms']:.2f}, "
+          f"{o['latency_present_median_ms'] / u['latency_present_median_ms']:.2f}")
+    print("\nPer run        frames  detected % ours/thesis/tutorial  target mean cm ours/thesis/tutorial  "
+          "vehicle mean cm ours/thesis/tutorial  resets  NEES/6")
     for name, r in s["runs"].items():
-        print(f"  {name:12s} {r['frames']:6d}   {_f(r['ours_det_pct'])} / {_f(r['base_det_pct'])}   "
-              f"{_f(r['ours_t_mean_cm'], '6.2f')} / {_f(r['base_t_mean_cm'], '6.2f')}     "
-              f"{_f(r['ours_v_mean_cm'], '6.2f')} / {_f(r['base_v_mean_cm'], '6.2f')}   {r['ours_resets']:5d}   "
+        print(f"  {name:12s} {r['frames']:5d}   {_f(r['ours_det_pct'])} / {_f(r['base_det_pct'])} / "
+              f"{_f(r['tut_det_pct'])}         {_f(r['ours_t_mean_cm'], '6.2f')} / {_f(r['base_t_mean_cm'], '6.2f')} / "
+              f"{_f(r['tut_t_mean_cm'], '6.2f')}         {_f(r['ours_v_mean_cm'], '6.2f')} / "
+              f"{_f(r['base_v_mean_cm'], '6.2f')} / {_f(r['tut_v_mean_cm'], '6.2f')}        {r['ours_resets']:5d}   "
               f"{_f(r['ours_nees_t'] / 6, '5.2f')}")
-    print("\n(shared, noisy 2-core machine: timings vary run to run; errors are deterministic for a seed)")
+    print("\nNOTES")
+    for note in NOTES:
+        print(f"  - {note}")
+    print("  - shared, noisy 2-core machine: timings vary run to run; errors are deterministic for a seed")
+
+
+def path_latency(recs: list[Rec]) -> dict:
+    """Per motion run and detector path: frames, share, p50/p95 ms of the whole frame and of each stage."""
+    out: dict = {}
+    for run in MOTION_RUNS:
+        rr = [r for r in recs if r.run == run]
+        if not rr:
+            continue
+        ms = np.array([r.ours_ms for r in rr])
+        d: dict = {"frames": len(rr), "p50_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+                   "max_ms": float(ms.max()), "goal_p95_ms": LATENCY_GOAL_P95_MS,
+                   "detected_pct": 100.0 * np.mean([r.ours_ok for r in rr]),
+                   "tut_detected_pct": 100.0 * np.mean([r.tut_ok for r in rr]),
+                   "tut_p50_ms": float(np.median([r.tut_ms for r in rr])),
+                   "tut_p95_ms": float(np.percentile([r.tut_ms for r in rr], 95)), "paths": {}}
+        for path in ("roi", "guided", "downscaled", ""):
+            sel = [r for r in rr if r.ours_path == path]
+            if not sel:
+                continue
+            m = np.array([r.ours_ms for r in sel])
+            stages = {k: (float(np.median(v)), float(np.percentile(v, 95)))
+                      for k in STAGES if (v := [r.timing[k] for r in sel if k in r.timing])}
+            d["paths"][path or "none"] = {"frames": len(sel), "share_pct": 100.0 * len(sel) / len(rr),
+                                          "p50_ms": float(np.median(m)), "p95_ms": float(np.percentile(m, 95)),
+                                          "stages_p50_p95_ms": stages}
+        out[run] = d
+    return out
+
+
+def print_path_latency(pl: dict) -> None:
+    print(f"\nLatency under motion, per detector path (ours; goal p95 <= {LATENCY_GOAL_P95_MS:.0f} ms per 720p frame; "
+          "'none': no board found)")
+    for run, d in pl.items():
+        print(f"  {run}: {d['frames']} frames, p50 {d['p50_ms']:.1f} ms, p95 {d['p95_ms']:.1f} ms, max "
+              f"{d['max_ms']:.1f} ms, detected {d['detected_pct']:.1f} %   (OpenCV tutorial: p50 {d['tut_p50_ms']:.1f}"
+              f" / p95 {d['tut_p95_ms']:.1f} ms, detected {d['tut_detected_pct']:.1f} %)")
+        print("    path        frames  share % |  p50 / p95 ms | per stage p50 / p95 ms")
+        for path, q in d["paths"].items():
+            st = "  ".join(f"{k} {a:.1f}/{b:.1f}" for k, (a, b) in q["stages_p50_p95_ms"].items() if k != "total")
+            print(f"    {path:10s} {q['frames']:6d}  {q['share_pct']:6.1f}  | {q['p50_ms']:5.1f} / {q['p95_ms']:5.1f} "
+                  f"| {st}")
 
 
 def plot(recs: list[Rec], rows: list[dict], path: Path) -> None:
@@ -420,17 +585,19 @@ def plot(recs: list[Rec], rows: list[dict], path: Path) -> None:
     a2 = a.twinx()
     a2.semilogy([r.t for r in xr if r.ours_ok], [100 * r.ours_err_t for r in xr if r.ours_ok], "b-", lw=0.6, alpha=0.5)
     a2.semilogy([r.t for r in xr if r.base_ok], [100 * r.base_err_t for r in xr if r.base_ok], "r-", lw=0.6, alpha=0.5)
-    a2.set_ylabel("3-D error (cm): ours blue, baseline red")
+    a2.semilogy([r.t for r in xr if r.tut_ok], [100 * r.tut_err_t for r in xr if r.tut_ok], "g-", lw=0.6, alpha=0.5)
+    a2.set_ylabel("3-D error (cm): ours blue, thesis red, tutorial green")
     a.legend(loc="upper left")
     a = ax[0, 1]
     c = [r["bin_m"] for r in rows]
     w = 0.12
-    a.bar(np.array(c) - 1.5 * w, [r["ours_t_pct"] for r in rows], w, label="ours, target in camera")
-    a.bar(np.array(c) - 0.5 * w, [r["ours_v_pct"] for r in rows], w, label="ours, vehicle in map")
-    a.bar(np.array(c) + 0.5 * w, [r["base_t_pct"] for r in rows], w, label="thesis pipeline (baseline)")
+    a.bar(np.array(c) - 1.5 * w, [r["ours_t_median_pct"] for r in rows], w, label="ours, target in camera")
+    a.bar(np.array(c) - 0.5 * w, [r["ours_v_median_pct"] for r in rows], w, label="ours, vehicle in map")
+    a.bar(np.array(c) + 0.5 * w, [r["base_t_median_pct"] for r in rows], w, label="thesis pipeline, target")
+    a.bar(np.array(c) + 1.5 * w, [r["tut_t_median_pct"] for r in rows], w, label="OpenCV tutorial, target")
     a.plot(list(THESIS_TABLE_6_8), list(THESIS_TABLE_6_8.values()), "ks--", label="thesis Table 6.8 (real rig)")
     a.set_yscale("log")
-    a.set(title="mean 3-D error, % of range, per 50 cm bin", xlabel="range (m)", ylabel="%")
+    a.set(title="median 3-D error, % of range, per 50 cm bin", xlabel="range (m)", ylabel="%")
     a.legend(fontsize=8)
     a = ax[1, 0]
     for run, col in zip(("y_sweep", "z_sweep", "free_3d", "landing"), "gmcy", strict=True):
@@ -441,14 +608,17 @@ def plot(recs: list[Rec], rows: list[dict], path: Path) -> None:
     a.semilogy([r.range_m for r in rr], [100 * r.ours_err_t for r in rr], "b.", ms=1, alpha=0.4, label="target (ours)")
     rb = [r for r in recs if r.base_ok]
     a.semilogy([r.range_m for r in rb], [100 * r.base_err_t for r in rb], "r.", ms=1, alpha=0.4,
-               label="target (baseline)")
+               label="target (thesis)")
+    rb = [r for r in recs if r.tut_ok]
+    a.semilogy([r.range_m for r in rb], [100 * r.tut_err_t for r in rb], "g.", ms=1, alpha=0.4,
+               label="target (tutorial)")
     a.set(title="3-D error vs range, all runs", xlabel="range (m)", ylabel="cm")
     a.legend(fontsize=7, markerscale=4)
     a = ax[1, 1]
-    for who, col in (("ours", "b"), ("base", "r")):
+    for who, col in (("ours", "b"), ("base", "r"), ("tut", "g")):
         ms = np.array([getattr(r, f"{who}_ms") for r in recs])
         a.hist(np.clip(ms, 0.1, 1000), bins=np.logspace(-1, 3, 60), histtype="step", color=col,
-               label={"ours": "ours", "base": "baseline"}[who])
+               label=LABEL[who])
     a.axvline(1000 / FPS, color="k", ls=":", label="30 fps frame period")
     a.set_xscale("log")
     a.set(title="per-frame processing time", xlabel="ms", ylabel="frames")
@@ -563,6 +733,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--adversarial-timeout-s", type=float, default=None,
                    help="stop the plain OpenCV search on an adversarial frame after this long (default 2, quick 1)")
     p.add_argument("--adversarial-only", action="store_true", help="only the adversarial-frame latency case")
+    p.add_argument("--no-adversarial", action="store_true", help="skip the adversarial-frame latency case")
     p.add_argument("--baseline-frame", nargs=2, metavar=("RES", "KIND"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
@@ -590,16 +761,21 @@ def main(argv: list[str] | None = None) -> int:
     for run in make_runs(3.0 if args.quick else 1.0):
         print(f"run {run.name} ({run.duration_s:.1f} s at {FPS:.0f} fps)", flush=True)
         recs += evaluate(run, sim, camera, progress=True)
-    print("adversarial frames ...", flush=True)
-    adv = adversarial_latency(timeout_s, 1 if args.quick else 3, progress=True)
+    adv = None
+    if not args.no_adversarial:
+        print("adversarial frames ...", flush=True)
+        adv = adversarial_latency(timeout_s, 1 if args.quick else 3, progress=True)
     rows = bin_table(recs)
     s = summary(recs)
+    pl = path_latency(recs)
     print_tables(rows, s, calib)
-    print_adversarial(adv)
+    print_path_latency(pl)
+    if adv is not None:
+        print_adversarial(adv)
     result = {"bench": "vps", "quick": args.quick, "fps": FPS, "frames": len(recs),
               "camera_true": TRUE_CAMERA.to_dict(), "calibration": calib, "bins": rows, "summary": s,
               "thesis": {"table_6_8_pct": THESIS_TABLE_6_8, "mean_cm_table_6_9": 18, "update_hz": [1, 12, 42]},
-              "adversarial": adv, "wall_s": round(time.monotonic() - t0, 1),
+              "adversarial": adv, "path_latency": pl, "wall_s": round(time.monotonic() - t0, 1),
               "note": "shared 2-core machine, timings noisy; errors deterministic for the seeds"}
     (args.out / "vps.json").write_text(json.dumps(result, indent=1, default=float))
     plot(recs, rows, args.out / "vps.png")

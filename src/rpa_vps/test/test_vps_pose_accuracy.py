@@ -14,7 +14,7 @@ from rpa_camera.camera_model import CameraModel
 from rpa_camera.sim import Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import ChessboardDetector, CovarianceModel, nees, orient_corners, pose_error, solve_pose
-from rpa_vps.vps.baseline import thesis_pose
+from rpa_vps.vps.baseline import opencv_tutorial_pose, thesis_pose
 from rpa_vps.vps.pose import reprojection_jacobian
 
 BOARD = ChessboardTarget(7, 5, 0.028)
@@ -70,6 +70,29 @@ def test_undistortion_beats_the_thesis_pipeline_off_centre(sim):
         base.append(np.linalg.norm(b.t - truth.t))
     assert max(ours) < 0.004
     assert min(base) > 5 * max(ours), (ours, base)
+
+
+def test_tutorial_baseline_is_accurate_off_centre_where_the_thesis_pose_is_not(sim):
+    """The benchmark's strong baseline (OpenCV the tutorial's way) measures what it claims: given the
+    distortion it stays within millimetres of the render's truth off-centre, where the thesis's, without
+    it, is centimetres off; and it keeps the target's corner order (same rotation as the truth)."""
+    tut, thesis = [], []
+    for k, off in enumerate([(0.55, 0.28), (-0.55, 0.28), (0.55, -0.28), (-0.5, -0.25)]):
+        truth = board_pose(1.0, off, (0.1, -0.1, 0.0))
+        gray = cv2.cvtColor(sim.frame_at_pose(truth, t=k * 0.1).image, cv2.COLOR_BGR2GRAY)
+        a, b = opencv_tutorial_pose(gray, BOARD, CAMERA), thesis_pose(gray, BOARD, CAMERA)
+        assert a is not None and b is not None
+        e = pose_error(a.R, a.t, truth.R, truth.t)
+        assert math.degrees(np.linalg.norm(e[3:])) < 1.5
+        tut.append(np.linalg.norm(a.t - truth.t))
+        thesis.append(np.linalg.norm(b.t - truth.t))
+    assert max(tut) < 0.006, tut
+    assert min(thesis) > 3 * max(tut), (tut, thesis)
+
+
+def test_tutorial_baseline_none_without_a_board():
+    gray = cv2.GaussianBlur(np.random.default_rng(0).integers(0, 255, (450, 800), dtype=np.uint8), (0, 0), 6.0)
+    assert opencv_tutorial_pose(gray, BOARD, CAMERA) is None
 
 
 def test_jacobian_matches_finite_differences():
