@@ -45,7 +45,11 @@ Cost bounds under motion and near the pad (issue 15 item 6):
   frames skip it (it is the one stage that fails slowly: 50-100 ms on a board cut by the
   frame edge, or blurred); the saddle clusters and guided windows still run every frame,
   so a board that forms a cluster is found at once, one found only whole-frame at most
-  ``whole_every - 1`` frames late.
+  ``whole_every - 1`` frames late;
+- while the track predicts the board in view, a frame whose ROI and guided windows missed
+  it (a board blurred past detection, occluded) does not try the whole frame either: the
+  shrunk whole frame does not find what the full-resolution ROI missed (on a fast sequence
+  blurred 1.5 squares long it never did). The search resumes once the track is lost.
 
 The corners are then refined with ``cornerSubPix`` at the full resolution with a
 half-window of half the board's shorter square side but at least 5 px (OpenCV's tutorial
@@ -181,7 +185,8 @@ class ChessboardDetector:
         if len(peaks) < n:
             return None
         clean = len(peaks) <= cfg.whole_max_peaks_factor * n  # few corners: the classic detector is cheap
-        if not clean:  # large boards in clutter: the whole frame, small enough to be cheap, first
+        tracked = predicted is not None  # the ROI at full resolution missed it: the whole frame shrunk won't find it
+        if not clean and not tracked:  # large boards in clutter: the whole frame, small enough to be cheap, first
             det = self._whole(gray, scale, clean)
             if det is not None:
                 return det
@@ -205,7 +210,7 @@ class ChessboardDetector:
             if det is not None:
                 self._since_whole_fail = None
                 return det
-        if clean and not self._spent(t_start):
+        if clean and not tracked and not self._spent(t_start):
             return self._whole(gray, scale, clean)
         return None
 
