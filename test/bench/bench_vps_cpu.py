@@ -14,8 +14,8 @@ Cases, each over ``--seconds`` after a warm-up, alternated ``--repeats`` times (
 - ``dds floor``: a bare rclpy subscriber process (this script with ``--subscriber``) receiving
   camera/image_raw with the sensor-data QoS vps_node uses and doing nothing with it: the cost of
   receiving a 2.7 MB image 30 times a second in Python, which vps_node cannot go below.
-- ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message): measured
-  no cheaper, so vps_node keeps the ordinary subscription.
+- ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message): a candidate
+  for a cheaper receive (3x cheaper in some runs, no cheaper in others so far).
 - ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above).
 
 CPU % of one core = (utime + stime) of the process, from /proc/<pid>/stat, over wall time; also per
