@@ -138,7 +138,7 @@ PARAMETERS = ParamSpec(
     Param("attitude_gate_chi2", 13.8, "refuse the attitude when the image's own tilt differs from it by more "
           "than this chi-square (2 dof; 13.8 = 99.9 %)", 0.1, 1e6),
     Param("detector_search_width_px", 640, "width of the downscaled whole-frame search; 0 = off", 0, 100000),
-    Param("detector_budget_ms", 40.0, "no new search window is started once a frame has cost this much (ms)",
+    Param("detector_budget_ms", 40.0, "no new search window is started once a frame has cost this much CPU time (ms)",
           0.0, 1e5),
     Param("detector_max_window_px", 40000, "largest window the classic chessboard detector is given (pixels): "
           "bounds the cost of one search", 1000, 10**8),

@@ -1,7 +1,9 @@
 """Issue 9: one textured frame without a board sent the full-resolution chessboard search into a
 run of seconds (49.7 s at 1080p noise); the pipeline's cost per frame is now bounded.
 
-The bound here (300 ms) is generous for a shared machine; ``bench_vps.py`` checks the 100 ms goal.
+The bound here (300 ms) is generous; ``bench_vps.py`` checks the 100 ms goal. It is on the
+process's CPU time, not wall time: what is bounded is the work a frame costs, and other
+processes on a shared (or busy companion) machine stretch the wall clock, not the work.
 """
 
 from __future__ import annotations
@@ -35,9 +37,9 @@ def test_adversarial_frame_costs_less_than_the_bound(res, kind):
     cam = CameraModel.from_fov(w, h, 70.0)
     worst = 0.0
     for _ in range(2):  # a fresh pipeline: no track, every search path may run
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         res_ = pipeline().process(img, cam, 0.0)
-        worst = max(worst, (time.perf_counter() - t0) * 1e3)
+        worst = max(worst, (time.process_time() - t0) * 1e3)
         assert not res_.detected
     assert worst < BOUND_MS, f"{kind} at {res}: {worst:.0f} ms"
 
@@ -51,8 +53,8 @@ def test_board_frames_with_adversarial_frames_interleaved_keep_their_poses():
     board_frames = poses = 0
     worst = 0.0
     t = 0.0
-    last_pose = time.perf_counter()
-    max_gap = 0.0  # between poses, frames processed back to back
+    last_pose = time.process_time()
+    max_gap = 0.0  # CPU time between poses, frames processed back to back
     for k in range(24):
         t += 1 / 30
         if k % 3 == 2:
@@ -62,12 +64,12 @@ def test_board_frames_with_adversarial_frames_interleaved_keep_their_poses():
             truth = Pose(R, np.array([0.01 * k, 0.0, 0.9]) - R @ BOARD.center)
             img = cv2.cvtColor(sim.frame_at_pose(truth, t).image, cv2.COLOR_BGR2GRAY)
             board_frames += 1
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         res = pipe.process(img, cam, t)
-        worst = max(worst, (time.perf_counter() - t0) * 1e3)
+        worst = max(worst, (time.process_time() - t0) * 1e3)
         if k % 3 != 2:
             poses += res.detected
-            now = time.perf_counter()
+            now = time.process_time()
             if res.detected:
                 max_gap = max(max_gap, (now - last_pose) * 1e3)
                 last_pose = now

@@ -5,7 +5,10 @@ is given: on a 1080p frame of random noise it runs for tens of seconds, on 640 x
 dense texture still 100-400 ms. So the budget comes from bounding its input: it only
 ever sees windows of at most ``max_window_px`` pixels, or the whole frame downscaled to
 ``search_width_px`` when that frame is nearly free of clutter, and no window after the
-best candidate is started once ``budget_ms`` is spent. Search order for one frame (the first that finds
+best candidate is started once ``budget_ms`` of this thread's CPU time is spent (CPU, not wall
+time: the budget bounds the work a frame may cost, so a busy companion computer, whose other
+processes take the core for a while, finds the same boards as a quiet one; how late a pose may
+be is the newest-frame policy's job). Search order for one frame (the first that finds
 the board wins):
 
 1. ``roi``: a window around where the track predicts the corners, resampled so a square
@@ -99,7 +102,7 @@ class DetectorConfig:
     saddle_threshold: float = 400.0
     """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
     budget_ms: float = 40.0
-    """No new classic-detector window is started once the frame has cost this much."""
+    """No new classic-detector window is started once the frame has cost this much CPU time (ms)."""
     max_window_px: int = 40_000
     """Largest guided/ROI window (after resampling) the classic detector is given, pixels."""
     whole_max_px: int = 80_000
@@ -158,6 +161,7 @@ class ChessboardDetector:
         self.last_windows = 0
         self.last_over_budget = False
         t_start = time.perf_counter()
+        cpu_start = time.thread_time()  # the budget's clock
         h, w = gray.shape[:2]
         n = self.target.n_corners
         self.last_overflow = False
@@ -195,7 +199,7 @@ class ChessboardDetector:
         timing["clusters"] = (time.perf_counter() - t0) * 1e3
         cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
         for i, (lo, hi, spacing) in enumerate(boxes[:cfg.max_windows]):
-            if i > 0 and self._spent(t_start):  # the best candidate always gets its (bounded) try
+            if i > 0 and self._spent(cpu_start):  # the best candidate always gets its (bounded) try
                 break
             t0 = time.perf_counter()
             lo_f, hi_f = (lo + 0.5) / scale - 0.5, (hi + 0.5) / scale - 0.5
@@ -210,7 +214,7 @@ class ChessboardDetector:
             if det is not None:
                 self._since_whole_fail = None
                 return det
-        if clean and not tracked and not self._spent(t_start):
+        if clean and not tracked and not self._spent(cpu_start):
             return self._whole(gray, scale, clean)
         return None
 
@@ -238,8 +242,8 @@ class ChessboardDetector:
             return None
         return self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5, DetectorPath.DOWNSCALED)
 
-    def _spent(self, t_start: float) -> bool:
-        spent = (time.perf_counter() - t_start) * 1e3 >= self.config.budget_ms
+    def _spent(self, cpu_start: float) -> bool:
+        spent = (time.thread_time() - cpu_start) * 1e3 >= self.config.budget_ms
         self.last_over_budget |= spent
         return spent
 
