@@ -56,6 +56,12 @@ R_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 R_FLU_FRD = np.diag([1.0, -1.0, -1.0])
 """Maps body vectors FRD -> FLU (its own inverse: FLU -> FRD)."""
 
+CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)
+"""Optical frame (REP-103: x right, y down, z forward) in base_link (FLU), roll-pitch-yaw in degrees,
+for a camera looking straight down with the image top towards the vehicle's front."""
+CAMERA_FORWARD_RPY_DEG = (-90.0, 0.0, -90.0)
+"""Optical frame in base_link for a camera looking forward along base_link x, image up = vehicle up."""
+
 _GIMBAL_LOCK_COS = 1e-6
 """Below this cos(pitch), roll and yaw are not separable (about 0.00006 deg from +-90)."""
 

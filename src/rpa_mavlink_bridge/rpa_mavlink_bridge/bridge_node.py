@@ -44,6 +44,7 @@ from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import RELIABLE_QOS
+from rpa_common.rotations import CAMERA_DOWN_RPY_DEG
 from rpa_common.stamps import header_stamp_ns
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
@@ -69,7 +70,7 @@ from rpa_mavlink_bridge.bridge import (
     VisionBridge,
 )
 from rpa_mavlink_bridge.feeders import Publisher, PublisherGate, fully_qualified, gid_hex
-from rpa_mavlink_bridge.landing import CAMERA_DOWN_RPY_DEG, LandingTargetConfig, LandingTargetSender
+from rpa_mavlink_bridge.landing import LandingTargetConfig, LandingTargetSender
 from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
 from rpa_mavlink_bridge.signing import load_signing_key
 

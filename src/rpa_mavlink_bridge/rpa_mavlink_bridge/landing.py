@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from rpa_common.rotations import (
+    CAMERA_DOWN_RPY_DEG,
     R_FLU_FRD,
     matrix_from_euler_zyx,
     matrix_from_quaternion,
@@ -47,7 +48,6 @@ from rpa_common.rotations import (
     quaternion_from_matrix,
 )
 
-CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)  # the optical frame in base_link of a downward camera, image top forward
 MAV_FRAME_BODY_FRD = 12
 LANDING_TARGET_TYPE_VISION_FIDUCIAL = 2
 

@@ -30,15 +30,17 @@ from collections.abc import Sequence
 
 import numpy as np
 from rpa_common.geometry import Pose
-from rpa_common.rotations import matrix_from_euler_zyx, so3_exp, so3_exp_many, so3_log_many
+from rpa_common.rotations import (  # noqa: F401  (re-exported)
+    CAMERA_DOWN_RPY_DEG,
+    CAMERA_FORWARD_RPY_DEG,
+    matrix_from_euler_zyx,
+    so3_exp,
+    so3_exp_many,
+    so3_log_many,
+)
 
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps.pose import pose_error
-
-CAMERA_DOWN_RPY_DEG = (180.0, 0.0, -90.0)
-"""Optical frame in base_link for a camera looking straight down, image top = vehicle front."""
-CAMERA_FORWARD_RPY_DEG = (-90.0, 0.0, -90.0)
-"""Optical frame in base_link for a camera looking forward along base_link x, image up = vehicle up."""
 
 
 def pose_from_xyz_rpy_deg(xyz: Sequence[float], rpy_deg: Sequence[float]) -> Pose:
