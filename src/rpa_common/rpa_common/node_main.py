@@ -10,7 +10,13 @@
   the node's ``close()`` (if any) runs, the node is destroyed, rclpy shut down, exit 0;
 - :class:`NodeFailed` raised from a callback (e.g. a worker thread that gave up, see
   :mod:`rpa_common.workers`): one line on stderr, the same clean shutdown, exit 1, so a
-  supervisor (systemd, the bring-up runner) respawns the node.
+  supervisor (systemd, the bring-up runner) respawns the node;
+- an exception out of ``spin()`` once shutdown has begun (rclpy's context no longer ok, or
+  SIGTERM received) is rclpy's own shutdown race, seen under load: a callback scheduled just
+  before the context went away meets an rcl handle that is gone ("Unable to convert call
+  argument '0' to Python object", ros/joint_state_publisher#117). It is one warning line and the
+  same clean exit 0, not a traceback and exit 1. Before shutdown such an exception is a bug and
+  still propagates.
 """
 
 from __future__ import annotations
@@ -52,7 +58,10 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         return 2
     parser.parse_args(plain[1:])
 
+    stopping = {"term": False}
+
     def _term(_sig: int, _frm: object) -> None:
+        stopping["term"] = True
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _term)
@@ -78,6 +87,11 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
     except NodeFailed as exc:
         print(f"{prog}: failed: {exc}", file=sys.stderr)
         rc = 1
+    except Exception as exc:
+        if rclpy.ok() and not stopping["term"]:
+            raise  # not shutting down: a real fault, with its traceback
+        print(f"{prog}: warning: while shutting down: {type(exc).__name__}: {exc}", file=sys.stderr)
+        rc = 0
     finally:
         rc = _shut_down(prog, node, rclpy, rc)
     return rc

@@ -293,3 +293,47 @@ def test_a_signal_landing_inside_close_does_not_abort_it_or_fail_the_exit(tmp_pa
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "closed cleanly" in r.stdout and "Traceback" not in r.stderr
+
+
+_SHUTDOWN_RACE_NODE = '''
+import sys
+import rclpy
+from rclpy.node import Node
+from rpa_common.node_main import run_node
+
+SHUT_DOWN_FIRST = sys.argv[1] == "after_shutdown"
+
+class N(Node):
+    def __init__(self):
+        super().__init__("shutdown_race")
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        if SHUT_DOWN_FIRST:
+            rclpy.try_shutdown()  # as SIGINT's handler does, just before a scheduled callback runs
+        # what rclpy raises when that callback meets an rcl handle that is already gone
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+    def close(self):
+        print("closed", flush=True)
+
+sys.exit(run_node(N, "shutdown race", argv=sys.argv[:1]))
+'''
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("when, rc", [("after_shutdown", 0), ("while_running", 1)])
+def test_an_exception_out_of_spin_is_clean_only_once_shutdown_has_begun(tmp_path, when, rc):
+    """Seen in `./rpa sim --trajectory landing`: the bridge exited 1 with a pybind11 traceback as the
+    flight stopped it (rclpy's shutdown race, ros/joint_state_publisher#117). During shutdown it is
+    one warning line and exit 0; while the node runs the same exception is a fault: traceback, exit 1."""
+    script = tmp_path / "race.py"
+    script.write_text(_SHUTDOWN_RACE_NODE)
+    r = subprocess.run([sys.executable, str(script), when], capture_output=True, text=True, timeout=60)
+    assert r.returncode == rc, r.stdout + r.stderr
+    assert "closed" in r.stdout  # close() runs either way
+    if rc == 0:
+        assert "Traceback" not in r.stderr
+        assert "warning: while shutting down: RuntimeError: Unable to convert call argument" in r.stderr
+    else:
+        assert "Traceback" in r.stderr and "Unable to convert call argument" in r.stderr
