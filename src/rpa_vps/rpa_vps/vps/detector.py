@@ -21,7 +21,8 @@ the board wins):
 3. ``guided``: the saddle points are grouped into clusters (linked at a few distances,
    so boards of any size group); each cluster with about as many points as the board
    has corners (``n`` to ``max_cluster_factor * n``) is a candidate, and the classic
-   detector (without ``CALIB_CB_FAST_CHECK``: the cluster already says a board is likely) runs on the full-resolution window around it,
+   detector (without ``CALIB_CB_FAST_CHECK``: the cluster already says a board is likely)
+   runs on the full-resolution window around it,
    resampled like the ROI, best candidates first, while the budget lasts. Noise and
    dense texture form one huge cluster or only tiny ones, so they cost the saddle step
    alone; a board on clutter still forms its own cluster at the link distance of its
