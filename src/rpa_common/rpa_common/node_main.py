@@ -11,6 +11,8 @@
 - :class:`NodeFailed` raised from a callback (e.g. a worker thread that gave up, see
   :mod:`rpa_common.workers`): one line on stderr, the same clean shutdown, exit 1, so a
   supervisor (systemd, the bring-up runner) respawns the node;
+- glibc malloc keeping large freed buffers (:mod:`rpa_common.memory`): receiving images costs no
+  page faults per frame;
 - an exception out of ``spin()`` once shutdown has begun (rclpy's context no longer ok, or
   SIGTERM received) is rclpy's own shutdown race, seen under load: a callback scheduled just
   before the context went away meets an rcl handle that is gone ("Unable to convert call
@@ -28,6 +30,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rpa_common.errors import UserError
+from rpa_common.memory import keep_large_buffers_unless_disabled
 
 
 class NodeFinished(Exception):
@@ -65,6 +68,7 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _term)
+    keep_large_buffers_unless_disabled()  # no fresh pages for each received image (rpa_common.memory)
     try:
         rclpy.init(args=args)
     except Exception as exc:
