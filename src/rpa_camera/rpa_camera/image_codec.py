@@ -9,11 +9,16 @@ in native (little-endian on every platform we run on) byte order.
 Works with any object that has the Image fields (``height``, ``width``, ``encoding``,
 ``is_bigendian``, ``step``, ``data``), so the core needs no ROS import; :func:`to_msg`
 imports ``sensor_msgs`` lazily.
+
+:func:`parse_image_cdr` reads those fields straight from a serialized ``sensor_msgs/Image``
+(the CDR bytes a ``raw=True`` subscription delivers), ``data`` as a view into those bytes: the
+receiver skips building a Python message (one fewer 2.7 MB copy per 720p bgr8 frame).
 """
 
 from __future__ import annotations
 
 import array as _array
+import struct
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -94,6 +99,84 @@ def _as_bytes(data: Any) -> np.ndarray:
     if isinstance(data, (list, tuple)):
         return np.asarray(data, dtype=np.uint8).reshape(-1)
     return np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
+
+
+@dataclass(frozen=True)
+class ImageView:
+    """The fields of a serialized ``sensor_msgs/Image`` (:func:`parse_image_cdr`); ``data`` is a
+    read-only view into the serialized bytes (valid as long as they are)."""
+
+    stamp_sec: int
+    stamp_nanosec: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: memoryview
+
+
+_CDR_LE = b"\x00\x01"  # the encapsulation id of plain little-endian CDR (what Fast DDS writes on our hosts)
+_U32, _I32 = struct.Struct("<I"), struct.Struct("<i")
+
+
+def parse_image_cdr(buf: Any) -> ImageView:
+    """The fields of a ``sensor_msgs/Image`` serialized as ROS 2 does (the 4-byte encapsulation header,
+    then plain little-endian CDR: header.stamp sec int32 / nanosec uint32, frame_id string, height, width uint32,
+    encoding string, is_bigendian uint8, step uint32, data uint8[]; each primitive aligned to its size
+    from the end of the encapsulation header; a string is a uint32 length counting its NUL, then the
+    bytes). No pixel is copied. Raises :class:`ImageCodecError` for bytes that are not such a message
+    (unknown encapsulation, truncated, a length running past the end, a string without its NUL)."""
+    try:
+        mv = memoryview(buf).cast("B")
+    except TypeError as exc:
+        raise ImageCodecError(f"serialized image is not a byte buffer ({type(buf).__name__}: {exc})") from None
+    end = len(mv)
+    if end < 4:
+        raise ImageCodecError(f"serialized image is {end} bytes: no CDR encapsulation header")
+    if bytes(mv[:2]) != _CDR_LE:
+        raise ImageCodecError(f"serialized image has encapsulation {bytes(mv[:2]).hex()}: not little-endian "
+                              "plain CDR (0001)")
+    pos = 4  # alignment counts from here
+
+    def take(n: int, what: str) -> int:
+        nonlocal pos
+        start = pos
+        if n < 0 or start + n > end:
+            raise ImageCodecError(f"serialized image is truncated: {what} needs {n} bytes at offset {start - 4}, "
+                                  f"{end - start} left")
+        pos = start + n
+        return start
+
+    def uint(what: str, fmt: struct.Struct = _U32) -> int:
+        nonlocal pos
+        pos += -(pos - 4) % 4
+        return fmt.unpack_from(mv, take(4, what))[0]
+
+    def string(what: str) -> str:
+        n = uint(f"the length of {what}")
+        start = take(n, what)
+        if n == 0:
+            return ""
+        if mv[start + n - 1] != 0:
+            raise ImageCodecError(f"serialized image: {what} ({n} bytes) does not end with NUL")
+        try:
+            return bytes(mv[start:start + n - 1]).decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ImageCodecError(f"serialized image: {what} is not UTF-8 ({exc})") from None
+
+    sec = uint("header.stamp.sec", _I32)
+    nanosec = uint("header.stamp.nanosec")
+    frame_id = string("header.frame_id")
+    height, width = uint("height"), uint("width")
+    encoding = string("encoding")
+    is_bigendian = mv[take(1, "is_bigendian")]
+    step = uint("step")
+    n = uint("the length of data")
+    start = take(n, "data")
+    return ImageView(sec, nanosec, frame_id, height, width, encoding, is_bigendian, step,
+                     mv[start:start + n].toreadonly())
 
 
 def _image_array(array: np.ndarray, encoding: str) -> np.ndarray:
