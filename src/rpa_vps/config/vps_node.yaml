@@ -76,6 +76,10 @@
     attitude_tilt_sigma_deg: 0.2    # board levelness + camera mounting, added to the attitude's
     attitude_gate_chi2: 13.8        # refuse an attitude the image disagrees with (2 dof, 99.9 %)
 
+    # true: receive camera/image_raw serialized and read the pixels in place (no Python Image per frame);
+    # measured no cheaper than rclpy's Image (bench_vps_cpu.py, docs/vps.md).
+    image_transport_raw: false
+
     # Detector cost controls.
     detector_search_width_px: 640
     detector_budget_ms: 40.0       # no new search window starts after this (bounds a frame's cost)
