@@ -12,11 +12,19 @@ machine busy rendering, and every case sees the same images.
 Cases, each over ``--seconds`` after a warm-up, alternated ``--repeats`` times (medians), with the same camera_node:
 
 - ``dds floor``: a bare rclpy subscriber process (this script with ``--subscriber``) receiving
-  camera/image_raw with the sensor-data QoS vps_node uses and doing nothing with it: the cost of
+  camera/image_raw with the sensor-data QoS vps_node uses and doing nothing with it, with large
+  freed buffers kept (``rpa_common.memory``, as ``run_node`` does for every node): the cost of
   receiving a 2.7 MB image 30 times a second in Python, which vps_node cannot go below.
-- ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message): a candidate
-  for a cheaper receive (3x cheaper in some runs, no cheaper in others so far).
-- ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above).
+- ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message).
+- ``dds floor, glibc malloc``: the same with ``RPA_KEEP_LARGE_BUFFERS=0`` (glibc's defaults).
+- ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above); ``, serialized``
+  with ``image_transport_raw: true``; ``, before`` with ``RPA_KEEP_LARGE_BUFFERS=0`` (as before).
+
+Measured here (3 x 8 s, load average 2.2-2.5, CPU ms per frame / % of a core at 30 fps; an earlier
+case list, same processes): floor 2.20 / 6.6 %, serialized 2.24 / 6.7 %, glibc malloc 8.31 / 24.9 %
+(60,000 minor page faults/s: the receive cost was page faults); vps_node with rclpy's Image 9.96 /
+29.9 %, serialized 10.33 / 31.0 %, glibc malloc 10.75 / 32.2 %. The goal is not met: see
+src/rpa_vps/docs/vps.md.
 
 CPU % of one core = (utime + stime) of the process, from /proc/<pid>/stat, over wall time; also per
 frame and scaled to the nominal rate, as this shared machine does not always deliver 30 fps.
@@ -42,6 +50,15 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 GOAL_PCT = 25.0
+_GLIBC = {"RPA_KEEP_LARGE_BUFFERS": "0"}
+CASES: tuple[tuple[str, str, dict, dict], ...] = (  # name, what, vps_node parameters (or raw=), environment
+    ("dds floor", "floor", {}, {}),
+    ("dds floor, serialized", "floor", {"raw": True}, {}),
+    ("dds floor, glibc malloc", "floor", {}, _GLIBC),
+    ("vps_node", "node", {}, {}),  # rclpy's Image (image_transport_raw false, the default)
+    ("vps_node, serialized", "node", {"image_transport_raw": True}, {}),
+    ("vps_node, before", "node", {}, _GLIBC),  # glibc malloc defaults: the node before rpa_common.memory
+)
 _TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -78,11 +95,13 @@ def subscriber_main(seconds: float, raw: bool = False) -> int:
     """The DDS floor: receive camera/image_raw and do nothing; print the count when done. ``raw``: take the
     serialized CDR bytes (``create_subscription(raw=True)``), no Python message built."""
     import rclpy
+    from rpa_common.memory import keep_large_buffers_unless_disabled
     from rpa_common.qos import SENSOR_QOS
     from sensor_msgs.msg import Image
 
     from rpa_common import names
 
+    keep_large_buffers_unless_disabled()  # as run_node does for every node
     rclpy.init()
     node = rclpy.create_node("bench_vps_cpu_floor")
     count = [0]
@@ -115,10 +134,10 @@ def measure(proc, seconds: float, warmup_s: float, count=None) -> dict:
     return m
 
 
-def measure_floor(args: argparse.Namespace, raw: bool = False) -> dict:
+def measure_floor(args: argparse.Namespace, raw: bool = False, env: dict[str, str] | None = None) -> dict:
     total = args.seconds + args.warmup_s + 2
     sub = subprocess.Popen([sys.executable, __file__, "--subscriber", str(total), *(["--raw"] if raw else [])],
-                           stdout=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
     m = measure(sub, args.seconds, args.warmup_s)
     so, _ = sub.communicate(timeout=30)
     m["received"] = json.loads(so.strip().splitlines()[-1])["received"]
@@ -129,6 +148,27 @@ def measure_floor(args: argparse.Namespace, raw: bool = False) -> dict:
 
 def _median_case(runs: list[dict]) -> dict:
     return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+
+
+def report(out: dict, args: argparse.Namespace) -> None:
+    """Print the table (medians; per frame and at the nominal rate) and add the derived figures to ``out``."""
+    cases = out["cases"]
+    for c in cases.values():  # the machine may not keep up 30 fps: per frame, scaled to the nominal rate
+        c["cpu_pct_at_nominal_fps"] = c["cpu_ms_per_frame"] * args.fps / 10.0
+    floor, vps, before = cases["dds floor"], cases["vps_node"], cases["vps_node, before"]
+    out["vps_over_floor_pct"] = vps["cpu_pct_at_nominal_fps"] - floor["cpu_pct_at_nominal_fps"]
+    print(f"\nCPU at 1280x720 {args.fps:g} fps ({args.trajectory}, median of {args.repeats} x {args.seconds:g} s per "
+          f"case; % of one core, goal vps_node <= {GOAL_PCT:.0f} %)")
+    print(f"  case                    | CPU %  | rate Hz | CPU ms / frame | CPU % at {args.fps:g} fps | load 1 min")
+    for name, c in cases.items():
+        print(f"  {name:23s} | {c['cpu_pct']:5.1f}  | {c['rate_hz']:6.1f}  | {c['cpu_ms_per_frame']:10.2f}     | "
+              f"{c['cpu_pct_at_nominal_fps']:10.1f}         | {c['load_1min']:.1f}")
+    print("  (glibc malloc / before: RPA_KEEP_LARGE_BUFFERS=0, rpa_common.memory off; serialized: raw=True /"
+          " image_transport_raw: true)")
+    print(f"  vps_node detected the board on {vps['detected_pct']:.0f} % of its statuses")
+    print(f"  vps_node / before, CPU per frame: {vps['cpu_ms_per_frame'] / before['cpu_ms_per_frame']:.2f}; "
+          f"vps_node - floor at {args.fps:g} fps: {out['vps_over_floor_pct']:.1f} % of a core "
+          "(shared 2-core machine: noisy)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,44 +206,28 @@ def main(argv: list[str] | None = None) -> int:
         with ros_context("bench_vps_cpu") as node, node_process("rpa_camera", "camera_node", params=cam) as camera:
             node.create_subscription(VpsStatus, names.VPS_STATUS, statuses.append, RELIABLE_QOS)
             board = {"board_inner_cols": 7, "board_inner_rows": 5, "board_square_size_m": 0.028}
-            floors, raws, nodes = [], [], []
-            for rep in range(args.repeats):  # alternated, so a change in the machine's load hits both
-                print(f"[{rep + 1}/{args.repeats}] floor: a bare rclpy subscriber for {args.seconds:g} s ...",
-                      flush=True)
-                floors.append(measure_floor(args))
-                print(f"[{rep + 1}/{args.repeats}] floor, serialized (raw=True) for {args.seconds:g} s ...", flush=True)
-                raws.append(measure_floor(args, raw=True))
-                print(f"[{rep + 1}/{args.repeats}] vps_node for {args.seconds:g} s ...", flush=True)
-                with node_process("rpa_vps", "vps_node", params=board) as vps:
-                    if not wait_for(lambda: len(statuses) > 5, 60.0):
-                        raise SystemExit("bench_vps_cpu: no vps/status from vps_node:\n" + "\n".join(vps.output_lines))
-                    n0 = len(statuses)
-                    m = measure(vps, args.seconds, args.warmup_s, count=lambda: len(statuses))
-                    window = statuses[n0:]
-                    m["detected_pct"] = 100.0 * np.mean([s.detected for s in window]) if window else math.nan
-                    nodes.append(m)
-                statuses.clear()
-            out["cases"]["dds floor"] = _median_case(floors)
-            out["cases"]["vps_node"] = _median_case(nodes)
-            out["cases"]["dds floor, serialized"] = _median_case(raws)
-            out["runs"] = {"dds floor": floors, "dds floor, serialized": raws, "vps_node": nodes}
+            runs: dict[str, list[dict]] = {name: [] for name, *_ in CASES}
+            for rep in range(args.repeats):  # alternated, so a change in the machine's load hits every case
+                for name, kind, params, env in CASES:
+                    print(f"[{rep + 1}/{args.repeats}] {name} for {args.seconds:g} s ...", flush=True)
+                    if kind == "floor":
+                        runs[name].append(measure_floor(args, raw=bool(params.get("raw")), env=env))
+                        continue
+                    with node_process("rpa_vps", "vps_node", params={**board, **params}, env=env) as vps:
+                        if not wait_for(lambda: len(statuses) > 5, 60.0):
+                            raise SystemExit("bench_vps_cpu: no vps/status from vps_node:\n" +
+                                             "\n".join(vps.output_lines))
+                        n0 = len(statuses)
+                        m = measure(vps, args.seconds, args.warmup_s, count=lambda: len(statuses))
+                        window = statuses[n0:]
+                        m["detected_pct"] = 100.0 * np.mean([s.detected for s in window]) if window else math.nan
+                        runs[name].append(m)
+                    statuses.clear()
+            out["cases"] = {name: _median_case(r) for name, r in runs.items()}
+            out["runs"] = runs
             if camera.poll() is not None:
                 raise SystemExit("bench_vps_cpu: camera_node died:\n" + "\n".join(camera.output_lines))
-    floor, vps, rawf = out["cases"]["dds floor"], out["cases"]["vps_node"], out["cases"]["dds floor, serialized"]
-    out["vps_over_floor_pct"] = vps["cpu_pct"] - floor["cpu_pct"]
-    for c in (floor, rawf, vps):  # the machine may not keep up 30 fps: per frame, scaled to the nominal rate
-        c["cpu_pct_at_nominal_fps"] = c["cpu_ms_per_frame"] * args.fps / 10.0
-    print(f"\nCPU at 1280x720 {args.fps:g} fps ({args.trajectory}, median of {args.repeats} x {args.seconds:g} s per "
-          "case; % of one core, "
-          f"goal vps_node <= {GOAL_PCT:.0f} %)")
-    print(f"  case        | CPU %  | rate Hz | CPU ms / frame | CPU % at {args.fps:g} fps | load 1 min")
-    for name, c in (("dds floor", floor), ("  raw=True", rawf), ("vps_node", vps)):
-        print(f"  {name:11s} | {c['cpu_pct']:5.1f}  | {c['rate_hz']:6.1f}  | {c['cpu_ms_per_frame']:10.2f}     | "
-              f"{c['cpu_pct_at_nominal_fps']:10.1f}         | {c['load_1min']:.1f}")
-    print(f"  (vps_node detected the board on {vps['detected_pct']:.0f} % of its statuses)")
-    print(f"  vps_node - floor at {args.fps:g} fps: "
-          f"{vps['cpu_pct_at_nominal_fps'] - floor['cpu_pct_at_nominal_fps']:.1f} % of a core; ratio "
-          f"{vps['cpu_ms_per_frame'] / floor['cpu_ms_per_frame']:.2f} (shared 2-core machine: noisy)")
+    report(out, args)
     (args.out / "vps_cpu.json").write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out / 'vps_cpu.json'}")
     return 0
