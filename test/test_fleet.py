@@ -14,12 +14,13 @@ from __future__ import annotations
 import json
 
 import pytest
-from rpa_common.testing import node_process, ros_context, wait_for
+from rpa_common.testing import node_process, ros_context, wait_for, watch_diagnostics
 from tf2_msgs.msg import TFMessage
 
 from rpa_common import names
 from rpa_mavlink_bridge.sim.peer import AutopilotPeer
 from rpa_vision_bringup.analyze_cli import main as analyze_main
+from rpa_vision_bringup.recorder_node import recording_topics
 
 pytestmark = pytest.mark.ros
 
@@ -73,10 +74,21 @@ def test_two_namespaced_pipelines_do_not_cross_talk_and_record_and_analyse_apart
                  for i, ns in enumerate(HEIGHT_M)}
         node = stack.enter_context(ros_context("fleet_test"))
         node.create_subscription(TFMessage, names.TF, on_tf, 50)
+        recorders = {ns: watch_diagnostics(node, f"{ns}/recorder: recorder") for ns in HEIGHT_M}
         procs = [p for ns in HEIGHT_M for p in _vehicle(stack, ns, bags[ns], peers[ns])]
+        # The VPEs that count arrive once both recorders record the truth and the poses (discovery
+        # can take seconds on a loaded machine): the analysis then has frames to match.
+        needed = {ns: {names.resolve(names.CAMERA_GROUND_TRUTH, ns), names.resolve(names.VPS_TARGET_POSE, ns)}
+                  for ns in HEIGHT_M}
+        recording_from: dict[str, int] = {}
 
         def enough() -> bool:
-            return all(len(p.messages("VISION_POSITION_ESTIMATE")) >= MIN_VPE for p in peers.values()) \
+            for ns, p in peers.items():
+                if ns not in recording_from and needed[ns] <= recording_topics(recorders[ns]):
+                    recording_from[ns] = len(p.messages("VISION_POSITION_ESTIMATE"))
+            return len(recording_from) == len(peers) \
+                and all(len(p.messages("VISION_POSITION_ESTIMATE")) >= recording_from[ns] + MIN_VPE
+                        for ns, p in peers.items()) \
                 and all(len(z) >= 3 for z in tf_z.values())
 
         assert wait_for(lambda: enough() or any(p.poll() is not None for p in procs), TIMEOUT_S), _tails(procs)
