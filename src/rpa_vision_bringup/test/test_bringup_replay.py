@@ -12,6 +12,7 @@ from rpa_common.stamps import header_stamp_ns
 from rpa_common.testing import node_process, ros_context, wait_for, watch_diagnostics
 
 from rpa_vision_bringup.analyze_cli import main as analyze_main
+from rpa_vision_bringup.recorder_node import recording_topics
 from rpa_vision_bringup.recording import read_bag
 
 pytestmark = pytest.mark.ros
@@ -37,9 +38,14 @@ def _run(node, bag: Path, camera: dict, vps: dict, until) -> None:
     try:
         with node_process("rpa_vision_bringup", "recorder", params=rec_params) as rec:
             assert wait_for(lambda: bool(diag), 40.0), rec.output_lines  # up (the camera waits for it and the VPS)
-            with node_process("rpa_vps", "vps_node", params={**BOARD, **vps}), \
-                    node_process("rpa_camera", "camera_node", params={"wait_for_subscribers": 2, **camera}) as cam:
-                assert wait_for(lambda: until(seen, vps_diag), 60.0), (len(seen), dict(vps_diag), cam.output_lines[-3:])
+            with node_process("rpa_vps", "vps_node", params={**BOARD, **vps}) as vps_proc:
+                # the recorder subscribes to a topic as it discovers its publisher: the camera starts once
+                # it records the poses, or a late discovery loses the first ones (seen: 17 of 30 replayed)
+                assert wait_for(lambda: "/vps/target/pose" in recording_topics(diag), 40.0), \
+                    (dict(diag), vps_proc.output_lines[-3:])
+                with node_process("rpa_camera", "camera_node", params={"wait_for_subscribers": 2, **camera}) as cam:
+                    assert wait_for(lambda: until(seen, vps_diag), 60.0), \
+                        (len(seen), dict(vps_diag), cam.output_lines[-3:])
         assert rec.returncode == 0, rec.output_lines
     finally:
         node.destroy_subscription(sub)
