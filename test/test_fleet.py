@@ -18,7 +18,7 @@ from rpa_common.testing import node_process, ros_context, wait_for, watch_diagno
 from tf2_msgs.msg import TFMessage
 
 from rpa_common import names
-from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_sim.autopilot.peer import AutopilotPeer
 from rpa_vision_bringup.analyze_cli import main as analyze_main
 from rpa_vision_bringup.recorder_node import recording_topics
 

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.ros
 def run_flight(tmp_path, *extra, duration=3):
     summary = tmp_path / "summary.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--duration", str(duration), "--fps", "15",
+        [sys.executable, "-m", "rpa_sim.sim_flight", "--duration", str(duration), "--fps", "15",
          "--width", "640", "--height", "480", "--summary", str(summary), *extra],
         capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -88,7 +88,7 @@ def test_a_child_that_dies_fails_the_flight_and_its_log_tail_is_printed(tmp_path
     """Issue 9: a dead child must fail the flight with the end of its log, without --verbose."""
     domain = str(random.randint(100, 140))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--profile", "camera", "--duration", "60",
+        [sys.executable, "-m", "rpa_sim.sim_flight", "--profile", "camera", "--duration", "60",
          "--fps", "10", "--width", "320", "--height", "240"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "ROS_DOMAIN_ID": domain})
     lines: list[str] = []
@@ -121,7 +121,7 @@ def test_a_child_that_dies_fails_the_flight_and_its_log_tail_is_printed(tmp_path
 
 
 def test_sim_flight_rejects_bad_options_in_one_line():
-    proc = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.sim_flight", "--fps", "0"],
+    proc = subprocess.run([sys.executable, "-m", "rpa_sim.sim_flight", "--fps", "0"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("sim_flight: error: --duration, --fps, --width and --height must be")

@@ -3,7 +3,7 @@
 <package format="3">
   <name>rpa_camera</name>
   <version>0.1.0</version>
-  <description>The camera side: image codec (sensor_msgs/Image to numpy), camera model and camera_info YAML, camera_node (device, file, stream, folder, simulated), calibration (calibrate_camera), and the synthetic renderer with ground truth.</description>
+  <description>The camera side: image codec (sensor_msgs/Image to numpy), camera model and camera_info YAML, camera_node (device, file, stream, folder, bag, and sources other packages register, such as rpa_sim's simulated camera), calibration (calibrate_camera).</description>
   <maintainer email="maintainers@rpa-vision.org">rpa-vision maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -17,7 +17,7 @@ setup(
     zip_safe=False,
     maintainer="rpa-vision maintainers",
     maintainer_email="maintainers@rpa-vision.org",
-    description="The camera side: image codec, camera model and camera_info, camera_node, calibration, renderer.",
+    description="The camera side: image codec, camera model and camera_info, camera_node, calibration.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

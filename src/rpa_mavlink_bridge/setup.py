@@ -22,7 +22,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bridge_node = rpa_mavlink_bridge.bridge_node:main",
-            "sim_autopilot = rpa_mavlink_bridge.sim.sim_autopilot:main",
+            "sim_autopilot = rpa_mavlink_bridge.moved:sim_autopilot",  # moved to rpa_sim: an alias
             "mavlink_keygen = rpa_mavlink_bridge.keygen:main",
         ],
     },

@@ -16,7 +16,7 @@
   <!-- the recorder imports the message classes of its default topic types by name at run time -->
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <!-- not imported: sim_flight and config/pi_vps.yaml start their executables -->
+  <!-- config/pi_vps.yaml starts their executables (sim_flight, which also does, moved to rpa_sim) -->
   <exec_depend>rpa_camera</exec_depend>
   <exec_depend>rpa_vps</exec_depend>
   <exec_depend>rpa_mavlink_bridge</exec_depend>

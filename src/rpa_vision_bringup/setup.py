@@ -22,7 +22,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "sim_flight = rpa_vision_bringup.sim_flight:main",
+            "sim_flight = rpa_vision_bringup.moved:sim_flight",  # moved to rpa_sim: an alias
             "flight_monitor = rpa_vision_bringup.monitor_node:main",
             "recorder = rpa_vision_bringup.recorder_node:main",
             "analyze_flight = rpa_vision_bringup.analyze_cli:main",

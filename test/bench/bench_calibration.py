@@ -40,10 +40,10 @@ from rpa_camera.calibration.detect import DetectorConfig, find_corners, to_gray8
 from rpa_camera.calibration.pipeline import run
 from rpa_camera.calibration.report import write_outputs
 from rpa_camera.calibration.solve import CalibrationConfig, calibrate
-from rpa_camera.calibration.synthetic import model_residual_px, render_set, varied_view_set, view_pose
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.sim import Background, Effects, SimCamera
 from rpa_camera.target import ChessboardTarget
+from rpa_sim.calibration_views import model_residual_px, render_set, varied_view_set, view_pose
+from rpa_sim.render import Background, Effects, SimCamera
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "bench_results" / "calibration.json"

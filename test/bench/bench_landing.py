@@ -1,6 +1,6 @@
 """Pose availability on a descent to touchdown: the ChArUco pad against the chessboard (issue 15 item 5).
 
-The ``landing`` trajectory (:func:`rpa_camera.sim.landing`): 4 m down to 0.15 m above the pad over
+The ``landing`` trajectory (:func:`rpa_sim.render.landing`): 4 m down to 0.15 m above the pad over
 ``--duration`` s (default 20), easing in and out, starting 0.35 / -0.25 m off the centre, with a
 wind-like sway, +-3 deg of roll/pitch and 60 deg of yaw. Rendered at 1280x720 and 30 fps
 (supersampling 2; HFOV 70 deg, plumb_bob k1 = -0.25, k2 = 0.05; a Wi-Fi drone camera's effects:
@@ -39,8 +39,8 @@ import numpy as np
 from tqdm import tqdm
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.sim import Effects, SimCamera, landing
 from rpa_camera.target import ChessboardTarget, nested_pad
+from rpa_sim.render import Effects, SimCamera, landing
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, FrameChain, pose_from_xyz_rpy_deg
 from rpa_vps.vps.pipeline import VpsPipeline
 

@@ -33,9 +33,9 @@ import numpy as np
 from rpa_common.geometry import Pose
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.sim import Background, Effects, SimCamera, circle, fronto_distance_m, hover
-from rpa_camera.sim.camera import REALTIME_HEADROOM
 from rpa_camera.target import ChessboardTarget
+from rpa_sim.render import Background, Effects, SimCamera, circle, fronto_distance_m, hover
+from rpa_sim.render.camera import REALTIME_HEADROOM
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "bench_results" / "renderer.json"

@@ -82,7 +82,7 @@ def run_chain(specs: list, minutes: float, sample_s: float) -> tuple[dict[str, l
     """Start the chain as ``./rpa sim`` does and sample each process's RSS every ``sample_s`` until
     the flight ends or a process fails: (samples per process, (name, code) of those that died,
     exit codes, seconds run). Prints the end of the log of each process that failed."""
-    from rpa_vision_bringup import sim_flight
+    from rpa_sim import sim_flight
     from rpa_vision_bringup.runner import Runner
 
     duration_s = minutes * 60.0
@@ -198,7 +198,7 @@ def main(argv: list[str]) -> int:
     duration_s = minutes * 60.0
     warmup_s = min(args.warmup_min * 60.0, 0.1 * duration_s)
 
-    from rpa_vision_bringup import sim_flight
+    from rpa_sim import sim_flight
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(150, 230)))

@@ -53,9 +53,9 @@ from rpa_common.geometry import Pose, look_at
 from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera
-from rpa_camera.sim import trajectory as sim_trajectory
 from rpa_camera.target import ChessboardTarget
+from rpa_sim.render import Background, Effects, FunctionTrajectory, SimCamera
+from rpa_sim.render import trajectory as sim_trajectory
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
 from rpa_vps.vps import pose as vps_pose
 from rpa_vps.vps.baseline import opencv_tutorial_pose, thesis_pose
@@ -156,7 +156,7 @@ def make_runs(speed: float) -> list[Run]:
     return [Run("x_approach", s(14.0), approach), Run("y_sweep", s(8.0), y_sweep), Run("z_sweep", s(8.0), z_sweep),
             Run("free_3d", s(15.0), free), Run("landing", s(12.0), landing, landing=True),
             Run("absent", s(3.0), away, wobble=False),
-            # issue 15 item 6: the sim's own fast-motion and landing trajectories (rpa_camera.sim.trajectory)
+            # issue 15 item 6: the sim's own fast-motion and landing trajectories (rpa_sim.render.trajectory)
             Run("fast", s(9.0), sim_trajectory.fast(BOARD, 1.5).pose),
             Run("landing_4m", s(20.0), sim_trajectory.landing(BOARD, duration_s=s(20.0)).pose, landing=True)]
 
@@ -173,7 +173,7 @@ search stages and ``subpix``, ``pose`` includes ``covariance``."""
 def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
     from rpa_common.ros2run import resolve_executable
 
-    from rpa_camera.calibration.synthetic import render_set, varied_view_set
+    from rpa_sim.calibration_views import render_set, varied_view_set
 
     sim = SimCamera(TRUE_CAMERA, CALIB_BOARD, effects=Effects(**STREAM, seed=11), supersampling=2,
                     background=Background("noise", seed=5))

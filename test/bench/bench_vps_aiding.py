@@ -42,7 +42,7 @@ from rpa_common.geometry import Pose, look_at
 from rpa_common.rotations import quaternion_from_matrix, so3_exp
 from tqdm import tqdm
 
-from rpa_camera.sim import Background, Effects, SimCamera
+from rpa_sim.render import Background, Effects, SimCamera
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
 from rpa_vps.vps.aiding import AidingState, Attitude
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG

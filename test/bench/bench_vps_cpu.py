@@ -75,8 +75,8 @@ def render_frames(folder: Path, trajectory: str, n: int) -> Path:
     import bench_vps as B
     from tqdm import tqdm
 
-    from rpa_camera.sim import Background, Effects, SimCamera
-    from rpa_camera.sim import trajectory as sim_trajectory
+    from rpa_sim.render import Background, Effects, SimCamera
+    from rpa_sim.render import trajectory as sim_trajectory
 
     sim = SimCamera(B.TRUE_CAMERA, B.BOARD, effects=Effects(**B.STREAM, exposure_s=1 / 60, seed=1), supersampling=2,
                     background=Background("noise", seed=3))

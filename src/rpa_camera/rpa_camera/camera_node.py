@@ -46,53 +46,35 @@ from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
 from rpa_common.log import SafeLog
 from rpa_common.node_main import NodeFailed, run_node
 from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
-from rpa_common.params import Param, ParamSpec, Renamed
+from rpa_common.params import Param, ParamSpec
 from rpa_common.qos import DRIVER_QOS, RELIABLE_QOS
 from rpa_common.stamps import sec_nanosec
 from rpa_common.workers import Worker
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.camera_sources import EndOfStream, Frame, SourceConfig, open_source, source_kind
-from rpa_camera.camera_sources.sim import TIMINGS, TRAJECTORIES
+from rpa_camera.camera_sources import (
+    EndOfStream,
+    Frame,
+    SourceConfig,
+    load_source,
+    open_source,
+    registered_sources,
+    source_kind,
+)
 from rpa_camera.errors import CameraError, CameraInfoError, CameraSourceError
 from rpa_camera.image_codec import ENCODINGS, to_compressed_msg, to_msg
-from rpa_camera.target_params import TARGET_PARAMETERS
 from rpa_common import names
 
 DESCRIPTION = ("Camera ingest: publishes camera/image_raw and camera/camera_info from a V4L2 device, "
                "a video file, a network stream, an image folder or the simulated camera (source:=sim).")
 
-# The board_* and sim_* parameters describe the simulated camera (source:=sim); their values go to
-# rpa_camera.camera_sources.sim.SimSource, board_* as they are, sim_* without the prefix; target_type
-# and charuco_* (the ChArUco pad, shared with vps_node) as they are.
-SIM_PARAMETERS: tuple[Param, ...] = (
-    *TARGET_PARAMETERS,
-    Param("board_inner_cols", 9, "simulated chessboard: inner corners along x", 2, 100),
-    Param("board_inner_rows", 6, "simulated chessboard: inner corners along y", 2, 100),
-    Param("board_square_size_m", 0.04, "simulated chessboard: square size (m)", 1e-4, 10.0),
-    Param("board_border_m", -1.0, "simulated chessboard: white border around the squares (m); < 0: one square",
-          max=10.0),
-    Param("sim_hfov_deg", 70.0, "horizontal field of view of the simulated camera (deg)", 1.0, 170.0),
-    Param("sim_distortion", [-0.25, 0.05, 0.0, 0.0, 0.0], "plumb_bob k1 k2 p1 p2 k3 of the simulated lens",
-          length=5),
-    Param("sim_trajectory", "hover", "camera motion", choices=TRAJECTORIES),
-    Param("sim_distance_m", 0.0, "camera-board distance (m); 0: the board spans half the image width", 0.0, 1000.0),
-    Param("sim_period_s", 10.0, "duration of approach and of landing / period of circle (s)", 0.1, 1e6),
-    Param("sim_supersampling", 2, "samples per pixel per axis (anti-aliasing)", 1, 8),
-    Param("sim_blur_sigma_px", 0.0, "Gaussian optical blur (px)", 0.0, 50.0),
-    Param("sim_noise_sigma_dn", 0.0, "Gaussian sensor noise (DN)", 0.0, 255.0),
-    Param("sim_jpeg_quality", 0, "JPEG compression quality, 0: off", 0, 100),
-    Param("sim_exposure_s", 0.0, "exposure time for motion blur (s), 0: none", 0.0, 1.0),
-    Param("sim_motion_blur", "kernel", "motion blur model", choices=("kernel", "exact")),
-    Param("sim_seed", 0, "noise seed", min=0),
-    Param("sim_timing", "auto", "realtime (drop ticks, never late), sim_time (every tick, sim clock, /clock) or auto",
-          choices=TIMINGS),
-)
-
-PARAMETERS = ParamSpec(
-    Param("source", "sim", "sim, a V4L2 device (index or /dev/videoN), a stream URL (rtsp://, http(s)://), "
-          "a video file, an image folder or a recorded bag (bag://PATH[?topic=NAME], original stamps, /clock)"),
+# The node's own parameters; a registered source (rpa_camera.camera_sources.registry) adds its own, e.g.
+# source:=sim (rpa_sim) the board_*, sim_*, target_type and charuco_* parameters of the simulated camera.
+BASE_PARAMETERS: tuple[Param, ...] = (
+    Param("source", "sim", "sim (where rpa_sim is installed) or another registered source, a V4L2 device "
+          "(index or /dev/videoN), a stream URL (rtsp://, http(s)://), a video file, an image folder or a "
+          "recorded bag (bag://PATH[?topic=NAME], original stamps, /clock)"),
     Param("fps", 30.0, "frame rate (Hz); 0 = the source's own rate (file header, device, stream, a bag's stamps)",
           0.0, 1000.0),
     Param("width", 0, "output width (px), 0 = native (one of width, height 0 keeps the aspect ratio)", 0, 16384),
@@ -117,13 +99,38 @@ PARAMETERS = ParamSpec(
           "subscribers)", 1, 100, live=True),
     Param("capture_max_restarts", 5, "restarts of a failing capture before the node exits 1 (so a supervisor "
           "respawns it)", 0, 1000),
-    *SIM_PARAMETERS,
-    Renamed("sim_board_cols", "board_inner_cols"),
-    Renamed("sim_board_rows", "board_inner_rows"),
-    Renamed("sim_square_size_m", "board_square_size_m"),
-    Renamed("sim_border_m", "board_border_m"),
-    notes="Simulated camera: see src/rpa_camera/docs/camera_node.md.",
 )
+NOTES = "Registered sources (source:=sim: rpa_sim's simulated camera): see src/rpa_camera/docs/camera_node.md."
+
+
+def loadable_sources() -> dict[str, type]:
+    """``{name: class}`` of the registered sources that load (one that does not says why when it is chosen)."""
+    out = {}
+    try:
+        registered = registered_sources()
+    except CameraSourceError:
+        return out  # a bad registration: said in one line when a source is chosen (source_kind)
+    for name, reg in registered.items():
+        try:
+            out[name] = load_source(reg)
+        except CameraSourceError:
+            continue
+    return out
+
+
+def parameters(sources: dict[str, type] | None = None) -> ParamSpec:
+    """The parameter table: the node's own and those of the registered ``sources`` (default: every one that
+    loads, :func:`loadable_sources`)."""
+    sources = loadable_sources() if sources is None else sources
+    extra = [e for name in sorted(sources) for e in getattr(sources[name], "PARAMETERS", ())]
+    return ParamSpec(*BASE_PARAMETERS, *extra, notes=NOTES)
+
+
+def source_options(kind: str, cls: type, values: dict) -> dict:
+    """The keyword arguments of a registered source from the node's parameter values: its own parameters,
+    ``<kind>_*`` without the prefix, the others as they are."""
+    return {q.name.removeprefix(f"{kind}_"): values[q.name]
+            for q in getattr(cls, "PARAMETERS", ()) if isinstance(q, Param)}
 
 
 def _stamp(ns: int) -> Time:
@@ -151,7 +158,9 @@ def resolve_camera_info_url(url: str) -> Path | None:
 class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_node")
-        p = PARAMETERS.declare(self)
+        sources = loadable_sources()
+        self.params = parameters(sources)
+        p = self.params.declare(self)
         self.source_name = str(p["source"])
         fps, width, height, encoding = float(p["fps"]), int(p["width"]), int(p["height"]), str(p["encoding"])
         self.frame_id = str(p["frame_id"])
@@ -161,25 +170,26 @@ class CameraNode(Node):
         self.wait_timeout_s = float(p["wait_for_subscribers_timeout_s"])
         stall_s, max_restarts = float(p["stall_timeout_s"]), int(p["capture_max_restarts"])
         self.jpeg_quality = int(p["jpeg_quality"])
-        sim = {q.name.removeprefix("sim_"): p[q.name] for q in SIM_PARAMETERS}
 
         self.kind = source_kind(self.source_name)
+        plugin = sources.get(self.kind)
+        self.registered = plugin is not None
         self.cfg = SourceConfig(self.source_name, fps, width, height, encoding, loop, r0, r1, timeout,
-                                sim if self.kind == "sim" else {})
+                                source_options(self.kind, plugin, p) if plugin is not None else {})
         path = resolve_camera_info_url(info_url)
         self.info_model: CameraModel | None = CameraModel.load(path) if path is not None else None
         self.info_from = str(path) if path is not None else ""
 
         self.log = SafeLog(self.get_logger)
         self.diag = Diagnostics(self, "camera", hardware_id=self.source_name)
-        if self.kind == "sim":
+        if getattr(plugin, "opencv_threads", 0):
             import cv2
 
-            cv2.setNumThreads(1)  # the renderer on one core, the other left to the pipeline
+            cv2.setNumThreads(plugin.opencv_threads)  # the sim: the renderer on one core, the other left free
         self.source = open_source(self.cfg, on_event=self._on_event)
         if self.info_model is None and self.source.camera_model() is not None:
             self.info_model = self.source.camera_model()
-            self.info_from = getattr(self.source, "camera_model_from", "the simulated camera's true model")
+            self.info_from = getattr(self.source, "camera_model_from", "the source's own camera model")
         self._info_checked = False
 
         self._create_publishers()
@@ -195,7 +205,7 @@ class CameraNode(Node):
         render = getattr(getattr(self.source, "render_timing", None), "p90_s", 0.0)
         self._stall_floor_s = max(3.0 * period, 3.0 * render)
         self._set_stall_timeout(stall_s)
-        PARAMETERS.watch(self, self._on_parameters)
+        self.params.watch(self, self._on_parameters)
         self._stop = threading.Event()
         steady_timer(self, 1.0, self._update_diagnostics)
         steady_timer(self, 0.1, self._check_failed)
@@ -216,7 +226,7 @@ class CameraNode(Node):
         self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, DRIVER_QOS)
         self.gt_pub = None
         self.clock_pub = None
-        if self.kind == "sim" or getattr(self.source, "has_ground_truth", False):  # a bag replays its own
+        if getattr(self.source, "has_ground_truth", False):  # the sim's truth; a bag replays its own
             from geometry_msgs.msg import PoseStamped
 
             self._PoseStamped = PoseStamped
@@ -236,8 +246,8 @@ class CameraNode(Node):
         self.diag.set("fps target", fps if fps > 0 else getattr(self.source, "fps", 0.0))
         self.diag.set("encoding", encoding)
         self.diag.set("camera_info", self.info_from or "none (uncalibrated)")
-        if self.kind == "sim":
-            self.diag.set("sim timing", self.source.timing)
+        if self.registered and hasattr(self.source, "timing"):
+            self.diag.set(f"{self.kind} timing", self.source.timing)  # "sim timing": realtime or sim_time
 
     def _set_stall_timeout(self, stall_s: float) -> None:
         self.stall_s = max(float(stall_s), self._stall_floor_s)
@@ -246,7 +256,7 @@ class CameraNode(Node):
             self.diag.expect_flow("frames", self.stall_s, "frames")
 
     def _on_parameters(self, changes: dict) -> None:
-        """The live parameters (checked by PARAMETERS.watch): stall_timeout_s, jpeg_quality."""
+        """The live parameters (checked by self.params.watch): stall_timeout_s, jpeg_quality."""
         if "jpeg_quality" in changes:
             self.jpeg_quality = int(changes["jpeg_quality"])
             self.log.info(f"jpeg_quality: now {self.jpeg_quality}", throttle=False)
@@ -464,7 +474,7 @@ class CameraNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_node(CameraNode, DESCRIPTION, argv, parameters_help=PARAMETERS.help())
+    return run_node(CameraNode, DESCRIPTION, argv, parameters_help=parameters().help())
 
 
 if __name__ == "__main__":

@@ -27,7 +27,3 @@ class CalibrationError(CameraError):
 
 class TargetError(CameraError):
     """A target (board) description that holds bad values."""
-
-
-class SimError(CameraError):
-    """A simulated camera, trajectory or image effect set up with bad values."""

@@ -18,10 +18,8 @@ from rpa_camera.camera_sources import (
     EndOfStream,
     ImageFolderSource,
     OutputFormat,
-    SourceConfig,
     StreamSource,
     VideoFileSource,
-    open_source,
     source_kind,
 )
 from rpa_camera.errors import CameraSourceError
@@ -304,7 +302,7 @@ def test_a_file_that_is_not_a_device(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("source", "kind"), [
-    ("sim", "sim"), ("SIM", "sim"), ("0", "device"), ("/dev/video3", "device"), ("rtsp://192.168.1.1/live", "stream"),
+    ("0", "device"), ("/dev/video3", "device"), ("rtsp://192.168.1.1/live", "stream"),
     ("http://10.0.0.1:8080/video.mjpg", "stream"), ("https://cam/x", "stream"), ("udp://0.0.0.0:5600", "stream"),
 ])
 def test_source_kind(source: str, kind: str) -> None:
@@ -332,69 +330,3 @@ def test_output_format() -> None:
     assert out.shape == (6, 8, 4)
     with pytest.raises(CameraSourceError, match="unsupported output encoding"):
         OutputFormat(encoding="yuv422")
-
-
-# ---- the simulated camera -----------------------------------------------------------------------------------
-def _sim_available() -> bool:
-    try:
-        import rpa_camera.sim  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(not _sim_available(), reason="rpa_camera.sim not available")
-def test_sim_frames_carry_their_own_ground_truth() -> None:
-    # A moving camera: the corners detected in frame k must be where frame k's ground truth puts them.
-    cfg = SourceConfig("sim", fps=30, width=640, height=360, encoding="mono8",
-                       sim={"trajectory": "circle", "period_s": 1.0, "timing": "sim_time", "board_inner_cols": 7,
-                            "board_inner_rows": 5, "board_square_size_m": 0.05})
-    with open_source(cfg) as src:
-        frames = [src.next_frame() for _ in range(4)]
-        model = src.camera_model()
-    assert (model.width, model.height) == (640, 360)
-    assert src.timing == "sim_time"
-    for k, f in enumerate(frames):
-        assert f.index == k and f.image.shape == (360, 640)
-        assert f.stamp_ns - frames[0].stamp_ns == round(k / 30 * 1e9)  # the sim clock, exactly
-        gt = f.ground_truth
-        assert gt.t == pytest.approx(k / 30)
-        found, corners = cv2.findChessboardCorners(f.image, (7, 5))
-        assert found
-        corners = cv2.cornerSubPix(f.image, corners, (5, 5), (-1, -1),
-                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3))
-        obj = np.array([[c * 0.05, r * 0.05, 0.0] for r in range(5) for c in range(7)])
-        expect, _ = cv2.projectPoints(obj, gt.T_target_in_cam.rvec, gt.T_target_in_cam.t, model.K, model.dist_coeffs)
-        d = np.linalg.norm(corners.reshape(-1, 2) - expect.reshape(-1, 2), axis=1)
-        d_rev = np.linalg.norm(corners.reshape(-1, 2)[::-1] - expect.reshape(-1, 2), axis=1)
-        assert min(d.max(), d_rev.max()) < 0.5, (k, d.max(), d_rev.max())
-    # and the scene really moved between frames, so an off-by-one frame would have failed above
-    moved_px = np.abs(frames[3].ground_truth.corners_px - frames[0].ground_truth.corners_px).max()
-    assert moved_px > 4.0  # about 2 px per frame at the outer corners
-
-
-@pytest.mark.skipif(not _sim_available(), reason="rpa_camera.sim not available")
-def test_sim_realtime_never_hands_out_a_frame_before_its_stamp() -> None:
-    cfg = SourceConfig("sim", fps=20, width=320, height=180, sim={"timing": "realtime"})
-    with open_source(cfg) as src:
-        out = []
-        for _ in range(6):
-            f = src.next_frame()
-            if f is not None:
-                out.append((f, time.time_ns()))
-    assert out
-    for f, handed_out in out:
-        assert handed_out >= f.stamp_ns - 2_000_000  # shown at (not before) its instant; 2 ms clock slack
-    s = src.snapshot()
-    assert s.frames + s.drops >= len(out)
-    ks = [f.index for f, _ in out]
-    assert ks == sorted(set(ks))
-
-
-def test_sim_rejects_bad_settings() -> None:
-    if not _sim_available():
-        pytest.skip("rpa_camera.sim not available")
-    with pytest.raises(CameraSourceError, match="unknown trajectory"):
-        open_source(SourceConfig("sim", sim={"trajectory": "loop-the-loop"}))
-    with pytest.raises(CameraSourceError, match=r"sim: .*distortion"):
-        open_source(SourceConfig("sim", width=160, height=90, sim={"distortion": [0.1, 0.2]}))

@@ -83,5 +83,28 @@ def main(argv: list[str] | None = None) -> int:
     return cli_main(_main, argv, prog="rpa run")
 
 
+def run_moved(package: str, executable: str, old: str, argv: list[str] | None = None) -> int:
+    """The entry point of an executable that moved to ``package``: ``ros2 run OLD_PACKAGE EXECUTABLE``
+    keeps working. Resolves ``package``'s ``executable`` through the ament index, as ``ros2 run`` does,
+    and execs it with this process's arguments; where ``package`` is not installed, one line says so
+    (exit 2). The old package imports nothing of the new one (it may not depend on it)."""
+
+    def _exec(args: list[str] | None) -> int:
+        args = list(sys.argv[1:] if args is None else args)
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+        try:
+            get_package_prefix(package)
+        except PackageNotFoundError:
+            raise UserError(f"{executable} now lives in {package}, which is not installed "
+                            f"(build and source a workspace with src/{package}; ros2 run {package} {executable})"
+                            ) from None
+        path = resolve_executable(package, executable)
+        os.execv(str(path), [str(path), *args])
+        return 0  # not reached
+
+    return cli_main(_exec, argv, prog=f"{old} {executable}")
+
+
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -51,23 +51,6 @@ def test_bad_files_are_refused_with_a_reason(tmp_path, text, msg):
     assert msg in str(e.value)
 
 
-def test_bringup_cli_respawns_and_stops_cleanly(tmp_path):
-    f = write(tmp_path, """
-        processes:
-          - name: ap
-            package: rpa_mavlink_bridge
-            executable: sim_autopilot
-            args: [--duration, "0.3", --url, "udpout:127.0.0.1:9"]
-            respawn: true
-    """)
-    proc = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--duration", "5"],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert proc.stdout.count("ap exited with code 0; restarting") >= 2
-    assert "restarting in 2 s" in proc.stdout  # the backoff doubles
-    assert proc.stdout.rstrip().endswith("bringup: stopped")
-
-
 def test_bringup_cli_check_and_missing_file(tmp_path):
     f = write(tmp_path, """
         processes:

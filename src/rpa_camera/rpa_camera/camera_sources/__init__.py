@@ -3,7 +3,8 @@
 =================================  ====================================================
 ``source``                         source
 =================================  ====================================================
-``sim``                            the synthetic camera (:mod:`rpa_camera.sim`)
+a registered name, e.g. ``sim``    a source another package registers (:mod:`.registry`;
+                                   ``sim``: rpa_sim's simulated camera, where installed)
 ``0``, ``2``, ``/dev/video0``      a V4L2 camera (:class:`DeviceSource`)
 ``rtsp://...``, ``http(s)://...``  a network stream (:class:`StreamSource`)
 a folder                           its images in natural order (:class:`ImageFolderSource`)
@@ -52,14 +53,36 @@ from rpa_camera.camera_sources.live import (
     parse_device,
 )
 from rpa_camera.camera_sources.paced import IMAGE_EXTENSIONS, ImageFolderSource, VideoFileSource, natural_key
+from rpa_camera.camera_sources.registry import RegisteredSource, load_source, registered_sources
 from rpa_camera.errors import CameraSourceError
 
 __all__ = [
-    "IMAGE_EXTENSIONS", "STREAM_SCHEMES", "Backoff", "BagSource", "CameraSource", "DeviceSource", "EndOfStream",
+    "IMAGE_EXTENSIONS",
+    "STREAM_SCHEMES",
+    "Backoff",
+    "BagSource",
+    "CameraSource",
+    "DeviceSource",
+    "EndOfStream",
     "EventSink",
-    "Frame", "ImageFolderSource", "LiveSource", "OutputFormat", "Pacer", "SourceConfig", "SourceStats",
-    "StreamSource", "VideoFileSource", "is_stream_url", "log_event", "native_encoding", "natural_key",
-    "open_source", "source_kind",
+    "Frame",
+    "ImageFolderSource",
+    "LiveSource",
+    "OutputFormat",
+    "Pacer",
+    "RegisteredSource",
+    "SourceConfig",
+    "SourceStats",
+    "StreamSource",
+    "VideoFileSource",
+    "is_stream_url",
+    "load_source",
+    "log_event",
+    "native_encoding",
+    "natural_key",
+    "open_source",
+    "registered_sources",
+    "source_kind",
 ]
 
 
@@ -75,18 +98,27 @@ class SourceConfig:
     reconnect_initial_s: float = 0.5
     reconnect_max_s: float = 10.0
     stream_timeout_s: float = 5.0
-    sim: dict[str, Any] = field(default_factory=dict)
-    """Keyword arguments for :class:`rpa_camera.camera_sources.sim.SimSource`."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for a registered source (``source:=sim``: rpa_sim's ``SimSource``)."""
 
 
-def source_kind(source: str | int) -> str:
-    """``sim``, ``device``, ``stream``, ``bag``, ``folder`` or ``file``; raises CameraSourceError for a
-    path that does not exist."""
+def _registered_names(registered: dict[str, RegisteredSource]) -> str:
+    return f"registered: {', '.join(sorted(registered))}" if registered else "none is registered"
+
+
+def source_kind(source: str | int, registered: dict[str, RegisteredSource] | None = None) -> str:
+    """A registered source's name (e.g. ``sim``), ``device``, ``stream``, ``bag``, ``folder`` or ``file``;
+    raises CameraSourceError for a path that does not exist. ``registered``: default
+    :func:`registered_sources`."""
     s = str(source).strip()
     if not s:
         raise CameraSourceError("no camera source given (sim, a device, a stream URL, a video file or a folder)")
+    registered = registered_sources() if registered is None else registered
+    if s.lower() in registered:
+        return s.lower()
     if s.lower() == "sim":
-        return "sim"
+        raise CameraSourceError("camera source 'sim' is not installed: no package registers it "
+                                f"({_registered_names(registered)}; the simulated camera comes with rpa_sim)")
     if parse_device(source) is not None:
         return "device"
     if is_stream_url(s):
@@ -100,22 +132,22 @@ def source_kind(source: str | int) -> str:
         return "folder"
     if p.is_file():
         return "file"
-    raise CameraSourceError(f"camera source not found: {s} (not 'sim', a device, a stream URL, "
-                            "an existing video file or an existing folder)")
+    raise CameraSourceError(f"camera source not found: {s} (not a registered source ({_registered_names(registered)}), "
+                            "a device, a stream URL, an existing video file or an existing folder)")
 
 
-def open_source(cfg: SourceConfig, on_event: EventSink | None = None) -> CameraSource:
-    """Build and open the source ``cfg.source`` names. Raises :class:`CameraSourceError`
-    (one line, naming what is wrong) when it cannot be opened."""
-    kind = source_kind(cfg.source)
+def open_source(cfg: SourceConfig, on_event: EventSink | None = None,
+                registered: dict[str, RegisteredSource] | None = None) -> CameraSource:
+    """Build and open the source ``cfg.source`` names (``registered``: default :func:`registered_sources`).
+    Raises :class:`CameraSourceError` (one line, naming what is wrong) when it cannot be opened."""
+    registered = registered_sources() if registered is None else registered
+    kind = source_kind(cfg.source, registered)
     out = OutputFormat(cfg.width, cfg.height, cfg.encoding)
     live = {"reconnect_initial_s": cfg.reconnect_initial_s, "reconnect_max_s": cfg.reconnect_max_s}
     path = str(cfg.source).strip().removeprefix("file://")
     src: CameraSource
-    if kind == "sim":
-        from rpa_camera.camera_sources.sim import SimSource
-
-        src = SimSource(fps=cfg.fps, output=out, on_event=on_event, **cfg.sim)
+    if kind in registered:
+        src = load_source(registered[kind])(fps=cfg.fps, output=out, on_event=on_event, **cfg.options)
     elif kind == "device":
         src = DeviceSource(cfg.source, cfg.fps, out, on_event, **live)
     elif kind == "stream":

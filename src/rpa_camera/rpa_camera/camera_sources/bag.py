@@ -45,7 +45,7 @@ _NATIVE = ("mono8", "mono16", "bgr8", "bgra8")  # what OutputFormat.apply takes 
 
 @dataclass
 class RecordedTruth:
-    """A recorded ground truth, in the shape of :class:`rpa_camera.sim.SimFrame`'s."""
+    """A recorded ground truth, in the shape of :class:`rpa_sim.render.SimFrame`'s."""
 
     T_target_in_cam: Pose
 
