@@ -14,7 +14,7 @@
   <exec_depend>rpa_mavlink_bridge</exec_depend>
   <!-- sim_flight runs the bring-up runner, the recorder, the flight monitor and the analysis -->
   <exec_depend>rpa_vision_bringup</exec_depend>
-  <!-- not imported: sim_flight starts vps_node -->
+  <!-- sim_flight starts vps_node; the SITL camera puts the camera on the vehicle through vps's own frame chain -->
   <exec_depend>rpa_vps</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -22,6 +22,8 @@
   <exec_depend>python3-opencv</exec_depend>
   <!-- rosdistro's key for pip pymavlink (python3-pymavlink-pip is not a key) -->
   <exec_depend>python-pymavlink</exec_depend>
+  <!-- the SITL flight's trajectory plot -->
+  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -256,13 +256,19 @@ class CameraNode(Node):
             self.diag.expect_flow("frames", self.stall_s, "frames")
 
     def _on_parameters(self, changes: dict) -> None:
-        """The live parameters (checked by self.params.watch): stall_timeout_s, jpeg_quality."""
+        """The live parameters (checked by self.params.watch): stall_timeout_s, jpeg_quality, and those a
+        registered source declares live (e.g. the sim's sim_lens_covered)."""
         if "jpeg_quality" in changes:
             self.jpeg_quality = int(changes["jpeg_quality"])
             self.log.info(f"jpeg_quality: now {self.jpeg_quality}", throttle=False)
         if "stall_timeout_s" in changes:
             self._set_stall_timeout(changes["stall_timeout_s"])
             self.log.info(f"stall_timeout_s: now {self.stall_s:g} s", throttle=False)
+        # a registered source's own live parameters go to its set_live(name without the prefix, value)
+        live = {q.name for q in getattr(type(self.source), "PARAMETERS", ()) if isinstance(q, Param) and q.live}
+        for name in sorted(live & set(changes)):
+            self.source.set_live(name.removeprefix(f"{self.kind}_"), changes[name])
+            self.log.info(f"{name}: now {changes[name]}", throttle=False)
 
     # ---- capture thread ----------------------------------------------------------------------
     MAX_CONSECUTIVE_ERRORS = 50

@@ -38,6 +38,7 @@ class _Flow:
     level: int
     last_value: int = -1
     last_change: float = 0.0
+    error_after_s: float | None = None
 
 
 class Diagnostics:
@@ -70,12 +71,15 @@ class Diagnostics:
         with self._lock:
             self.counters[key] += n
 
-    def expect_flow(self, key: str, within_s: float, what: str = "", level: int = ERROR) -> None:
-        """The counter ``key`` must grow at least once every ``within_s`` seconds, else ``level``."""
+    def expect_flow(self, key: str, within_s: float, what: str = "", level: int = ERROR,
+                    error_after_s: float | None = None) -> None:
+        """The counter ``key`` must grow at least once every ``within_s`` seconds, else ``level``; with
+        ``error_after_s``, a flow that has moved before and then stops for that long is ERROR (data
+        that stopped, as against data that has not started yet)."""
         with self._lock:
             self.counters[key] += 0
             self._flows[key] = _Flow(key, float(within_s), what or key, level,
-                                     self.counters[key], time.monotonic())
+                                     self.counters[key], time.monotonic(), error_after_s)
 
     def stop_expecting(self, key: str) -> None:
         with self._lock:
@@ -92,8 +96,11 @@ class Diagnostics:
                     f.last_value, f.last_change = v, now
                     continue
                 age = now - f.last_change
-                if age >= f.within_s and f.level > worst[0]:
-                    worst = (f.level, f"no {f.what} for {age:.1f} s")
+                level = f.level
+                if f.error_after_s is not None and v > 0 and age >= f.error_after_s:
+                    level = ERROR
+                if age >= f.within_s and level > worst[0]:
+                    worst = (level, f"no {f.what} for {age:.1f} s")
         return worst
 
     def set(self, key: str, value: object) -> None:

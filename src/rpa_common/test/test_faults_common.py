@@ -337,3 +337,29 @@ def test_an_exception_out_of_spin_is_clean_only_once_shutdown_has_begun(tmp_path
         assert "warning: while shutting down: RuntimeError: Unable to convert call argument" in r.stderr
     else:
         assert "Traceback" in r.stderr and "Unable to convert call argument" in r.stderr
+
+
+def test_a_flow_that_stopped_escalates_to_error_but_one_not_started_stays_warn():
+    import rclpy
+    from rpa_common.diagnostics import ERROR, OK, WARN, Diagnostics
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node("flow2", context=ctx)
+        diag = Diagnostics(node, "unit", period_s=60.0)
+        import time
+
+        t0 = time.monotonic()
+        diag.expect_flow("sent", 1.0, "poses sent", WARN, error_after_s=2.0)
+        assert diag.flow_problem(t0 + 5.0) == (WARN, "no poses sent for 5.0 s")  # never sent: waiting, not lost
+        diag.count("sent")
+        assert diag.flow_problem(t0 + 5.1) == (OK, "")
+        assert diag.flow_problem(t0 + 6.5)[0] == WARN   # 1.4 s without a pose
+        level, msg = diag.flow_problem(t0 + 7.2)        # 2.1 s: the vision has stopped
+        assert level == ERROR and msg == "no poses sent for 2.1 s"
+        diag.count("sent")
+        assert diag.flow_problem(t0 + 7.3) == (OK, "")
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)

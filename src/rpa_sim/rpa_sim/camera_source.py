@@ -29,7 +29,10 @@ import queue
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 
+import numpy as np
+from rpa_common.errors import UserError
 from rpa_common.log import Throttle
 from rpa_common.params import Param, Renamed
 from rpa_common.workers import Worker
@@ -40,8 +43,9 @@ from rpa_camera.errors import CameraSourceError, TargetError
 from rpa_camera.target import PAD_DEFAULTS, Target, target_from_params
 from rpa_camera.target_params import TARGET_PARAMETERS
 from rpa_sim.errors import SimError
+from rpa_sim.render.camera import SimFrame
 
-TRAJECTORIES = ("hover", "approach", "circle", "static", "landing", "fast")
+TRAJECTORIES = ("hover", "approach", "circle", "static", "landing", "fast", "sitl")
 LANDING_START_M = 4.0  # the landing trajectory's start height when distance_m is 0
 TIMINGS = ("auto", "realtime", "sim_time")
 DEFAULT_SIZE = (1280, 720)
@@ -73,6 +77,13 @@ PARAMETERS: tuple[Param | Renamed, ...] = (
     Param("sim_seed", 0, "noise seed", min=0),
     Param("sim_timing", "auto", "realtime (drop ticks, never late), sim_time (every tick, sim clock, /clock) or auto",
           choices=TIMINGS),
+    Param("sim_sitl_url", "", "sim_trajectory sitl: ArduCopter SITL's MAVLink port for the camera's truth "
+          "(SIM_STATE), e.g. tcp:127.0.0.1:5762"),
+    Param("sim_sitl_origin", [0.0, 0.0, 0.0], "sim_trajectory sitl: latitude, longitude (deg) and altitude AMSL (m) "
+          "of the point above the pad's centre where the vehicle rests (map's origin)", length=3),
+    Param("sim_sitl_pad_xyz_m", [0.0, 0.0, 0.0], "sim_trajectory sitl: the pad's centre in map (ENU, m): vps_node's "
+          "board_xyz_m", length=3),
+    Param("sim_lens_covered", False, "cover the simulated lens: frames go dark (a camera-loss test)", live=True),
     Renamed("sim_board_cols", "board_inner_cols"),
     Renamed("sim_board_rows", "board_inner_rows"),
     Renamed("sim_square_size_m", "board_square_size_m"),
@@ -113,7 +124,9 @@ class SimSource(CameraSource):
                  trajectory: str = "hover", distance_m: float = 0.0, period_s: float = 10.0,
                  supersampling: int = 2, blur_sigma_px: float = 0.0, noise_sigma_dn: float = 0.0,
                  jpeg_quality: int = 0, exposure_s: float = 0.0, motion_blur: str = "kernel", seed: int = 0,
-                 timing: str = "auto", target_type: str = "chessboard", **charuco: object) -> None:
+                 timing: str = "auto", target_type: str = "chessboard", sitl_url: str = "",
+                 sitl_origin: Sequence[float] = (0.0, 0.0, 0.0), sitl_pad_xyz_m: Sequence[float] = (0.0, 0.0, 0.0),
+                 lens_covered: bool = False, **charuco: object) -> None:
         output = output or OutputFormat()
         w, h = output.width, output.height
         if not (w and h):
@@ -137,9 +150,12 @@ class SimSource(CameraSource):
                                         "board_inner_rows": board_inner_rows,
                                         "board_square_size_m": board_square_size_m,
                                         "board_border_m": board_border_m, **charuco})
+            if trajectory == "sitl" and not sitl_url:
+                raise SimError("sim_trajectory sitl needs sim_sitl_url (SITL's port for the camera's truth)")
             self.sim = _build(w, h, board, hfov_deg, distortion, trajectory, distance_m, period_s, supersampling,
-                              blur_sigma_px, noise_sigma_dn, jpeg_quality, exposure_s, motion_blur, seed)
-        except (SimError, TargetError) as exc:
+                              blur_sigma_px, noise_sigma_dn, jpeg_quality, exposure_s, motion_blur, seed,
+                              sitl=(sitl_url, sitl_origin, sitl_pad_xyz_m))
+        except (SimError, TargetError, UserError) as exc:
             raise CameraSourceError(f"sim: {exc}") from None
         self.requested_timing = timing
         self.timing = timing
@@ -153,6 +169,7 @@ class SimSource(CameraSource):
         self._render_s = 0.0
         self._drop_warnings = Throttle(DROP_WARNING_PERIOD_S)
         self._behind_until = -math.inf
+        self.lens_covered = bool(lens_covered)
 
     @property
     def description(self) -> str:
@@ -161,6 +178,12 @@ class SimSource(CameraSource):
 
     def camera_model(self) -> CameraModel:
         return self.sim.camera
+
+    def set_live(self, name: str, value: object) -> None:
+        if name == "lens_covered":
+            self.lens_covered = bool(value)
+            return
+        super().set_live(name, value)
 
     def open(self) -> SimSource:
         if self.render_timing is not None:
@@ -235,6 +258,9 @@ class SimSource(CameraSource):
         # scene time 0 is when the first frame can be ready
         ahead = self._render_s + 0.25 * self.period if self.timing == "realtime" else 0.0
         self._t0_mono, self._t0_ns = time.monotonic() + ahead, time.time_ns() + round(ahead * 1e9)
+        bind = getattr(self.sim.trajectory, "bind_clock", None)
+        if bind is not None:  # a closed loop (SITL): scene time 0 is this wall time
+            bind(self._t0_ns * 1e-9)
         self._thread = self._supervise("sim-render", self._render_loop, self._stop)
 
     def _due(self, k: int) -> float:
@@ -259,6 +285,8 @@ class SimSource(CameraSource):
             a = time.monotonic()
             try:
                 f = self.sim.frame(k * self.period)
+                if self.lens_covered:
+                    f = covered(f)
             except Exception as exc:  # a renderer bug must not kill the thread silently
                 self._error(f"sim: rendering frame {k} failed: {type(exc).__name__}: {exc}", "error")
                 self._stop.wait(0.5)
@@ -294,9 +322,15 @@ class SimSource(CameraSource):
             self._error(self.timing_message)
 
 
+def covered(f: SimFrame) -> SimFrame:
+    """The frame a covered lens gives: near black, nothing of the target visible (its truth kept)."""
+    return replace(f, image=np.full_like(f.image, 8), corners_visible=np.zeros_like(f.corners_visible), in_view=False)
+
+
 def _build(w: int, h: int, board: Target, hfov: float,
            distortion: Sequence[float], trajectory: str, distance: float, period: float, ss: int, blur: float,
-           noise: float, jpeg: int, exposure: float, motion_blur: str, seed: int) -> object:
+           noise: float, jpeg: int, exposure: float, motion_blur: str, seed: int,
+           sitl: tuple = ("", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))) -> object:
     from rpa_sim.render import Effects, SimCamera, approach, circle, fast, fronto_distance_m, hover, landing
     from rpa_sim.render.trajectory import StaticTrajectory
 
@@ -315,6 +349,11 @@ def _build(w: int, h: int, board: Target, hfov: float,
         traj = landing(board, start_height_m=distance if distance > 0 else LANDING_START_M, duration_s=period)
     elif trajectory == "fast":
         traj = fast(board, dist)
+    elif trajectory == "sitl":
+        from rpa_sim.sitl.trajectory import SitlTrajectory
+
+        url, origin, pad_xyz = sitl
+        traj = SitlTrajectory(board, url, origin, board_xyz_m=pad_xyz)
     else:
         traj = circle(board, 0.3 * dist, dist, period)
     effects = Effects(blur_sigma_px=float(blur), noise_sigma_dn=float(noise), jpeg_quality=int(jpeg),

@@ -65,6 +65,7 @@ from rpa_common.stamps import header_stamp_s
 from rpa_camera.target import TARGET_TYPES
 from rpa_common import names
 from rpa_sim.camera_source import TRAJECTORIES
+from rpa_sim.sitl.scenarios import SCENARIOS
 from rpa_vision_bringup.runner import ProcessSpec, Runner
 
 STARTUP_TIMEOUT_S = 40.0  # until the first frame arrives
@@ -83,13 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="full: camera, VPS, bridge, autopilot, recorder, monitor (default); camera: camera + monitor")
     p.add_argument("--duration", type=float, default=10.0, help="seconds of flight (default 10)")
     p.add_argument("--fps", type=float, default=30.0, help="camera rate (default 30)")
-    p.add_argument("--width", type=int, default=1280)
-    p.add_argument("--height", type=int, default=720)
+    p.add_argument("--width", type=int, default=None, help="render width (default 1280; 640 with --autopilot sitl)")
+    p.add_argument("--height", type=int, default=None, help="render height (default 720; 480 with --autopilot sitl)")
     p.add_argument("--target", default=None, choices=TARGET_TYPES,
                    help="the pad: chessboard (9x6 inner corners, 40 mm squares; the default) or charuco (the "
                         "1.02 m nested ChArUco pad, seen to touchdown; the default for --trajectory landing, "
                         "where a chessboard overflows the frame below about 1 m)")
-    p.add_argument("--trajectory", default="hover", choices=TRAJECTORIES,
+    p.add_argument("--trajectory", default="hover", choices=[t for t in TRAJECTORIES if t != "sitl"],
                    help="sim camera trajectory (default hover)")
     p.add_argument("--distance", type=float, default=0.0,
                    help="camera height above the pad in m (default: where the pad spans half the image)")
@@ -107,6 +108,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--attitude-latency-s", type=float, default=0.01,
                    help="the stand-in autopilot sends each attitude sample this late (default 0.01)")
     p.add_argument("--verbose", action="store_true", help="show every node's log lines")
+    sitl = p.add_argument_group("flying ArduPilot's ArduCopter SITL (docs/ardupilot.md)")
+    sitl.add_argument("--autopilot", choices=("stand-in", "sitl"), default="stand-in",
+                      help="stand-in: the suite's own sim_autopilot (default); sitl: ArduCopter SITL, GPS off, in a "
+                           "closed loop through the camera (real time; --duration, --trajectory and --timing do not "
+                           "apply: the scenario flies the vehicle)")
+    sitl.add_argument("--scenario", choices=SCENARIOS, default="hover",
+                      help="with --autopilot sitl: smoke (hover 10 s), hover (60 s at 1.5 m), land (from 3 m, 0.5 m "
+                           "off, precision landing), camera_loss (3 s covered), fast (1 m/s square); default hover")
+    sitl.add_argument("--vision", choices=("camera", "vicon"), default="camera",
+                      help="with --autopilot sitl: camera (the VPS chain, default) or vicon (SITL's own ideal "
+                           "simulated motion capture: the baseline)")
+    sitl.add_argument("--sitl-binary", default=None,
+                      help="the arducopter SITL binary (default $RPA_SITL_BINARY, else ../shared/sitl/arducopter)")
+    sitl.add_argument("--hold", type=float, default=None, help="with --scenario hover or smoke: seconds to hold")
     return p
 
 
@@ -174,8 +189,13 @@ def _pad_aim_and_size(target_type: str = "chessboard") -> tuple[list[float], lis
     return [float(v) for v in board.center], [float(v) for v in board.size_m]
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+def _check_args(args: argparse.Namespace) -> argparse.Namespace:
+    """The defaults that depend on other options, and one readable line for a bad value."""
+    small = args.autopilot == "sitl"
+    args.width = args.width if args.width is not None else (640 if small else 1280)
+    args.height = args.height if args.height is not None else (480 if small else 720)
+    if args.hold is not None and args.hold <= 0:
+        raise UserError("--hold must be positive")
     if args.duration <= 0 or args.fps <= 0 or args.width <= 0 or args.height <= 0 or args.distance < 0:
         raise UserError("--duration, --fps, --width and --height must be positive (--distance >= 0)")
     if args.attitude_noise_deg < 0 or args.attitude_latency_s < 0:
@@ -184,10 +204,17 @@ def _run(argv: Sequence[str] | None) -> int:
         raise UserError("--min-rate must be between 0 and 1")
     if args.bag is not None and args.bag.exists():
         raise UserError(f"--bag {args.bag} already exists")
+    return args
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    args = _check_args(build_parser().parse_args(argv))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if "ROS_DOMAIN_ID" not in os.environ:
         # A simulated flight must not mix with another one (or a real aircraft) on this host.
         os.environ["ROS_DOMAIN_ID"] = str(random.randint(150, 230))
+    if args.autopilot == "sitl":
+        return _run_sitl(args)
     work = Path(tempfile.mkdtemp(prefix="rpa_sim_"))
     specs = plan(args, work)
     names = " -> ".join(s.name for s in reversed(specs) if s.name != "flight_monitor")
@@ -229,6 +256,23 @@ def _run(argv: Sequence[str] | None) -> int:
     verdict.print()
     if args.summary:
         args.summary.write_text(json.dumps(summary, indent=2))
+    return 0 if verdict.ok else 1
+
+
+def _run_sitl(args: argparse.Namespace) -> int:
+    """``--autopilot sitl``: the scenario on ArduCopter SITL (:mod:`rpa_sim.sitl.flight`), judged on its truth."""
+    from rpa_sim.sitl import flight
+
+    args.timing = "realtime"  # SITL flies on the wall clock; so does the camera
+    verdict = Verdict()
+    aim, size = _pad_aim_and_size(flight.PAD)
+    summary = flight.run(args, BOARD, aim, size, {} if args.ideal else WIFI_CAMERA, verdict)
+    if summary.get("image"):
+        _judge_image_rate(args, summary["image"], verdict)
+    summary["verdict"] = verdict.checks
+    verdict.print()
+    if args.summary:
+        args.summary.write_text(json.dumps(summary, indent=2, default=str))
     return 0 if verdict.ok else 1
 
 

@@ -209,6 +209,11 @@ class CameraSource:
     def next_frame(self, timeout_s: float = 1.0) -> Frame | None:
         raise NotImplementedError
 
+    def set_live(self, name: str, value: object) -> None:
+        """Apply a live parameter the source declared (``Param(..., live=True)`` in its ``PARAMETERS``,
+        ``name`` without the source's prefix); a source that declares none never gets a call."""
+        raise CameraSourceError(f"{type(self).__name__} has no live parameter '{name}'")
+
     def camera_model(self) -> CameraModel | None:
         """The exact camera model, where the source knows it (the simulated camera)."""
         return None
