@@ -1,6 +1,7 @@
-"""Issue 13 item 7, end to end: a short simulated flight is recorded with its images; the bag is played
-back (camera_node ``source:=bag://``) through a fresh vps_node with another parameter, recorded again,
-and ``analyze_flight NEW --compare OLD`` matches the two runs frame by frame by the original stamps."""
+"""Issue 13 item 7, end to end: a short simulated flight (rpa_sim's camera, source:=sim; hence a
+cross-package test) is recorded with its images; the bag is played back (camera_node ``source:=bag://``)
+through a fresh vps_node with another parameter, recorded again, and ``analyze_flight NEW --compare OLD``
+matches the two runs frame by frame by the original stamps."""
 
 import json
 from pathlib import Path
