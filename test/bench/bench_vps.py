@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import fnmatch
 import json
 import math
 import subprocess
@@ -53,7 +54,7 @@ from rpa_common.geometry import Pose, look_at
 from rpa_common.rotations import so3_exp
 
 from rpa_camera.camera_model import CameraModel
-from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera
+from rpa_camera.sim import Background, Effects, FunctionTrajectory, SimCamera, nonsmooth
 from rpa_camera.sim import trajectory as sim_trajectory
 from rpa_camera.target import ChessboardTarget
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
@@ -115,6 +116,13 @@ class Run:
     path: object  # t -> nominal camera pose in the target frame
     landing: bool = False
     wobble: bool = True
+    times_s: tuple[float, ...] | None = None
+    """The frame times (None: every 1 / FPS s over ``duration_s``)."""
+
+    def frame_times(self) -> list[float]:
+        if self.times_s is not None:
+            return list(self.times_s)
+        return [k / FPS for k in range(round(self.duration_s * FPS))]
 
     def trajectory(self) -> FunctionTrajectory:
         def fn(t: float) -> Pose:
@@ -161,6 +169,13 @@ def make_runs(speed: float) -> list[Run]:
             Run("landing_4m", s(20.0), sim_trajectory.landing(BOARD, duration_s=s(20.0)).pose, landing=True)]
 
 
+def nonsmooth_runs(quick: bool) -> list[Run]:
+    """Issue 21 item 1: input that is not smooth (rpa_camera.sim.nonsmooth): 5 fps views that jump, every 3rd
+    frame dropped, a gust turning the camera by a third of the frame, the board back after 1 s away."""
+    return [Run(f"ns_{q.name}", q.times_s[-1] + 1 / FPS, q.pose, wobble=False, times_s=q.times_s)
+            for q in nonsmooth.sequences(BOARD, TRUE_CAMERA, scale=0.5 if quick else 1.0)]
+
+
 MOTION_RUNS = ("fast", "landing_4m")
 """The runs whose latency per detector path is shown (goal: p95 <= 8 ms per frame)."""
 LATENCY_GOAL_P95_MS = 8.0
@@ -203,9 +218,13 @@ class Rec:
     t: float
     range_m: float
     visible: bool
+    in_view: bool = False
+    """The whole printed board is in the frame (SimFrame.in_view)."""
     ours_ok: bool = False
     ours_ms: float = 0.0
     ours_path: str = ""
+    ours_cpu_ms: float = 0.0
+    """This thread's CPU time for ours (the work; a core k times slower takes about k times it)."""
     ours_err_t: float = math.nan
     ours_err_v: float = math.nan
     nees_t: float = math.nan
@@ -260,20 +279,22 @@ def evaluate(run: Run, sim: SimCamera, camera: CameraModel, progress: bool) -> l
     sim.trajectory = run.trajectory()
     chain = chain_for(run)
     pipe = VpsPipeline(BOARD, chain)
-    n = round(run.duration_s * FPS)
+    times = run.frame_times()
+    n = len(times)
     recs = []
     t_wall = time.monotonic()
-    for k in range(n):
-        t = k / FPS
+    for k, t in enumerate(times):
         f = sim.frame(t)
         truth = f.T_target_in_cam
-        r = Rec(run.name, t, float(np.linalg.norm(truth.apply(BOARD.center))), f.all_corners_visible)
+        r = Rec(run.name, t, float(np.linalg.norm(truth.apply(BOARD.center))), f.all_corners_visible, f.in_view)
         vtruth = chain.vehicle(truth)
         a = time.perf_counter()
         gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+        cpu0 = time.thread_time()
         with covariance_timer() as cov_ms:
             res = pipe.process(gray, camera, t)
         r.ours_ms = (time.perf_counter() - a) * 1e3
+        r.ours_cpu_ms = (time.thread_time() - cpu0) * 1e3
         r.timing = dict(res.timing_ms, covariance=sum(cov_ms), to_gray=r.ours_ms - res.timing_ms["total"])
         r.ours_path, r.reset_counter = res.detector_path or "", res.reset_counter
         if res.detected:
@@ -555,6 +576,47 @@ def path_latency(recs: list[Rec]) -> dict:
     return out
 
 
+SLOW_CORE = 4.0
+"""A Pi 4 core is 3-4x slower than this x86 core: the latency it would see is this times our CPU time."""
+
+
+def full_view_detection(recs: list[Rec], runs: list[str]) -> dict:
+    """Per run: frames with the whole board in view at 0.3-4 m, the share of them with a pose (ours, thesis,
+    tutorial), ours' wall and CPU ms p50 / p95 and the p95 a core SLOW_CORE times slower would see."""
+    out = {}
+    for run in runs:
+        rr = [r for r in recs if r.run == run]
+        sel = [r for r in rr if r.in_view and 0.3 <= r.range_m <= 4.0]
+        if not sel:
+            continue
+        cpu = np.array([r.ours_cpu_ms for r in rr])
+        ms = np.array([r.ours_ms for r in rr])
+        posed = [r.t for r in rr if r.ours_ok]
+        out[run] = {"frames": len(rr), "in_view": len(sel),
+                    **{f"{who}_det_pct": 100.0 * np.mean([getattr(r, f"{who}_ok") for r in sel]) for who in WHO},
+                    "p50_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(ms.max()),
+                    "cpu_p50_ms": float(np.median(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95)),
+                    "slow_core_p50_ms": SLOW_CORE * float(np.median(cpu)),
+                    "slow_core_p95_ms": SLOW_CORE * float(np.percentile(cpu, 95)),
+                    "tut_p50_ms": float(np.median([r.tut_ms for r in rr])),
+                    "tut_p95_ms": float(np.percentile([r.tut_ms for r in rr], 95)),
+                    "max_pose_gap_s": float(np.diff(posed).max()) if len(posed) > 1 else math.nan}
+    return out
+
+
+def print_full_view(fv: dict) -> None:
+    print("\nBoards in full view at 0.3-4 m (issue 21 item 1: goal >= 99 % with a pose, smooth or not); ours' "
+          f"CPU time and what a {SLOW_CORE:.0f}x slower core (a Pi 4) would take")
+    print("  run              frames in view | detected % ours / thesis / tutorial | ours ms p50 / p95 / max | "
+          f"CPU p50 / p95 | {SLOW_CORE:.0f}x core p50 / p95 | tutorial p50 / p95")
+    for run, d in fv.items():
+        print(f"  {run:16s} {d['frames']:6d} {d['in_view']:7d} |   {d['ours_det_pct']:5.1f} / "
+              f"{d['base_det_pct']:5.1f} / {d['tut_det_pct']:5.1f}           | {d['p50_ms']:5.1f} / "
+              f"{d['p95_ms']:5.1f} / {d['max_ms']:5.1f}   | "
+              f"{d['cpu_p50_ms']:5.1f} / {d['cpu_p95_ms']:5.1f} |  {d['slow_core_p50_ms']:6.1f} / "
+              f"{d['slow_core_p95_ms']:6.1f}     | {d['tut_p50_ms']:5.1f} / {d['tut_p95_ms']:5.1f}")
+
+
 def print_path_latency(pl: dict) -> None:
     print(f"\nLatency under motion, per detector path (ours; goal p95 <= {LATENCY_GOAL_P95_MS:.0f} ms per 720p frame; "
           "'none': no board found)")
@@ -734,6 +796,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="stop the plain OpenCV search on an adversarial frame after this long (default 2, quick 1)")
     p.add_argument("--adversarial-only", action="store_true", help="only the adversarial-frame latency case")
     p.add_argument("--no-adversarial", action="store_true", help="skip the adversarial-frame latency case")
+    p.add_argument("--runs", default="", help="only the runs whose names match these comma-separated patterns "
+                   "(fnmatch; non-smooth ones are ns_*)")
     p.add_argument("--baseline-frame", nargs=2, metavar=("RES", "KIND"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
@@ -758,27 +822,34 @@ def main(argv: list[str] | None = None) -> int:
     sim = SimCamera(TRUE_CAMERA, BOARD, effects=Effects(**STREAM, exposure_s=1 / 60, seed=1), supersampling=2,
                     background=Background("noise", seed=3))
     recs: list[Rec] = []
-    for run in make_runs(3.0 if args.quick else 1.0):
-        print(f"run {run.name} ({run.duration_s:.1f} s at {FPS:.0f} fps)", flush=True)
-        recs += evaluate(run, sim, camera, progress=True)
+    ns_recs: list[Rec] = []
+    for run in make_runs(3.0 if args.quick else 1.0) + nonsmooth_runs(args.quick):
+        if args.runs and not any(fnmatch.fnmatch(run.name, pat) for pat in args.runs.split(",")):
+            continue
+        print(f"run {run.name} ({len(run.frame_times())} frames over {run.duration_s:.1f} s)", flush=True)
+        (ns_recs if run.times_s is not None else recs).extend(evaluate(run, sim, camera, progress=True))
     adv = None
     if not args.no_adversarial:
         print("adversarial frames ...", flush=True)
         adv = adversarial_latency(timeout_s, 1 if args.quick else 3, progress=True)
-    rows = bin_table(recs)
-    s = summary(recs)
+    fv = full_view_detection(recs + ns_recs, list(dict.fromkeys(r.run for r in recs + ns_recs)))
+    rows = bin_table(recs) if recs else []
+    s = summary(recs) if recs else {}
     pl = path_latency(recs)
-    print_tables(rows, s, calib)
+    if recs:
+        print_tables(rows, s, calib)
     print_path_latency(pl)
+    print_full_view(fv)
     if adv is not None:
         print_adversarial(adv)
     result = {"bench": "vps", "quick": args.quick, "fps": FPS, "frames": len(recs),
               "camera_true": TRUE_CAMERA.to_dict(), "calibration": calib, "bins": rows, "summary": s,
               "thesis": {"table_6_8_pct": THESIS_TABLE_6_8, "mean_cm_table_6_9": 18, "update_hz": [1, 12, 42]},
-              "adversarial": adv, "path_latency": pl, "wall_s": round(time.monotonic() - t0, 1),
+              "adversarial": adv, "path_latency": pl, "full_view": fv, "wall_s": round(time.monotonic() - t0, 1),
               "note": "shared 2-core machine, timings noisy; errors deterministic for the seeds"}
     (args.out / "vps.json").write_text(json.dumps(result, indent=1, default=float))
-    plot(recs, rows, args.out / "vps.png")
+    if any(r.run == "x_approach" for r in recs):
+        plot(recs, rows, args.out / "vps.png")
     print(f"\nwrote {args.out / 'vps.json'} and {args.out / 'vps.png'} in {time.monotonic() - t0:.0f} s")
     return 0
 

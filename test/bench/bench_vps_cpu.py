@@ -17,8 +17,9 @@ Cases, each over ``--seconds`` after a warm-up, alternated ``--repeats`` times (
   receiving a 2.7 MB image 30 times a second in Python, which vps_node cannot go below.
 - ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message).
 - ``dds floor, glibc malloc``: the same with ``RPA_KEEP_LARGE_BUFFERS=0`` (glibc's defaults).
-- ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above); ``, serialized``
-  with ``image_transport_raw: true``; ``, before`` with ``RPA_KEEP_LARGE_BUFFERS=0`` (as before).
+- ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above); ``, before`` with
+  ``RPA_KEEP_LARGE_BUFFERS=0`` (as before). (``vps_node, serialized``, the node's former
+  ``image_transport_raw: true``, measured no cheaper and was removed with that parameter, issue 25.)
 
 Measured here (3 x 8 s, load average 2.2-2.5, CPU ms per frame / % of a core at 30 fps; an earlier
 case list, same processes): floor 2.20 / 6.6 %, serialized 2.24 / 6.7 %, glibc malloc 8.31 / 24.9 %
@@ -55,8 +56,7 @@ CASES: tuple[tuple[str, str, dict, dict], ...] = (  # name, what, vps_node param
     ("dds floor", "floor", {}, {}),
     ("dds floor, serialized", "floor", {"raw": True}, {}),
     ("dds floor, glibc malloc", "floor", {}, _GLIBC),
-    ("vps_node", "node", {}, {}),  # rclpy's Image (image_transport_raw false, the default)
-    ("vps_node, serialized", "node", {"image_transport_raw": True}, {}),
+    ("vps_node", "node", {}, {}),  # rclpy's Image
     ("vps_node, before", "node", {}, _GLIBC),  # glibc malloc defaults: the node before rpa_common.memory
 )
 _TICK = os.sysconf("SC_CLK_TCK")
@@ -163,8 +163,7 @@ def report(out: dict, args: argparse.Namespace) -> None:
     for name, c in cases.items():
         print(f"  {name:23s} | {c['cpu_pct']:5.1f}  | {c['rate_hz']:6.1f}  | {c['cpu_ms_per_frame']:10.2f}     | "
               f"{c['cpu_pct_at_nominal_fps']:10.1f}         | {c['load_1min']:.1f}")
-    print("  (glibc malloc / before: RPA_KEEP_LARGE_BUFFERS=0, rpa_common.memory off; serialized: raw=True /"
-          " image_transport_raw: true)")
+    print("  (glibc malloc / before: RPA_KEEP_LARGE_BUFFERS=0, rpa_common.memory off; serialized: raw=True)")
     print(f"  vps_node detected the board on {vps['detected_pct']:.0f} % of its statuses")
     print(f"  vps_node / before, CPU per frame: {vps['cpu_ms_per_frame'] / before['cpu_ms_per_frame']:.2f}; "
           f"vps_node - floor at {args.fps:g} fps: {out['vps_over_floor_pct']:.1f} % of a core "

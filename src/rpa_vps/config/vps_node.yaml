@@ -76,13 +76,9 @@
     attitude_tilt_sigma_deg: 0.2    # board levelness + camera mounting, added to the attitude's
     attitude_gate_chi2: 13.8        # refuse an attitude the image disagrees with (2 dof, 99.9 %)
 
-    # true: receive camera/image_raw serialized and read the pixels in place (no Python Image per frame);
-    # measured no cheaper than rclpy's Image (bench_vps_cpu.py, docs/vps.md).
-    image_transport_raw: false
-
     # Detector cost controls.
     detector_search_width_px: 640
-    detector_budget_ms: 40.0       # no new search window starts after this (bounds a frame's cost)
+    detector_budget_px: 400000     # work budget of a frame: pixels searched in all (not time: any CPU alike)
     detector_max_window_px: 40000  # the most pixels the chessboard detector is given in one window
 
     # What to publish.

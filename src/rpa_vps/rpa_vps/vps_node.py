@@ -1,7 +1,6 @@
 """``vps_node``: chessboard VPS. A thin ROS shell around :mod:`rpa_vps.vps`.
 
-Subscribes (sensor-data QoS): ``camera/image_raw`` (sensor_msgs/Image; its serialized bytes read in
-place with ``image_transport_raw``), ``camera/camera_info``, and
+Subscribes (sensor-data QoS): ``camera/image_raw`` (sensor_msgs/Image), ``camera/camera_info``, and
 ``autopilot/imu`` (sensor_msgs/Imu: base_link in a gravity-aligned ENU world, from bridge_node)
 when ``attitude_aiding`` is on. The attitude at each image's capture stamp (slerp in a short
 buffer) constrains the pose's roll and pitch (:mod:`rpa_vps.vps.aiding`). Without attitude, or
@@ -50,16 +49,15 @@ from rpa_common.errors import UserError
 from rpa_common.geometry import Pose
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
-from rpa_common.params import Param, ParamSpec
+from rpa_common.params import Param, ParamSpec, Renamed
 from rpa_common.qos import AP_TF_QOS, LATCHED_QOS, RELIABLE_QOS, SENSOR_QOS
 from rpa_common.stamps import header_stamp_s
 from sensor_msgs.msg import CameraInfo, Image, Imu
-from std_msgs.msg import Header
 from tf2_msgs.msg import TFMessage
 
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError, ImageCodecError
-from rpa_camera.image_codec import ImageView, image_to_array, parse_image_cdr, to_gray
+from rpa_camera.image_codec import image_to_array, to_gray
 from rpa_camera.target import target_from_params
 from rpa_camera.target_params import TARGET_PARAMETERS
 from rpa_common import names
@@ -139,11 +137,11 @@ PARAMETERS = ParamSpec(
           "not level, camera mounting (deg)", 0.0, 90.0),
     Param("attitude_gate_chi2", 13.8, "refuse the attitude when the image's own tilt differs from it by more "
           "than this chi-square (2 dof; 13.8 = 99.9 %)", 0.1, 1e6),
-    Param("image_transport_raw", False, "take camera/image_raw as its serialized bytes and read the pixels in "
-          "place (rpa_camera.image_codec.parse_image_cdr), no Python Image built; measured no cheaper (docs/vps.md)"),
     Param("detector_search_width_px", 640, "width of the downscaled whole-frame search; 0 = off", 0, 100000),
-    Param("detector_budget_ms", 40.0, "no new search window is started once a frame has cost this much CPU time (ms)",
-          0.0, 1e5),
+    Param("detector_budget_px", 400000, "work budget of one frame: the most pixels the chessboard detector is "
+          "given in all (ROI, guided windows, whole frame); work, not time, so any CPU finds the same boards",
+          1000, 10**9),
+    Renamed("detector_budget_ms", "detector_budget_px"),
     Param("detector_max_window_px", 40000, "largest window the classic chessboard detector is given (pixels): "
           "bounds the cost of one search", 1000, 10**8),
     Param("track_timeout_s", 0.5, "a track without an accepted pose for this long is lost (s)", 0.0, 3600.0),
@@ -188,19 +186,6 @@ def rejected_counter(res: VpsResult) -> str:
     return f"rejected_{res.rejected}"
 
 
-class SerializedImage:
-    """An Image read from its serialized bytes (:func:`parse_image_cdr`): the fields the node uses, the
-    pixels a view into those bytes, and a real Header (the outputs copy its stamp)."""
-
-    __slots__ = ("data", "encoding", "header", "height", "is_bigendian", "step", "width")
-
-    def __init__(self, v: ImageView) -> None:
-        self.header = Header(frame_id=v.frame_id)
-        self.header.stamp.sec, self.header.stamp.nanosec = v.stamp_sec, v.stamp_nanosec
-        self.height, self.width, self.encoding, self.is_bigendian, self.step, self.data = (
-            v.height, v.width, v.encoding, v.is_bigendian, v.step, v.data)
-
-
 class VpsNode(Node):
     def __init__(self) -> None:
         super().__init__("vps_node")
@@ -217,7 +202,7 @@ class VpsNode(Node):
         cov = CovarianceModel(
             sigma_floor_px=p["cov_sigma_floor_px"], inflation=p["cov_inflation"],
             focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"])
-        det = DetectorConfig(search_width_px=p["detector_search_width_px"], budget_ms=p["detector_budget_ms"],
+        det = DetectorConfig(search_width_px=p["detector_search_width_px"], budget_px=p["detector_budget_px"],
                              max_window_px=p["detector_max_window_px"])
         timeout = p["track_timeout_s"]
         self.publish_target = bool(p["publish_target"])
@@ -269,8 +254,7 @@ class VpsNode(Node):
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._proc_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info, SENSOR_QOS)
-        self.image_raw = bool(p["image_transport_raw"])
-        self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image, SENSOR_QOS, raw=self.image_raw)
+        self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image, SENSOR_QOS)
         if self.aiding:
             self.create_subscription(Imu, str(p["attitude_topic"]), self._on_imu, SENSOR_QOS)
         steady_timer(self, 1.0, self._update_diagnostics)
@@ -336,7 +320,7 @@ class VpsNode(Node):
             self.attitudes.add(att)
         self.diag.count("attitudes_received")
 
-    def _on_image(self, msg: Image | bytes) -> None:
+    def _on_image(self, msg: Image) -> None:
         now = self._now_s()
         with self._lock:
             if self._pending is not None:
@@ -362,14 +346,7 @@ class VpsNode(Node):
                 self._outcomes.append(Outcome.REFUSED)
                 self.log.error(f"frame processing failed: {type(exc).__name__}: {exc}", key="internal_error")
 
-    def _process(self, msg: Image | bytes, t_recv: float) -> None:
-        if isinstance(msg, bytes):  # image_transport_raw: the serialized Image
-            try:
-                msg = SerializedImage(parse_image_cdr(msg))
-            except ImageCodecError as exc:
-                self._outcomes.append(Outcome.REFUSED)
-                self._refuse(Refusal.BAD_IMAGE, f"serialized image refused: {exc}")  # no header: no vps/status
-                return
+    def _process(self, msg: Image, t_recv: float) -> None:
         camera = self.camera
         if camera is None:
             self._refuse(Refusal.NO_CAMERA_INFO, "no valid camera_info received yet; frame skipped", msg, t_recv)

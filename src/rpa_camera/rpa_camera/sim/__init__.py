@@ -18,6 +18,9 @@ Make one::
     f.corners_visible, f.in_view  # per corner / whole printed board inside the image
     sim.frame_at_pose(T)          # render any T_target_in_cam (calibration views, tests)
 
+Non-smooth input (5 fps views that jump, dropped frames, a gust, a board that returns after 1 s
+out of view): :mod:`rpa_camera.sim.nonsmooth`.
+
 Conventions
     * Camera optical frame (REP-103): z forward, x right, y down; pixel centres on integers
       (OpenCV). Target frame: :mod:`rpa_camera.target` (z into the board, origin at the first inner
@@ -63,6 +66,7 @@ Rendering is single-threaded OpenCV/numpy (call ``cv2.setNumThreads(1)`` in the 
 on one core); only the one-off ray precompute uses a thread per available core.
 """
 
+from rpa_camera.sim import nonsmooth
 from rpa_camera.sim.camera import REALTIME_HEADROOM, RenderTiming, SimCamera, SimFrame
 from rpa_camera.sim.effects import Effects, apply_effects, motion_kernel
 from rpa_camera.sim.renderer import BACKGROUNDS, Background, Renderer
@@ -104,4 +108,5 @@ __all__ = [
     "hover",
     "landing",
     "motion_kernel",
+    "nonsmooth",
 ]

@@ -4,12 +4,12 @@
 is given: on a 1080p frame of random noise it runs for tens of seconds, on 640 x 360 of
 dense texture still 100-400 ms. So the budget comes from bounding its input: it only
 ever sees windows of at most ``max_window_px`` pixels, or the whole frame downscaled to
-``search_width_px`` when that frame is nearly free of clutter, and no window after the
-best candidate is started once ``budget_ms`` of this thread's CPU time is spent (CPU, not wall
-time: the budget bounds the work a frame may cost, so a busy companion computer, whose other
-processes take the core for a while, finds the same boards as a quiet one; how late a pose may
-be is the newest-frame policy's job). Search order for one frame (the first that finds
-the board wins):
+``search_width_px`` when that frame is nearly free of clutter, and all the pixels it is given in
+one frame are bounded by ``budget_px``. The budget is work (pixels searched), never time: a
+slow core (a Pi 4 is 3-4x slower than this x86) or a busy companion computer finds the same
+boards as a quiet fast one, only later (how late a pose may be is the newest-frame policy's
+job; ``cpu_time_scale`` is the test seam that shows it). Search order for one frame (the first
+that finds the board wins):
 
 1. ``roi``: a window around where the track predicts the corners, resampled so a square
    spans about ``target_square_px`` pixels (shrunk when the board is near and large,
@@ -17,7 +17,9 @@ the board wins):
 2. Fast rejection on the frame downscaled to ``search_width_px``: a chessboard's inner
    corners are strong *saddle points* of the intensity (``Ixy^2 - Ixx Iyy`` large), and a
    frame with fewer such points than the board has corners cannot hold it (about a
-   millisecond).
+   millisecond). With fewer, the saddle points are taken once more at full resolution (a far
+   board's 6 px squares merge at half size; about 4 ms more at 720p), and only then is the frame
+   given up.
 3. ``guided``: the saddle points are grouped into clusters (linked at a few distances,
    so boards of any size group); each cluster with about as many points as the board
    has corners (``n`` to ``max_cluster_factor * n``) is a candidate, and the classic
@@ -38,22 +40,15 @@ There is no unbounded full-resolution pass any more: small, far boards are found
 The saddle threshold is lowered for dim, low-contrast frames (it scales with the square
 of the frame's max - min range below 200 DN), because the saddle strength does.
 
-Cost bounds under motion and near the pad (issue 15 item 6):
-
-- a board whose inner corners the track predicts closer than ``overflow_margin_squares``
-  squares to the frame's edge (or past it) cannot be found whole: the classic detector needs
-  the outer squares too (on the landing descent it found the board at 0.77 squares from the
-  edge, never at 0.16 or less). That frame costs nothing (``last_timing_ms["overflow"]``,
-  ``last_overflow``) and the track coasts;
-- after a whole-frame (``downscaled``) search found nothing, the next ``whole_every - 1``
-  frames skip it (it is the one stage that fails slowly: 50-100 ms on a board cut by the
-  frame edge, or blurred); the saddle clusters and guided windows still run every frame,
-  so a board that forms a cluster is found at once, one found only whole-frame at most
-  ``whole_every - 1`` frames late;
-- while the track predicts the board in view, a frame whose ROI and guided windows missed
-  it (a board blurred past detection, occluded) does not try the whole frame either: the
-  shrunk whole frame does not find what the full-resolution ROI missed (on a fast sequence
-  blurred 1.5 squares long it never did). The search resumes once the track is lost.
+No skipped frame (issue 21 item 1): the track's prediction orders the search and chooses and
+sizes the first window, but it never skips a frame. When the board is predicted closer than
+``overflow_margin_squares`` squares to the frame's edge (or past it), or when the predicted
+window misses, the search goes on in the same frame: the saddle clusters, the guided windows
+and the bounded whole frame, as for a frame without a track. (Until issue 21 such frames were
+skipped, and a failed whole-frame search was skipped on the next 3 frames: on a 5 fps camera
+whose views jump, a third of the boards in full view were never searched.) The cost bound comes
+from the bounds of each search (``max_window_px``, ``max_windows``, ``whole_max_px``, the search
+width) and their sum ``budget_px``, not from skipping.
 
 The corners are then refined with ``cornerSubPix`` at the full resolution with a
 half-window of half the board's shorter square side but at least 5 px (OpenCV's tutorial
@@ -102,8 +97,14 @@ class DetectorConfig:
     roi_min_margin_px: float = 32.0
     saddle_threshold: float = 400.0
     """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
-    budget_ms: float = 40.0
-    """No new classic-detector window is started once the frame has cost this much CPU time (ms)."""
+    budget_px: int = 400_000
+    """Work budget of one frame: the classic detector is given at most this many pixels in all (ROI,
+    guided windows, whole frame); a window that would pass it is not started, and the guided windows
+    leave the clean whole frame its share. Work, not time: the same boards are found on any CPU (the
+    defaults fit ROI + 3 windows + the whole frame at the search width: 40 000 + 3 x 40 000 + 230 400)."""
+    cpu_time_scale: float = 1.0
+    """Test seam: the factor on the CPU time the detector measures (``last_cpu_ms``), as a core this
+    many times slower would see it. No search decision reads the clock, so it changes no detection."""
     max_window_px: int = 40_000
     """Largest guided/ROI window (after resampling) the classic detector is given, pixels."""
     whole_max_px: int = 80_000
@@ -120,8 +121,6 @@ class DetectorConfig:
     subpix_max_half_win: int = 8
     overflow_margin_squares: float = 0.4
     """A predicted inner corner closer than this many squares to the frame's edge: the board is cut."""
-    whole_every: int = 4
-    """After a failed whole-frame search, it runs again only on every ``whole_every``-th frame (1: always)."""
 
 
 class DetectorPath(StrEnum):
@@ -153,32 +152,48 @@ class ChessboardDetector:
         self.last_timing_ms: dict[str, float] = {}
         self.last_windows = 0
         self.last_over_budget = False
-        self._since_whole_fail: int | None = None  # frames since the last failed whole-frame search
+        self.last_pixels = 0
+        """Pixels the classic detector was given in the last frame (what ``budget_px`` counts)."""
+        self.last_cpu_ms = 0.0
+        """CPU time of the last frame's search, times ``cpu_time_scale``."""
+        self.last_overflow = False
 
     def detect(self, gray: np.ndarray, predicted: np.ndarray | None = None) -> Detection | None:
-        """Find the board in the 8-bit ``gray`` image; ``predicted`` (N, 2): where the track expects it."""
+        """Find the board in the 8-bit ``gray`` image; ``predicted`` (N, 2): where the track expects it.
+
+        The prediction only orders the search (its window first) and sizes that window; a frame is never
+        skipped because of it: when the predicted window misses (or the prediction says the board is cut
+        by the frame's edge), the bounded whole-frame search runs in the same frame."""
         cfg = self.config
         self.last_timing_ms = timing = {}
         self.last_windows = 0
+        self.last_pixels = 0
         self.last_over_budget = False
         t_start = time.perf_counter()
-        cpu_start = time.thread_time()  # the budget's clock
+        cpu_start = time.thread_time()
         h, w = gray.shape[:2]
         n = self.target.n_corners
         self.last_overflow = False
+        try:
+            return self._search(gray, predicted, t_start, timing, h, w, n)
+        finally:
+            self.last_cpu_ms = (time.thread_time() - cpu_start) * 1e3 * cfg.cpu_time_scale
+
+    def _search(self, gray: np.ndarray, predicted: np.ndarray | None, t_start: float, timing: dict,
+                h: int, w: int, n: int) -> Detection | None:
+        cfg = self.config
         if predicted is not None:
             p = np.asarray(predicted, dtype=np.float64).reshape(-1, 2)
             sq = square_size_px(p, self.target)
             edge = cfg.overflow_margin_squares * sq
             if (p.min(axis=0) < edge).any() or (p.max(axis=0) > np.array([w - 1, h - 1]) - edge).any():
-                self.last_overflow = True  # cut by the frame edge: no search can find it whole
+                self.last_overflow = True  # predicted cut by the frame edge: no ROI, the whole frame instead
                 timing["overflow"] = (time.perf_counter() - t_start) * 1e3
-                return None
-            det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), sq, DetectorPath.ROI)
-            timing["roi"] = (time.perf_counter() - t_start) * 1e3 - timing.get("subpix", 0.0)
-            if det is not None:
-                self._since_whole_fail = None
-                return det
+            else:
+                det = self._detect_window(gray, p.min(axis=0), p.max(axis=0), sq, DetectorPath.ROI)
+                timing["roi"] = (time.perf_counter() - t_start) * 1e3 - timing.get("subpix", 0.0)
+                if isinstance(det, Detection):
+                    return det
         t0 = time.perf_counter()
         scale = cfg.search_width_px / w if cfg.search_width_px and cfg.search_width_px < w else 1.0
         small = cv2.resize(gray, (round(w * scale), max(1, round(h * scale))), interpolation=cv2.INTER_AREA) \
@@ -186,54 +201,65 @@ class ChessboardDetector:
         lo_dn, hi_dn, _, _ = cv2.minMaxLoc(small)
         threshold = cfg.saddle_threshold * float(np.clip(((hi_dn - lo_dn) / 200.0) ** 2, 0.05, 1.0))  # dim frames
         peaks, strength = saddle_peaks(small, threshold)
+        whole_scale = scale  # the whole-frame search stays at the search width
+        if len(peaks) < n and scale < 1.0:  # a far board's corners merge at the search width: full size
+            scale, small = 1.0, gray
+            peaks, strength = saddle_peaks(gray, threshold)
         timing["saddle"] = (time.perf_counter() - t0) * 1e3
         if len(peaks) < n:
             return None
         clean = len(peaks) <= cfg.whole_max_peaks_factor * n  # few corners: the classic detector is cheap
-        tracked = predicted is not None  # the ROI at full resolution missed it: the whole frame shrunk won't find it
-        if not clean and not tracked:  # large boards in clutter: the whole frame, small enough to be cheap, first
-            det = self._whole(gray, scale, clean)
+        if not clean:  # large boards in clutter: the whole frame, small enough to be cheap, first
+            det = self._whole_search(gray, whole_scale, clean)
             if det is not None:
                 return det
         t0 = time.perf_counter()
         boxes = saddle_clusters(peaks, strength, small.shape, n, cfg.max_cluster_factor)
         timing["clusters"] = (time.perf_counter() - t0) * 1e3
         cells = (self.target.inner_cols + 1) * (self.target.inner_rows + 1)
-        for i, (lo, hi, spacing) in enumerate(boxes[:cfg.max_windows]):
-            if i > 0 and self._spent(cpu_start):  # the best candidate always gets its (bounded) try
-                break
+        # the clean whole frame comes last: the windows leave it its share (when it fits at all)
+        reserve = self._whole_pixels(h, w, whole_scale, clean) if clean else 0
+        reserve = reserve if reserve <= cfg.budget_px else 0
+        for lo, hi, spacing in boxes[:cfg.max_windows]:
             t0 = time.perf_counter()
             lo_f, hi_f = (lo + 0.5) / scale - 0.5, (hi + 0.5) / scale - 0.5
             # The corners' own spacing sizes the window's resampling: the box alone overestimates the
             # squares of a tilted board, and shrinking by it makes the foreshortened ones too small.
             sq = spacing / scale if spacing > 0 else math.sqrt(float(np.prod(hi_f - lo_f + 1.0)) / cells)
-            self.last_windows += 1
             sub0 = timing.get("subpix", 0.0)
-            det = self._detect_window(gray, lo_f, hi_f, sq, DetectorPath.GUIDED, fast_check=False)
+            det = self._detect_window(gray, lo_f, hi_f, sq, DetectorPath.GUIDED, fast_check=False, reserve=reserve)
+            if det is False:  # over the budget: no further window either
+                break
+            self.last_windows += 1
             timing["guided"] = timing.get("guided", 0.0) + (time.perf_counter() - t0) * 1e3 - \
                 (timing.get("subpix", 0.0) - sub0)
             if det is not None:
-                self._since_whole_fail = None
                 return det
-        if clean and not tracked and not self._spent(cpu_start):
-            return self._whole(gray, scale, clean)
-        return None
+        return self._whole_search(gray, whole_scale, clean) if clean else None
+
+    def _afford(self, pixels: int) -> bool:
+        """Charge ``pixels`` of classic-detector input to this frame's work budget; False (nothing
+        charged) when they would pass ``budget_px``."""
+        if self.last_pixels + pixels > self.config.budget_px:
+            self.last_over_budget = True
+            return False
+        self.last_pixels += pixels
+        return True
 
     # ---- internals ------------------------------------------------------------------------------
-    def _whole(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
-        """The classic detector on the whole frame: at the search width when clean, else at max_window_px;
-        skipped on the frames after a failed one (``whole_every``)."""
-        if self._since_whole_fail is not None and self._since_whole_fail < self.config.whole_every - 1:
-            self._since_whole_fail += 1
-            self.last_timing_ms["downscaled_skipped"] = 0.0
-            return None
-        det = self._whole_search(gray, scale, clean)
-        self._since_whole_fail = None if det is not None else 0
-        return det
+    def _whole_scale(self, h: int, w: int, scale: float, clean: bool) -> float:
+        return scale if clean else min(scale, math.sqrt(self.config.whole_max_px / (w * h)))
+
+    def _whole_pixels(self, h: int, w: int, scale: float, clean: bool) -> int:
+        s = min(self._whole_scale(h, w, scale, clean), 1.0)
+        return round(w * s) * max(1, round(h * s))
 
     def _whole_search(self, gray: np.ndarray, scale: float, clean: bool) -> Detection | None:
+        """The classic detector on the whole frame: at the search width when clean, else at ``whole_max_px``."""
         h, w = gray.shape[:2]
-        s = scale if clean else min(scale, math.sqrt(self.config.whole_max_px / (w * h)))
+        s = self._whole_scale(h, w, scale, clean)
+        if not self._afford(self._whole_pixels(h, w, scale, clean)):
+            return None
         whole = cv2.resize(gray, (round(w * s), max(1, round(h * s))), interpolation=cv2.INTER_AREA) \
             if s < 1.0 else gray
         t0 = time.perf_counter()
@@ -243,14 +269,10 @@ class ChessboardDetector:
             return None
         return self._finish(gray, (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5, DetectorPath.DOWNSCALED)
 
-    def _spent(self, cpu_start: float) -> bool:
-        spent = (time.thread_time() - cpu_start) * 1e3 >= self.config.budget_ms
-        self.last_over_budget |= spent
-        return spent
-
     def _detect_window(self, gray: np.ndarray, lo: np.ndarray, hi: np.ndarray, sq: float,
-                       path: DetectorPath, fast_check: bool = False) -> Detection | None:
-        """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled."""
+                       path: DetectorPath, fast_check: bool = False, reserve: int = 0) -> Detection | bool | None:
+        """The classic detector on the box ``lo``..``hi`` of inner corners (squares of ``sq`` px), resampled;
+        False when the window (with ``reserve`` pixels kept for a later search) would pass the budget."""
         cfg = self.config
         h, w = gray.shape[:2]
         # The outer squares lie one square beyond the inner corners, plus a margin: a wide one around a
@@ -265,6 +287,10 @@ class ChessboardDetector:
         crop = gray[y0:y1 + 1, x0:x1 + 1]
         a = float(np.clip(cfg.target_square_px / max(sq, 1e-3), 0.2, 2.0))
         a = min(a, math.sqrt(cfg.max_window_px / crop.size))  # bounded input, bounded cost
+        size = round(crop.shape[1] * a) * round(crop.shape[0] * a) if abs(a - 1.0) > 0.1 else crop.size
+        if self.last_pixels + size + reserve > cfg.budget_px or not self._afford(size):
+            self.last_over_budget = True
+            return False
         if abs(a - 1.0) > 0.1:
             # (bilinear when enlarging: the window only feeds the detector; the corners are refined at full size)
             crop_s = cv2.resize(crop, None, fx=a, fy=a, interpolation=cv2.INTER_AREA if a < 1 else cv2.INTER_LINEAR)

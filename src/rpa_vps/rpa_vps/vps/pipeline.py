@@ -19,8 +19,9 @@ Gates (a rejected pose is not published; ``rejected`` says why, a :class:`Reject
 
 - ``reprojection_error``: RMS reprojection error above ``max_reprojection_px``;
 - ``position_jump`` / ``rotation_jump``: while acquired, the pose moved further than
-  ``max_jump_m + max_speed_mps * dt`` or turned more than
-  ``max_jump_deg + max_rate_dps * dt`` since the last accepted pose.
+  ``max_jump_m + max_speed_mps * dt`` plus what its turn explains, or turned more than
+  ``max_jump_deg + max_rate_dps * dt`` since the last accepted pose. (A quick turn of the camera by
+  theta, a gust, moves the target in the camera frame by up to ``|t| 2 sin(theta / 2)``: no jump.)
 - ``pose``: the solver refused the corners (``rejected_detail`` says why).
 
 The gates only check (:meth:`VpsPipeline._gate` changes nothing); the track's reaction to a
@@ -178,7 +179,10 @@ class VpsPipeline:
         res.timing_ms["detect"] = (t_det - t_start) * 1e3
         if det is not None:
             obj = getattr(det, "object_points", None)  # a ChArUco detection names its corners itself
-            corners = det.corners if obj is not None else orient_corners(det.corners, self.target, gray, predicted)
+            # the order nearest the last accepted corners, not the extrapolated prediction: after a jump (a
+            # low frame rate, a gust) the extrapolation can turn the grid by half a turn, the last view cannot
+            last = self._last_corners if predicted is not None else None
+            corners = det.corners if obj is not None else orient_corners(det.corners, self.target, gray, last)
             self._object_points = self.target.object_points if obj is None else obj
             res.detector_path = det.path
             prior = self._last.R if self.state == TrackState.ACQUIRED and self._last is not None else None
@@ -263,7 +267,12 @@ class VpsPipeline:
         if self.state != TrackState.ACQUIRED or self._last is None:
             return None
         dt = max(stamp_s - self._last_stamp, 0.0)
-        if np.linalg.norm(est.t - self._last.t) > g.max_jump_m + g.max_speed_mps * dt:
+        # A turn of the camera by theta (a gust) moves the target in the camera frame by up to
+        # |t| 2 sin(theta / 2): that much is no jump (theta itself is gated below). Not the camera's
+        # position in the target frame: a planar pose's two modes put it metres apart far out.
+        turn = 2.0 * math.sin(0.5 * min(rotation_angle(est.R, self._last.R), math.pi))
+        allowed = g.max_jump_m + g.max_speed_mps * dt + float(np.linalg.norm(self._last.t)) * turn
+        if np.linalg.norm(est.t - self._last.t) > allowed:
             return Rejection.POSITION_JUMP
         if math.degrees(rotation_angle(est.R, self._last.R)) > g.max_jump_deg + g.max_rate_dps * dt:
             return Rejection.ROTATION_JUMP
