@@ -46,6 +46,8 @@ from rpa_camera.sim import Background, Effects, SimCamera
 from rpa_vps.vps import FrameChain, VpsPipeline, nees, pose_error, pose_from_xyz_rpy_deg
 from rpa_vps.vps.aiding import AidingState, Attitude
 from rpa_vps.vps.frames import CAMERA_DOWN_RPY_DEG, CAMERA_FORWARD_RPY_DEG
+from rpa_vps.vps.pipeline import PipelineConfig
+from rpa_vps.vps.pose import CovarianceModel
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_vps import BOARD, STREAM, TRUE_CAMERA, calibrate
@@ -80,7 +82,8 @@ def camera_pose(rng: np.random.Generator, d: float, oblique: bool) -> Pose:
     return Pose(T.R @ so3_exp([0.0, 0.0, math.radians(rng.uniform(-10, 10))]), T.t)
 
 
-def run(camera, n_per_bin: int, seed: int, progress: bool) -> list[dict]:
+def run(camera, n_per_bin: int, seed: int, progress: bool, config: PipelineConfig | None = None) -> list[dict]:
+    config = PipelineConfig() if config is None else config
     sim = SimCamera(TRUE_CAMERA, BOARD, effects=Effects(**STREAM, seed=seed), supersampling=2,
                     background=Background("noise", seed=3))
     rng = np.random.default_rng(seed)
@@ -90,6 +93,9 @@ def run(camera, n_per_bin: int, seed: int, progress: bool) -> list[dict]:
     key = 0
     for rig, geo, c in cases:
         chain = chain_for(rig)
+        # one pipeline per case and mode, as a node hovering in that bin keeps one: the track is reset
+        # before every frame (no prior, no ROI), the running corner-noise estimate is kept (issue 21)
+        pipes = {mode: VpsPipeline(BOARD, chain, config) for mode in ("unaided", "aided")}
         for _ in range(n_per_bin):
             key += 1
             d = float(rng.uniform(c - 0.25, c + 0.25))
@@ -107,7 +113,8 @@ def run(camera, n_per_bin: int, seed: int, progress: bool) -> list[dict]:
                    # the attitude's own tilt error as a vehicle position error (lever arm = the range)
                    "attitude_floor_pct": float(100 * np.linalg.norm(noise))}
             for mode, a in (("unaided", None), ("aided", (att, AidingState.AIDED))):
-                pipe = VpsPipeline(BOARD, chain)  # every frame on its own: no track, no detector history
+                pipe = pipes[mode]
+                pipe.reset()  # every frame on its own: no track
                 res = pipe.process(gray, camera, key / 30.0, attitude=a)
                 rec[f"{mode}_ok"] = bool(res.detected)
                 rec[f"{mode}_state"] = str(res.aiding)
@@ -141,8 +148,12 @@ def table(recs: list[dict]) -> list[dict]:
                     row[f"{mode}_det_pct"] = 100.0 * len(ok) / max(len(sel), 1)
                     row[f"{mode}_err_mean_pct"] = float(e.mean()) if e.size else math.nan
                     row[f"{mode}_err_median_pct"] = float(np.median(e)) if e.size else math.nan
+                    n6t = np.array([r[f"{mode}_nees6_target"] for r in ok])
                     row[f"{mode}_nees6_mean"] = float(n6.mean()) if n6.size else math.nan
                     row[f"{mode}_nees6_median"] = float(np.median(n6)) if n6.size else math.nan
+                    row[f"{mode}_nees6_target_mean"] = float(n6t.mean()) if n6t.size else math.nan
+                    row[f"{mode}_nees6_over10_pct"] = float(100 * np.mean(n6 > 10)) if n6.size else math.nan
+                    row[f"{mode}_nees6_target_over10_pct"] = float(100 * np.mean(n6t > 10)) if n6t.size else math.nan
                     if mode == "aided":
                         row["aided_used_pct"] = 100.0 * sum(r["aided_state"] == "aided" for r in ok) / max(len(ok), 1)
                 rows.append(row)
@@ -166,6 +177,28 @@ def print_table(rows: list[dict]) -> None:
               f"{_f(r['unaided_nees6_mean'])} / {_f(r['aided_nees6_mean'])}   | "
               f"{_f(r['unaided_nees6_median'])} / {_f(r['aided_nees6_median'])}     | "
               f"{_f(r['aided_used_pct'], '3.0f')}     | {_f(r['attitude_floor_pct'])}")
+
+
+def print_compare(by_window: dict[int, list[dict]]) -> None:
+    """NEES/6 (mean) of the target pose and the vehicle pose, unaided / aided, and the share of frames above
+    10, per bin, for each noise window, on the same frames."""
+    ws = list(by_window)
+    print(f"\nNEES/6 mean by corner-noise window {' vs '.join(map(str, ws))} (same frames; goal 0.5-2 in every bin, "
+          "<= 1 % of frames above 10); target = vps/target/pose, vehicle = vps/vehicle/pose_cov, u / a")
+    print("  rig      geometry  bin m | " + " | ".join(f"w={w}: target u / a, vehicle u / a, >10 %" for w in ws))
+    for i, r in enumerate(by_window[ws[0]]):
+        cells = []
+        for w in ws:
+            q = by_window[w][i]
+            over = max(q[f"{m}_nees6{k}_over10_pct"] for m in ("unaided", "aided") for k in ("", "_target"))
+            cells.append(f"{_f(q['unaided_nees6_target_mean'])} / {_f(q['aided_nees6_target_mean'])}, "
+                         f"{_f(q['unaided_nees6_mean'])} / {_f(q['aided_nees6_mean'])}, {_f(over, '4.0f')}")
+        print(f"  {r['rig']:8s} {r['geometry']:8s} {r['bin_m']:4.1f}  | " + " | ".join(cells))
+    for w in ws:
+        rows = by_window[w]
+        keys = [f"{m}_nees6{k}_mean" for m in ("unaided", "aided") for k in ("", "_target")]
+        outside = sum(not 0.5 <= r[k] <= 2.0 for r in rows for k in keys if math.isfinite(r[k]))
+        print(f"  w={w}: {outside} of {len(rows) * len(keys)} bin means outside 0.5-2")
 
 
 def verdicts(rows: list[dict]) -> dict:
@@ -220,6 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames-per-bin", type=int, default=None)
     p.add_argument("--true-camera", action="store_true", help="use the renderer's true camera model, not ours")
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--noise-windows", default="30",
+                   help="comma-separated CovarianceModel.noise_window values, each run on the same frames; 0 = each "
+                   "frame's residuals alone (before issue 21), 30 = the default running estimate")
     p.add_argument("--out", type=Path, default=ROOT / "bench_results")
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
@@ -234,9 +270,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  fx {calib['fx_err_pct']:+.2f} %, fy {calib['fy_err_pct']:+.2f} %, cx {calib['cx_err_px']:+.2f} px, "
               f"cy {calib['cy_err_px']:+.2f} px, k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f})", flush=True)
     n = args.frames_per_bin or (8 if args.quick else 20)
-    recs = run(camera, n, args.seed, progress=True)
-    rows = table(recs)
+    windows = [int(w) for w in args.noise_windows.split(",")]
+    by_window = {}
+    for w in windows:
+        print(f"noise window {w} ...", flush=True)
+        cfg = PipelineConfig(covariance=CovarianceModel(noise_window=w))
+        recs = run(camera, n, args.seed, progress=True, config=cfg)
+        by_window[w] = (recs, table(recs))
+    recs, rows = by_window[windows[-1]]
     print_table(rows)
+    if len(windows) > 1:
+        print_compare({w: rw for w, (_, rw) in by_window.items()})
     v = verdicts(rows)
     for rig, s in v.items():
         print(f"  {rig}: worst bin aided mean {s['aided_err_mean_max_pct']:.2f} % (median "
@@ -245,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{s['nees6_bins_outside_0.5_2']}")
     result = {"bench": "vps_aiding", "quick": args.quick, "frames_per_bin": n, "attitude_sigma_deg": ATT_SIGMA_DEG,
               "oblique_deg": OBLIQUE_DEG, "calibration": {k: v for k, v in calib.items() if k != "yaml"},
-              "bins": rows, "verdicts": v, "frames": recs, "wall_s": round(time.monotonic() - t0, 1)}
+              "bins": rows, "verdicts": v, "frames": recs, "wall_s": round(time.monotonic() - t0, 1),
+              "bins_by_noise_window": {str(w): rw for w, (_, rw) in by_window.items()}}
     (args.out / "vps_aiding.json").write_text(json.dumps(result, indent=1, default=float))
     plot(rows, args.out / "vps_aiding.png")
     print(f"\nwrote {args.out / 'vps_aiding.json'} and {args.out / 'vps_aiding.png'} in {time.monotonic() - t0:.0f} s")

@@ -64,6 +64,7 @@
 
     # Covariance model (checked for consistency in test/bench/bench_vps.py and bench_vps_aiding.py).
     cov_sigma_floor_px: 0.02
+    cov_noise_window: 30            # floor: the median corner noise of the last 30 frames (0 = this frame's)
     cov_inflation: 1.0
     cov_focal_sigma_rel: 0.001
     cov_principal_sigma_px: 0.1
@@ -78,7 +79,7 @@
 
     # Detector cost controls.
     detector_search_width_px: 640
-    detector_budget_px: 400000     # work budget of a frame: pixels searched in all (not time: any CPU alike)
+    detector_budget_px: 300000     # work budget of a frame: pixels searched in all (not time: any CPU alike)
     detector_max_window_px: 40000  # the most pixels the chessboard detector is given in one window
 
     # What to publish.

@@ -122,6 +122,8 @@ PARAMETERS = ParamSpec(
     Param("gate_max_rate_dps", 360.0, "largest believable rotation rate (deg/s)", 0.0, 1e5),
     Param("gate_reinit_after", 5, "restart the track after this many consecutive jump-gated poses", 1, 1000),
     Param("cov_sigma_floor_px", 0.02, "floor of the corner noise used for the covariance (px)", 0.0, 100.0),
+    Param("cov_noise_window", 30, "floor each frame's corner noise at the median of the last this many frames' "
+          "own estimates (0 = the frame's residuals alone)", 0, 10000),
     Param("cov_inflation", 1.0, "factor on the covariance (correlated corner errors)", 1e-3, 1e6),
     Param("cov_focal_sigma_rel", 0.001, "1-sigma relative focal length uncertainty of the calibration", 0.0, 1.0),
     Param("cov_principal_sigma_px", 0.1, "1-sigma principal point uncertainty (px); also covers errors common "
@@ -138,7 +140,7 @@ PARAMETERS = ParamSpec(
     Param("attitude_gate_chi2", 13.8, "refuse the attitude when the image's own tilt differs from it by more "
           "than this chi-square (2 dof; 13.8 = 99.9 %)", 0.1, 1e6),
     Param("detector_search_width_px", 640, "width of the downscaled whole-frame search; 0 = off", 0, 100000),
-    Param("detector_budget_px", 400000, "work budget of one frame: the most pixels the chessboard detector is "
+    Param("detector_budget_px", 300000, "work budget of one frame: the most pixels the chessboard detector is "
           "given in all (ROI, guided windows, whole frame); work, not time, so any CPU finds the same boards",
           1000, 10**9),
     Renamed("detector_budget_ms", "detector_budget_px"),
@@ -201,7 +203,8 @@ class VpsNode(Node):
             max_rate_dps=p["gate_max_rate_dps"], reinit_after=p["gate_reinit_after"])
         cov = CovarianceModel(
             sigma_floor_px=p["cov_sigma_floor_px"], inflation=p["cov_inflation"],
-            focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"])
+            focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"],
+            noise_window=p["cov_noise_window"])
         det = DetectorConfig(search_width_px=p["detector_search_width_px"], budget_px=p["detector_budget_px"],
                              max_window_px=p["detector_max_window_px"])
         timeout = p["track_timeout_s"]

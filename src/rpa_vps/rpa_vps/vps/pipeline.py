@@ -52,7 +52,7 @@ from rpa_vps.vps.aiding import (
 from rpa_vps.vps.charuco import CharucoDetector
 from rpa_vps.vps.detector import ChessboardDetector, DetectorConfig, DetectorPath, orient_corners
 from rpa_vps.vps.frames import FrameChain
-from rpa_vps.vps.pose import CovarianceModel, PoseEstimate, solve_pose
+from rpa_vps.vps.pose import CovarianceModel, NoiseHistory, PoseEstimate, solve_pose
 
 
 class TrackState(StrEnum):
@@ -152,6 +152,8 @@ class VpsPipeline:
         self._corner_dt = 0.0
         self._jump_rejects = 0
         self._object_points = target.object_points  # this frame's correspondences (ChArUco: a subset)
+        self.noise = NoiseHistory(config.covariance.noise_window)
+        """The running corner-noise estimate (kept across track resets: it belongs to the images)."""
         self.aiding_geometry = AidingGeometry(frames.T_target_in_map.R, frames.T_base_in_cam.R,
                                               config.aiding.tilt_sigma_rad)
 
@@ -186,15 +188,17 @@ class VpsPipeline:
             self._object_points = self.target.object_points if obj is None else obj
             res.detector_path = det.path
             prior = self._last.R if self.state == TrackState.ACQUIRED and self._last is not None else None
+            cov_model = self.noise.model(cfg.covariance)
             try:
                 est = solve_pose(self._object_points, corners, camera, prior_R=prior,
                                  ambiguity_ratio=cfg.ambiguity_ratio, ambiguity_gap=cfg.ambiguity_gap,
-                                 cov_model=cfg.covariance)
+                                 cov_model=cov_model)
             except (ValueError, np.linalg.LinAlgError) as exc:
                 est = None
                 res.rejected, res.rejected_detail = Rejection.POSE, str(exc)
+            own_residuals = est.residuals_px if est is not None else None  # the image's alone, for the noise
             if est is not None and attitude is not None and cfg.aiding.enabled:
-                est = self._aid(est, corners, camera, attitude, res)
+                est = self._aid(est, corners, camera, attitude, res, cov_model)
             res.timing_ms["pose"] = (time.perf_counter() - t_det) * 1e3
             if est is not None:
                 res.estimate = est
@@ -207,6 +211,7 @@ class VpsPipeline:
                         self._jump_rejects += 1
                 else:
                     self._accept(est, corners, stamp_s, reinit=reinit)
+                    self.noise.add(own_residuals)
                     res.detected = True
                     res.target_in_cam = Pose(est.R, est.t)
                     res.target_cov = est.cov
@@ -221,7 +226,8 @@ class VpsPipeline:
 
     # ---- internals ------------------------------------------------------------------------------
     def _aid(self, est: PoseEstimate, corners: np.ndarray, camera: CameraModel,
-             attitude: tuple[Attitude | None, AidingState], res: VpsResult) -> PoseEstimate:
+             attitude: tuple[Attitude | None, AidingState], res: VpsResult,
+             cov_model: CovarianceModel) -> PoseEstimate:
         """The attitude-aided pose, or ``est`` with ``res.aiding`` saying why not."""
         att, state = attitude
         if att is None or state != AidingState.AIDED:
@@ -242,7 +248,7 @@ class VpsPipeline:
             # the other mode is refined too only when the image did not already rule it out
             contender = alt is not None and est.alternative_rms_px <= 3.0 * self.config.ambiguity_ratio * est.rms_px
             aided = solve_pose_aided(self._object_points, corners, camera, est, geom, att,
-                                     self.config.covariance, starts=[alt] if contender else None)
+                                     cov_model, starts=[alt] if contender else None)
         except np.linalg.LinAlgError as exc:
             res.aiding, res.aiding_detail = AidingState.INCONSISTENT, f"aided solve failed: {exc}"
             return est

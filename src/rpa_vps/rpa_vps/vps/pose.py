@@ -25,7 +25,10 @@ How the pose is found:
    for pixel noise.
 4. The covariance is ``s^2 (J^T J)^-1`` with the analytic reprojection Jacobian ``J``
    (pixels per unit of the 6-vector above) and ``s^2`` the measured residual variance
-   (``sum r^2 / (2N - 6)``), floored at ``sigma_floor_px`` and scaled by ``inflation``.
+   (``sum r^2 / (2N - 6)``), floored at ``sigma_floor_px`` and scaled by ``inflation``. The
+   pipeline raises that floor to the median of the recent frames' own estimates
+   (:class:`NoiseHistory`, ``noise_window`` frames): one frame's 64 degrees of freedom sometimes
+   fit far below the true noise.
    An intrinsics term adds the pose scatter that the stated calibration uncertainty
    (relative focal length, principal point) would cause, because a calibration error, or
    any error common to all corners, is a bias the residuals cannot see.
@@ -42,7 +45,8 @@ motion blur, through a camera model from our own calibration: test/bench/bench_v
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections import deque
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -67,6 +71,40 @@ class CovarianceModel:
     mode_temper: float = 4.0
     """The likelihood ratio of the two planar modes is computed as if only 1 in this many
     residuals were independent (blur and JPEG correlate neighbouring corner errors)."""
+    noise_window: int = 30
+    """The pipeline floors a frame's corner noise at the median of the last this many frames' own
+    estimates (:class:`NoiseHistory`); 0: this frame's residuals alone."""
+
+
+class NoiseHistory:
+    """The running corner-noise estimate: the median of the last ``window`` frames' per-axis residual
+    sigmas (``sqrt(sum r^2 / (2N - 6))``, unfloored), a floor for the next frame's.
+
+    One frame's residuals are a poor estimate of the corner noise: 35 corners give 64 degrees of
+    freedom, and beyond ~1.75 m face-on a third of the frames fitted to 0.02-0.05 px against a typical
+    0.15 px, with no smaller error (issue 21: NEES/6 median 6.5 on those frames). The noise changes
+    with range, blur and light much more slowly than from frame to frame, so the recent frames'
+    median is the better estimate, and the frame's own when it is larger (a blurred frame)."""
+
+    def __init__(self, window: int) -> None:
+        self._s: deque[float] = deque(maxlen=max(int(window), 1))
+        self.window = int(window)
+
+    def add(self, residuals_px: np.ndarray) -> None:
+        r = np.asarray(residuals_px, dtype=np.float64).ravel()
+        if self.window > 0 and r.size > 6:
+            s = math.sqrt(float(r @ r) / (r.size - 6))
+            if math.isfinite(s):
+                self._s.append(s)
+
+    def floor_px(self) -> float:
+        """The median of the recent sigmas (0 before any, or with a window of 0)."""
+        return float(np.median(self._s)) if self.window > 0 and self._s else 0.0
+
+    def model(self, base: CovarianceModel) -> CovarianceModel:
+        """``base`` with its floor raised to the running estimate."""
+        f = self.floor_px()
+        return replace(base, sigma_floor_px=f) if f > base.sigma_floor_px else base
 
 
 @dataclass
