@@ -31,8 +31,8 @@ that finds the board wins):
    corner spacing.
 4. ``downscaled``: the classic detector with ``CALIB_CB_FAST_CHECK`` on the whole frame:
    on a clean frame (at most ``whole_max_peaks_factor * n`` saddle points) at the search
-   width, after the guided windows; on a cluttered one downscaled to ``whole_max_px``
-   pixels (cheap; it finds large boards), before them.
+   width but at most ``whole_clean_max_px`` pixels, after the guided windows; on a cluttered
+   one downscaled to ``whole_max_px`` pixels (cheap; it finds large boards), before them.
 
 There is no unbounded full-resolution pass any more: small, far boards are found by the
 ``guided`` windows, which are cut from the full-resolution frame (and upsampled up to 2x).
@@ -97,11 +97,11 @@ class DetectorConfig:
     roi_min_margin_px: float = 32.0
     saddle_threshold: float = 400.0
     """Saddle strength (``Ixy^2 - Ixx Iyy`` of the blurred, downscaled 8-bit image) of a corner candidate."""
-    budget_px: int = 400_000
+    budget_px: int = 300_000
     """Work budget of one frame: the classic detector is given at most this many pixels in all (ROI,
     guided windows, whole frame); a window that would pass it is not started, and the guided windows
     leave the clean whole frame its share. Work, not time: the same boards are found on any CPU (the
-    defaults fit ROI + 3 windows + the whole frame at the search width: 40 000 + 3 x 40 000 + 230 400)."""
+    defaults fit ROI + 3 windows + the whole frame: 40 000 + 3 x 40 000 + 100 000)."""
     cpu_time_scale: float = 1.0
     """Test seam: the factor on the CPU time the detector measures (``last_cpu_ms``), as a core this
     many times slower would see it. No search decision reads the clock, so it changes no detection."""
@@ -111,6 +111,11 @@ class DetectorConfig:
     """Largest downscaled whole cluttered frame the classic detector is given, pixels: 80 000 finds
     every board of the 26 real OpenCV sample views (60 000 missed 4 tilted ones) and kept the
     worst adversarial frame at 55 ms here (90 000: 76 ms)."""
+    whole_clean_max_px: int = 100_000
+    """Largest downscaled whole clean frame, pixels (at most the search width): the search of a board cut
+    by the frame's edge fails slowly, and since no frame is skipped it runs on every frame of the
+    landing's last half metre: 96 ms p95 CPU at 640 x 360 (230 400 px), 41 ms at 100 000, with the same
+    detections on the non-smooth sequences and the landing (issue 21)."""
     max_windows: int = 3
     """At most this many guided windows per frame."""
     max_cluster_factor: float = 3.0
@@ -248,7 +253,8 @@ class ChessboardDetector:
 
     # ---- internals ------------------------------------------------------------------------------
     def _whole_scale(self, h: int, w: int, scale: float, clean: bool) -> float:
-        return scale if clean else min(scale, math.sqrt(self.config.whole_max_px / (w * h)))
+        cap = self.config.whole_clean_max_px if clean else self.config.whole_max_px
+        return min(scale, math.sqrt(cap / (w * h)))
 
     def _whole_pixels(self, h: int, w: int, scale: float, clean: bool) -> int:
         s = min(self._whole_scale(h, w, scale, clean), 1.0)
