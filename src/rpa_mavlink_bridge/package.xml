@@ -13,6 +13,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- rosdistro's key for pip pymavlink (python3-pymavlink-pip is not a key) -->
   <exec_depend>python-pymavlink</exec_depend>

@@ -38,7 +38,10 @@
     landing_target: false             # true for precision landing (PLND_TYPE 1; README: Precision landing)
     landing_target_max_age_s: 0.2
     landing_target_id: 0
-    landing_target_aim_m: [0.0, 0.0, 0.0]   # the pad centre in the target frame: ((cols-1)*s/2, (rows-1)*s/2, 0)
+    landing_target_aim_m: [0.0, 0.0, 0.0]   # [0, 0, 0]: the pad's centre, from vps_node's /tf_static; else a point
+                                            # in the target frame (m)
+    landing_target_board_frame_id: board    # as vps_node's board_frame_id / target_frame_id
+    landing_target_frame_id: target
     landing_target_size_m: [0.0, 0.0]       # printed pad size (m), for size_x / size_y; 0 = not sent
     landing_target_position: true     # position form (BODY_FRD): then PLND_ORIENT 25, PLND_YAW_ALIGN 0
     camera_rpy_deg: [180.0, 0.0, -90.0]     # as vps_node's: downward camera, image top forward

@@ -34,6 +34,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
+import numpy as np
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from rclpy.node import Node
@@ -43,11 +44,12 @@ from rpa_common.errors import UserError
 from rpa_common.log import SafeLog
 from rpa_common.node_main import run_node
 from rpa_common.params import Param, ParamSpec
-from rpa_common.qos import RELIABLE_QOS
-from rpa_common.rotations import CAMERA_DOWN_RPY_DEG
+from rpa_common.qos import LATCHED_QOS, RELIABLE_QOS
+from rpa_common.rotations import CAMERA_DOWN_RPY_DEG, matrix_from_quaternion
 from rpa_common.stamps import header_stamp_ns
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
+from tf2_msgs.msg import TFMessage
 
 from rpa_common import names
 from rpa_interfaces.msg import (
@@ -140,7 +142,13 @@ PARAMETERS = ParamSpec(
     Param("landing_target_id", 0, "LANDING_TARGET target_num", 0, 255),
     Param("landing_target_max_age_s", 0.2, "target poses older than this (stamp vs node clock) are not sent",
           0.01, 5.0),
-    Param("landing_target_aim_m", [0.0, 0.0, 0.0], "the aim point (pad centre) in the target frame (m)", length=3),
+    Param("landing_target_aim_m", [0.0, 0.0, 0.0], "the aim point in the target frame (m); [0, 0, 0], the default: "
+          "the pad's centre, read from /tf_static (landing_target_board_frame_id -> landing_target_frame_id, which "
+          "vps_node latches), for either target type", length=3),
+    Param("landing_target_board_frame_id", names.BOARD_FRAME, "the board frame (the pad's centre) on /tf_static, "
+          "as vps_node's board_frame_id"),
+    Param("landing_target_frame_id", names.TARGET_FRAME, "the target frame of landing_target_topic's poses on "
+          "/tf_static, as vps_node's target_frame_id"),
     Param("landing_target_size_m", [0.0, 0.0], "the pad's size along image x and y (m), for size_x / size_y; "
           "0 = not sent", length=2),
     Param("landing_target_position", True, "send the position form too (x, y, z, q, position_valid 1, "
@@ -225,6 +233,8 @@ class BridgeNode(Node):
         if self.landing is not None:
             self.create_subscription(PoseStamped, p["landing_target_topic"], self._guard(self._on_target_pose),
                                      RELIABLE_QOS)
+            if self.landing.config.aim_m is None:  # aim at the centre: learn it from /tf_static
+                self.create_subscription(TFMessage, names.TF_STATIC, self._guard(self._on_tf_static), LATCHED_QOS)
         steady_timer(self, 1.0, self._guard(self._update_diagnostics))
         self._hold_timer = steady_timer(self, 0.01, self._guard(self._release_held), autostart=False)
         self.link.start()
@@ -240,7 +250,8 @@ class BridgeNode(Node):
         try:
             self.landing = LandingTargetSender(LandingTargetConfig(
                 target_num=p["landing_target_id"], max_age_s=p["landing_target_max_age_s"],
-                aim_m=tuple(p["landing_target_aim_m"]), size_m=tuple(p["landing_target_size_m"]),
+                aim_m=tuple(p["landing_target_aim_m"]) if any(p["landing_target_aim_m"]) else None,
+                size_m=tuple(p["landing_target_size_m"]),
                 camera_rpy_deg=tuple(p["camera_rpy_deg"]), position_form=p["landing_target_position"])) \
                 if p["landing_target"] else None
         except ValueError as exc:
@@ -454,6 +465,17 @@ class BridgeNode(Node):
         self.pub_imu.publish(conversions.imu(self.p["attitude_frame_id"], ImuSample(
             stamp, tuple(q), tuple(w), source), self._imu_covariances))
         self.diag.count("attitude_received")
+
+    def _on_tf_static(self, msg: TFMessage) -> None:
+        board, target = self.p["landing_target_board_frame_id"], self.p["landing_target_frame_id"]
+        for tf in msg.transforms:
+            if tf.header.frame_id == board and tf.child_frame_id == target:
+                r, t = tf.transform.rotation, tf.transform.translation
+                R = matrix_from_quaternion((r.x, r.y, r.z, r.w))
+                if self.landing.set_centre(R, np.array([t.x, t.y, t.z])):
+                    a = self.landing.aim_m
+                    self.log.info(f"landing target: aiming at the pad's centre ({a[0]:.3f}, {a[1]:.3f}, {a[2]:.3f}) m "
+                                  f"in {target}, from /tf_static {board} -> {target}", throttle=False)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation

@@ -2,8 +2,11 @@
 
 Input: the target in the camera optical frame (``vps/target/pose``: ``p_cam = R @ p_target + t``,
 optical frame x right, y down, z forward) and its stamp. The aim point is ``aim_m`` in the
-target frame (the pad's centre: for a chessboard of ``c x r`` inner corners of ``s`` metres,
-whose target frame starts at the first inner corner, ``((c - 1) s / 2, (r - 1) s / 2, 0)``).
+target frame, by default (``None``) the pad's centre: the origin of the board frame, which
+vps_node latches on /tf_static as board -> target (:meth:`LandingTargetSender.set_centre`; for a
+chessboard of ``c x r`` inner corners of ``s`` metres, whose target frame starts at the first
+inner corner, ``((c - 1) s / 2, (r - 1) s / 2, 0)``; for the ChArUco pad its centre likewise).
+Until that centre is known, a target pose is dropped as ``no_aim``.
 
 What goes out, following MAVLink common's LANDING_TARGET:
 
@@ -56,7 +59,7 @@ LANDING_TARGET_TYPE_VISION_FIDUCIAL = 2
 class LandingTargetConfig:
     target_num: int = 0
     max_age_s: float = 0.2
-    aim_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # the aim point in the target frame
+    aim_m: tuple[float, float, float] | None = None  # the aim point in the target frame; None: the centre
     size_m: tuple[float, float] = (0.0, 0.0)  # the pad's width (image x) and height; 0: size not sent
     camera_rpy_deg: tuple[float, float, float] = CAMERA_DOWN_RPY_DEG
     position_form: bool = True
@@ -95,11 +98,14 @@ def camera_in_frd(camera_rpy_deg: tuple[float, float, float]) -> np.ndarray:
 
 
 def landing_target(stamp_ns: int, position: tuple[float, float, float], orientation_xyzw: tuple[float, ...],
-                   config: LandingTargetConfig, R_cam_in_frd: np.ndarray | None = None) -> LandingTarget:
-    """LANDING_TARGET of the target pose in the camera frame (``T_target_in_cam``). ValueError when the
-    aim point is not in front of the camera."""
+                   config: LandingTargetConfig, R_cam_in_frd: np.ndarray | None = None,
+                   aim_m: tuple[float, float, float] | np.ndarray | None = None) -> LandingTarget:
+    """LANDING_TARGET of the target pose in the camera frame (``T_target_in_cam``), aimed at ``aim_m`` (default
+    ``config.aim_m``, else the target frame's origin). ValueError when the aim point is not in front of the
+    camera."""
     R = matrix_from_quaternion(orientation_xyzw)
-    p = R @ np.asarray(config.aim_m, dtype=float) + np.asarray(position, dtype=float)
+    aim = aim_m if aim_m is not None else (config.aim_m if config.aim_m is not None else (0.0, 0.0, 0.0))
+    p = R @ np.asarray(aim, dtype=float) + np.asarray(position, dtype=float)
     if not p[2] > 0:
         raise ValueError(f"the aim point is not in front of the camera (z {p[2]:.3g} m)")
     d = float(np.linalg.norm(p))
@@ -126,6 +132,21 @@ class LandingTargetSender:
     def __post_init__(self) -> None:
         self._R_cf = camera_in_frd(self.config.camera_rpy_deg)
         self._last_ns = -1
+        self.aim_m: np.ndarray | None = None if self.config.aim_m is None else np.asarray(self.config.aim_m, float)
+        """The aim point in the target frame in use; None until the centre is known."""
+
+    def set_centre(self, R_target_in_board: np.ndarray, t_target_in_board: np.ndarray) -> bool:
+        """Learn the pad's centre (the board frame's origin) from ``T_target_in_board`` (``p_board = R p_target
+        + t``), unless ``config.aim_m`` fixes the aim; True when the aim changed."""
+        if self.config.aim_m is not None:
+            return False
+        R, t = np.asarray(R_target_in_board, float), np.asarray(t_target_in_board, float).reshape(3)
+        if not (np.isfinite(R).all() and np.isfinite(t).all()):
+            return False
+        aim = -R.T @ t
+        changed = self.aim_m is None or not np.allclose(aim, self.aim_m)
+        self.aim_m = aim
+        return changed
 
     def process(self, stamp_ns: int, position: tuple[float, float, float], orientation_xyzw: tuple[float, ...],
                 now_ros_ns: int, link_ready: bool = True) -> tuple[LandingTarget | None, str]:
@@ -145,8 +166,10 @@ class LandingTargetSender:
             return self._drop("out_of_order")
         if not link_ready:
             return self._drop("link_down")
+        if self.aim_m is None:
+            return self._drop("no_aim")
         try:
-            lt = landing_target(stamp_ns, position, orientation_xyzw, self.config, self._R_cf)
+            lt = landing_target(stamp_ns, position, orientation_xyzw, self.config, self._R_cf, self.aim_m)
         except ValueError:
             return self._drop("behind_camera")
         self._last_ns = stamp_ns

@@ -191,6 +191,9 @@ def test_landing_target_sender_staleness_order_and_geometry_drops_are_counted():
     s = LandingTargetSender(LandingTargetConfig(max_age_s=0.2, target_num=3))
     now = 10**12
     q = (0, 0, 0, 1)
+    # aiming at the pad's centre (the default), nothing goes out until /tf_static said where it is
+    assert s.process(now - 2 * 10**8, (0.0, 0.0, 1.0), q, now) == (None, "no_aim")
+    assert s.set_centre(np.eye(3), np.zeros(3)) and not s.set_centre(np.eye(3), np.zeros(3))
     lt, why = s.process(now - 10**8, (0.0, 0.0, 1.0), q, now)
     assert lt is not None and why == "" and lt.target_num == 3
     assert s.process(now - 3 * 10**8, (0, 0, 1.0), q, now) == (None, "stale")
@@ -201,4 +204,18 @@ def test_landing_target_sender_staleness_order_and_geometry_drops_are_counted():
     assert s.process(now, (0, 0, 1.0), q, now, link_ready=False) == (None, "link_down")
     assert s.process(now, (0, 0, 1.0), q, now)[0] is not None
     c = s.counters
-    assert (c["landing_target_sent"], c["landing_target_dropped_stale"], c["landing_target_received"]) == (2, 1, 8)
+    assert (c["landing_target_sent"], c["landing_target_dropped_stale"], c["landing_target_received"]) == (2, 1, 9)
+    assert c["landing_target_dropped_no_aim"] == 1
+
+
+def test_the_aim_defaults_to_the_board_frames_origin_and_a_given_aim_wins():
+    """vps_node's board frame is the pad's centre, z out of the face: T_target_in_board = (diag(1, -1, -1),
+    -diag(1, -1, -1) c) for a centre c in the target frame (rpa_vps.vps.frames.target_in_board)."""
+    c = np.array([0.084, 0.056, 0.0])  # a 7 x 5 chessboard of 28 mm: ((7-1) 0.028 / 2, (5-1) 0.028 / 2, 0)
+    flip = np.diag([1.0, -1.0, -1.0])
+    s = LandingTargetSender(LandingTargetConfig())
+    assert s.set_centre(flip, -flip @ c)
+    np.testing.assert_allclose(s.aim_m, c, atol=1e-12)
+    fixed = LandingTargetSender(LandingTargetConfig(aim_m=(0.1, 0.2, 0.0)))
+    assert not fixed.set_centre(flip, -flip @ c)
+    np.testing.assert_allclose(fixed.aim_m, (0.1, 0.2, 0.0))
