@@ -86,8 +86,9 @@ NOTES = (
     "Where ours is clearly ahead is detection (100 % against 64-96 % beyond 3 m) and the frames the tutorial "
     "needs the whole frame for (its p95 latency).",
     "landing_4m: below ~0.25 m above the pad the 7 x 5 chessboard overflows the frame and no chessboard "
-    "detector can find it (path 'none', ~14 % of that run); the predicted overflow makes those frames cost "
-    "~0.1 ms, and after the track times out the slow whole-frame search runs on 1 frame in 4. ChArUco "
+    "detector can find it (path 'none', ~14 % of that run). Since issue 21 no frame is skipped on a "
+    "prediction, so each of those frames runs the bounded search and it fails (~40-50 ms of CPU here, the "
+    "whole frame at 100 000 px most of it; before, ~0.1 ms and the whole frame on 1 frame in 4). ChArUco "
     "(target_type charuco) is the pad for the last half metre.",
 )
 """Written down with the measured figures (issue 15 item 7): why ours does not beat a baseline where it does not."""

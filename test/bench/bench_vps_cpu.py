@@ -18,7 +18,12 @@ Cases, each over ``--seconds`` after a warm-up, alternated ``--repeats`` times (
 - ``dds floor, serialized``: the same with ``raw=True`` (the CDR bytes, no Python message).
 - ``dds floor, glibc malloc``: the same with ``RPA_KEEP_LARGE_BUFFERS=0`` (glibc's defaults).
 - ``vps_node``: the node as ``./rpa sim`` starts it (the board parameters above); ``, before`` with
-  ``RPA_KEEP_LARGE_BUFFERS=0`` (as before). (``vps_node, serialized``, the node's former
+  ``RPA_KEEP_LARGE_BUFFERS=0`` (as before); ``, mono8 stream`` with camera_node publishing ``mono8``
+  (a third of the bytes; vps_node takes any encoding). Issue 21 item 6: a cheaper input is kept
+  only if it wins here. A ``camera/image_raw/compressed`` subscription (camera_node's JPEG decoded
+  to grey) was measured here at 1.06x vps_node's CPU per frame (11.13 vs 10.47 ms, one --quick
+  run, load 5-7) and not kept; ``cv2.IMREAD_REDUCED_GRAYSCALE_2`` decoded a 720p JPEG of quality 80
+  no faster than the full size (1.61 vs 1.56 ms). (``vps_node, serialized``, the node's former
   ``image_transport_raw: true``, measured no cheaper and was removed with that parameter, issue 25.)
 
 Measured here (3 x 8 s, load average 2.2-2.5, CPU ms per frame / % of a core at 30 fps; an earlier
@@ -52,12 +57,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 GOAL_PCT = 25.0
 _GLIBC = {"RPA_KEEP_LARGE_BUFFERS": "0"}
+CAMERA_ENCODING = "camera encoding"
+"""A case parameter for camera_node, not vps_node: the stream's encoding (default bgr8)."""
 CASES: tuple[tuple[str, str, dict, dict], ...] = (  # name, what, vps_node parameters (or raw=), environment
     ("dds floor", "floor", {}, {}),
     ("dds floor, serialized", "floor", {"raw": True}, {}),
     ("dds floor, glibc malloc", "floor", {}, _GLIBC),
     ("vps_node", "node", {}, {}),  # rclpy's Image
     ("vps_node, before", "node", {}, _GLIBC),  # glibc malloc defaults: the node before rpa_common.memory
+    ("vps_node, mono8 stream", "node", {CAMERA_ENCODING: "mono8"}, {}),  # camera_node publishing mono8
 )
 _TICK = os.sysconf("SC_CLK_TCK")
 
@@ -161,10 +169,16 @@ def report(out: dict, args: argparse.Namespace) -> None:
           f"case; % of one core, goal vps_node <= {GOAL_PCT:.0f} %)")
     print(f"  case                    | CPU %  | rate Hz | CPU ms / frame | CPU % at {args.fps:g} fps | load 1 min")
     for name, c in cases.items():
-        print(f"  {name:23s} | {c['cpu_pct']:5.1f}  | {c['rate_hz']:6.1f}  | {c['cpu_ms_per_frame']:10.2f}     | "
+        print(f"  {name:23.23s} | {c['cpu_pct']:5.1f}  | {c['rate_hz']:6.1f}  | {c['cpu_ms_per_frame']:10.2f}     | "
               f"{c['cpu_pct_at_nominal_fps']:10.1f}         | {c['load_1min']:.1f}")
     print("  (glibc malloc / before: RPA_KEEP_LARGE_BUFFERS=0, rpa_common.memory off; serialized: raw=True)")
     print(f"  vps_node detected the board on {vps['detected_pct']:.0f} % of its statuses")
+    for name in ("vps_node, mono8 stream",):  # issue 21 item 6: a cheaper input, kept only if cheaper
+        if name in cases:
+            c = cases[name]
+            out[f"ratio_{name}"] = c["cpu_ms_per_frame"] / vps["cpu_ms_per_frame"]
+            print(f"  {name} / vps_node, CPU per frame: {out[f'ratio_{name}']:.2f} (detected "
+                  f"{c['detected_pct']:.0f} %)")
     print(f"  vps_node / before, CPU per frame: {vps['cpu_ms_per_frame'] / before['cpu_ms_per_frame']:.2f}; "
           f"vps_node - floor at {args.fps:g} fps: {out['vps_over_floor_pct']:.1f} % of a core "
           "(shared 2-core machine: noisy)")
@@ -202,30 +216,36 @@ def main(argv: list[str] | None = None) -> int:
         out: dict = {"bench": "vps_cpu", "fps": args.fps, "size": [1280, 720], "trajectory": args.trajectory,
                      "seconds": args.seconds, "goal_pct": GOAL_PCT, "cpus": os.cpu_count(), "cases": {}}
         statuses: list = []
-        with ros_context("bench_vps_cpu") as node, node_process("rpa_camera", "camera_node", params=cam) as camera:
+        runs: dict[str, list[dict]] = {name: [] for name, *_ in CASES}
+        encodings = dict.fromkeys(params.get(CAMERA_ENCODING, "bgr8") for _, _, params, _ in CASES)
+        with ros_context("bench_vps_cpu") as node:
             node.create_subscription(VpsStatus, names.VPS_STATUS, statuses.append, RELIABLE_QOS)
             board = {"board_inner_cols": 7, "board_inner_rows": 5, "board_square_size_m": 0.028}
-            runs: dict[str, list[dict]] = {name: [] for name, *_ in CASES}
-            for rep in range(args.repeats):  # alternated, so a change in the machine's load hits every case
-                for name, kind, params, env in CASES:
-                    print(f"[{rep + 1}/{args.repeats}] {name} for {args.seconds:g} s ...", flush=True)
-                    if kind == "floor":
-                        runs[name].append(measure_floor(args, raw=bool(params.get("raw")), env=env))
-                        continue
-                    with node_process("rpa_vps", "vps_node", params={**board, **params}, env=env) as vps:
-                        if not wait_for(lambda: len(statuses) > 5, 60.0):
-                            raise SystemExit("bench_vps_cpu: no vps/status from vps_node:\n" +
-                                             "\n".join(vps.output_lines))
-                        n0 = len(statuses)
-                        m = measure(vps, args.seconds, args.warmup_s, count=lambda: len(statuses))
-                        window = statuses[n0:]
-                        m["detected_pct"] = 100.0 * np.mean([s.detected for s in window]) if window else math.nan
-                        runs[name].append(m)
-                    statuses.clear()
+            for enc in encodings:  # one camera_node per stream encoding, its cases alternated under it
+                cases = [c for c in CASES if c[2].get(CAMERA_ENCODING, "bgr8") == enc]
+                with node_process("rpa_camera", "camera_node", params={**cam, "encoding": enc}) as camera:
+                    for rep in range(args.repeats):  # alternated, so a change in the machine's load hits every case
+                        for name, kind, params, env in cases:
+                            print(f"[{rep + 1}/{args.repeats}] {name} for {args.seconds:g} s ...", flush=True)
+                            if kind == "floor":
+                                runs[name].append(measure_floor(args, raw=bool(params.get("raw")), env=env))
+                                continue
+                            node_params = {k: v for k, v in params.items() if k != CAMERA_ENCODING}
+                            with node_process("rpa_vps", "vps_node", params={**board, **node_params}, env=env) as vps:
+                                if not wait_for(lambda: len(statuses) > 5, 60.0):
+                                    raise SystemExit("bench_vps_cpu: no vps/status from vps_node:\n" +
+                                                     "\n".join(vps.output_lines))
+                                n0 = len(statuses)
+                                m = measure(vps, args.seconds, args.warmup_s, count=lambda: len(statuses))
+                                window = statuses[n0:]
+                                m["detected_pct"] = 100.0 * np.mean([s.detected for s in window]) if window \
+                                    else math.nan
+                                runs[name].append(m)
+                            statuses.clear()
+                    if camera.poll() is not None:
+                        raise SystemExit("bench_vps_cpu: camera_node died:\n" + "\n".join(camera.output_lines))
             out["cases"] = {name: _median_case(r) for name, r in runs.items()}
             out["runs"] = runs
-            if camera.poll() is not None:
-                raise SystemExit("bench_vps_cpu: camera_node died:\n" + "\n".join(camera.output_lines))
     report(out, args)
     (args.out / "vps_cpu.json").write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out / 'vps_cpu.json'}")
