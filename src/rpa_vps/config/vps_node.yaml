@@ -64,6 +64,7 @@
 
     # Covariance model (checked for consistency in test/bench/bench_vps.py and bench_vps_aiding.py).
     cov_sigma_floor_px: 0.02
+    cov_noise_window: 30            # floor: the median corner noise of the last 30 frames (0 = this frame's)
     cov_inflation: 1.0
     cov_focal_sigma_rel: 0.001
     cov_principal_sigma_px: 0.1
@@ -76,13 +77,9 @@
     attitude_tilt_sigma_deg: 0.2    # board levelness + camera mounting, added to the attitude's
     attitude_gate_chi2: 13.8        # refuse an attitude the image disagrees with (2 dof, 99.9 %)
 
-    # true: receive camera/image_raw serialized and read the pixels in place (no Python Image per frame);
-    # measured no cheaper than rclpy's Image (bench_vps_cpu.py, docs/vps.md).
-    image_transport_raw: false
-
     # Detector cost controls.
     detector_search_width_px: 640
-    detector_budget_ms: 40.0       # no new search window starts after this (bounds a frame's cost)
+    detector_budget_px: 300000     # work budget of a frame: pixels searched in all (not time: any CPU alike)
     detector_max_window_px: 40000  # the most pixels the chessboard detector is given in one window
 
     # What to publish.
