@@ -19,7 +19,7 @@
   <test_depend>rosgraph_msgs</test_depend>
   <test_depend>std_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python-pymavlink</test_depend>
+  <test_depend>python3-pymavlink-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -14,8 +14,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <!-- rosdistro's key for pip pymavlink (python3-pymavlink-pip is not a key) -->
-  <exec_depend>python-pymavlink</exec_depend>
+  <!-- pip pymavlink: python3-pymavlink-pip (rosdistro #52833, 2026-07-22; python-pymavlink went in #51719) -->
+  <exec_depend>python3-pymavlink-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>diagnostic_msgs</test_depend>

@@ -28,7 +28,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-ruamel.yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- rosbags: no rosdep key in rosdistro (pip only; ./rpa installs it from requirements.in) -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <!-- optional, only to read bags with lz4 / zstd chunks (no rosdep key): pip lz4, backports.zstd -->
 
   <test_depend>python3-pytest</test_depend>

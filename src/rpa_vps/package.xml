@@ -22,7 +22,7 @@
   <test_depend>ament_index_python</test_depend>
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
-  <!-- rosbags (tests read bags with it): no rosdep key (pip only, requirements.in) -->
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
