@@ -129,3 +129,42 @@ def test_another_distro_is_refused_in_one_line(how: str, tmp_path: Path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "humble" in lines[0] and "jazzy" in lines[0], proc.stderr
     assert "mode:" not in proc.stdout
+
+
+VENDORED = ("tf2_msgs", "vision_msgs")
+
+
+def _colcon_packages(base_paths: list[str]) -> set[str]:
+    """The package names colcon discovers in those base paths (colcon list, as ./rpa's build does)."""
+    colcon = Path(sys.executable).with_name("colcon")
+    proc = subprocess.run([str(colcon), "--log-base", "/dev/null", "list", "--names-only", "--base-paths", *base_paths],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return set(proc.stdout.split())
+
+
+@pytest.mark.parametrize("underlay_has", [(), VENDORED])
+def test_vendored_interfaces_build_only_without_an_underlay_that_has_them(fake_underlay: Path, underlay_has):
+    """With apt's tf2_msgs and vision_msgs in the underlay (its ament index) nothing vendored is built;
+    without them both are; and colcon finds exactly that set."""
+    index = fake_underlay / "share" / "ament_index" / "resource_index" / "packages"
+    for pkg in underlay_has:
+        (index / pkg).touch()
+    p = plan({"RPA_ROS_PREFIX": str(fake_underlay)})
+    built = p["vendored interfaces built here"].split()
+    assert sorted(built) == sorted(set(VENDORED) - set(underlay_has))
+    assert sorted(p["vendored interfaces from the underlay"].split()) == sorted(underlay_has)
+    found = _colcon_packages(["src", *(f"src/vendor_interfaces/{b}" for b in built)])
+    assert found & set(VENDORED) == set(built)
+    assert {"rpa_vps", "rpa_cnn", "rpa_interfaces"} <= found
+
+
+def test_rosdep_sees_tf2_msgs_and_vision_msgs_as_dependencies():
+    """rosdep's `--from-paths src --ignore-src` crawls src with catkin_pkg (honouring COLCON_IGNORE): the
+    vendored copies are not source packages to it, so it installs apt's for the packages that need them."""
+    from catkin_pkg.packages import find_packages
+
+    found = {pkg.name: pkg for pkg in find_packages(str(ROOT / "src")).values()}
+    assert not set(VENDORED) & set(found)
+    wanted = {d.name for pkg in found.values() for d in (*pkg.exec_depends, *pkg.build_depends, *pkg.test_depends)}
+    assert set(VENDORED) <= wanted
