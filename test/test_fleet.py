@@ -119,3 +119,80 @@ def test_two_namespaced_pipelines_do_not_cross_talk_and_record_and_analyse_apart
         # every matched frame in the range bin of this vehicle's height (0.5-1.0 m vs 1.0-1.5 m)
         bins = [b for b in acc["bins"] if b["frames"]]
         assert [b["range_lo_m"] for b in bins] == [0.5 * int(h / 0.5)], (ns, bins)
+
+
+VEHICLE_YAML = """\
+# one vehicle, no namespace of its own: bringup --namespace gives it one (and prefixes its frames)
+processes:
+  - name: vps_node
+    package: rpa_vps
+    executable: vps_node
+    params: {{board_inner_cols: 7, board_inner_rows: 5, board_square_size_m: 0.028, publish_ap_tf: true}}
+  - name: camera
+    package: rpa_camera
+    executable: camera_node
+    params: {{board_inner_cols: 7, board_inner_rows: 5, board_square_size_m: 0.028, source: sim, fps: 10.0,
+              width: 640, height: 360, encoding: mono8, sim_trajectory: static, sim_distance_m: {height},
+              sim_timing: realtime}}
+"""
+
+
+def test_a_fleet_started_by_namespace_alone_has_one_tf_tree_and_its_own_ap_tf(tmp_path):
+    """Two vehicles from the same bring-up file, told apart only by ``bringup --namespace``: on the shared
+    /tf and /tf_static no frame has two parents, each vehicle's camera -> base_link -> map chain resolves
+    (base_link at that vehicle's height), the board is shared, and each vehicle's ArduPilot odometry
+    is on its own ``/<ns>/ap/tf``, none on the root's /ap/tf."""
+    from contextlib import ExitStack
+
+    from rpa_common.qos import AP_TF_QOS, LATCHED_QOS
+
+    edges: dict[str, set[str]] = {}
+    dynamic_z: dict[str, list[float]] = {}
+    ap: dict[str, list] = {"/ap/tf": [], **{names.resolve(names.AP_TF, ns): [] for ns in HEIGHT_M}}
+
+    def on_tf(msg: TFMessage) -> None:
+        for t in msg.transforms:
+            edges.setdefault(t.child_frame_id, set()).add(t.header.frame_id)
+            if t.child_frame_id.endswith(names.BASE_FRAME):
+                dynamic_z.setdefault(t.child_frame_id, []).append(t.transform.translation.z)
+
+    with ExitStack() as stack:
+        node = stack.enter_context(ros_context("fleet_tf_test"))
+        node.create_subscription(TFMessage, names.TF, on_tf, 50)
+        node.create_subscription(TFMessage, names.TF_STATIC, on_tf, LATCHED_QOS)
+        for topic, got in ap.items():
+            node.create_subscription(TFMessage, topic, got.append, AP_TF_QOS)
+        procs = []
+        for ns, h in HEIGHT_M.items():
+            f = tmp_path / f"{ns}.yaml"
+            f.write_text(VEHICLE_YAML.format(height=h))
+            procs.append(stack.enter_context(node_process("rpa_vision_bringup", "bringup",
+                                                          args=[str(f), "--namespace", ns])))
+
+        def enough() -> bool:
+            return all(len(dynamic_z.get(f"{ns}/{names.BASE_FRAME}", [])) >= 3
+                       and len(ap[names.resolve(names.AP_TF, ns)]) >= 3
+                       and f"{ns}/{names.CAMERA_FRAME}" in edges for ns in HEIGHT_M)
+
+        assert wait_for(lambda: enough() or any(p.poll() is not None for p in procs), TIMEOUT_S), _tails(procs)
+        assert all(p.poll() is None for p in procs), _tails(procs)
+    assert all(p.returncode == 0 for p in procs), _tails(procs)
+
+    two_parents = {child: parents for child, parents in edges.items() if len(parents) > 1}
+    assert not two_parents, f"frames with two parents on /tf + /tf_static: {two_parents}"
+    parent = {child: next(iter(parents)) for child, parents in edges.items()}
+    for ns, h in HEIGHT_M.items():
+        chain = [f"{ns}/{names.CAMERA_FRAME}"]
+        while chain[-1] in parent and len(chain) < 10:
+            chain.append(parent[chain[-1]])
+        assert chain == [f"{ns}/{names.CAMERA_FRAME}", f"{ns}/{names.BASE_FRAME}", names.MAP_FRAME], chain
+        z = dynamic_z[f"{ns}/{names.BASE_FRAME}"]
+        assert all(abs(v - h) < 0.05 for v in z), (ns, z)
+        # AP_DDS compares the frame ids with strcmp: its odometry keeps the bare names, on the vehicle's topic
+        for msg in ap[names.resolve(names.AP_TF, ns)]:
+            (t,) = msg.transforms
+            assert (t.header.frame_id, t.child_frame_id) == (names.ODOM_FRAME, names.BASE_FRAME)
+            assert abs(t.transform.translation.z - h) < 0.05
+    assert parent[names.BOARD_FRAME] == names.MAP_FRAME and parent[names.TARGET_FRAME] == names.BOARD_FRAME
+    assert not {f for f in edges if f.split("/")[-1] in names.VEHICLE_FRAMES and "/" not in f}, edges
+    assert ap["/ap/tf"] == []

@@ -7,8 +7,9 @@ Topics are **relative** (``vps/target/pose``): a node started in namespace ``/ua
 ``/uav1/vps/target/pose``, and two vehicles on one DDS domain do not mix. The exceptions are
 absolute by the convention of their tools: ``/diagnostics`` (diagnostic_aggregator),
 ``/tf`` and ``/tf_static`` (tf2: one tree; a fleet keeps its vehicles apart by frame ids, see
-:func:`prefixed_frame`), ``/clock`` (ROS time) and ``/ap/tf`` (ArduPilot's AP_DDS reads its
-external odometry there).
+:func:`prefixed_frame`) and ``/clock`` (ROS time). ``ap/tf``, where ArduPilot's AP_DDS reads its
+external odometry, is relative: at the root it is AP_DDS's ``/ap/tf``, and in a fleet each
+vehicle's is its own (``/uav1/ap/tf``), so that one autopilot never takes another's odometry.
 
 Frame ids follow REP-105 / REP-103. A vehicle's own frames can carry a prefix
 (``uav1/base_link``) so that several vehicles share one tf tree; ``map``, ``board`` and
@@ -45,13 +46,15 @@ CNN_CLASSIFICATION = "classification"
 CNN_VISION_INFO = "vision_info"
 CNN_OVERLAY = "overlay"
 
+# --- ArduPilot's AP_DDS -----------------------------------------------------------------------
+AP_TF = "ap/tf"
+"""AP_DDS external odometry (``rt/ap/tf`` in DDS at the root namespace; per vehicle in a fleet)."""
+
 # --- absolute by their tools' convention ------------------------------------------------------
 DIAGNOSTICS = "/diagnostics"
 TF = "/tf"
 TF_STATIC = "/tf_static"
 CLOCK = "/clock"
-AP_TF = "/ap/tf"
-"""ArduPilot's AP_DDS external odometry (``rt/ap/tf`` in DDS)."""
 
 # --- frame ids --------------------------------------------------------------------------------
 MAP_FRAME = "map"

@@ -8,7 +8,7 @@ from rpa_common import names
 def test_topics_relative_except_the_conventional_absolute_ones():
     topics = {k: v for k, v in vars(names).items() if k.isupper() and isinstance(v, str) and not k.endswith("_FRAME")}
     absolute = {k for k, v in topics.items() if v.startswith("/")}
-    assert absolute == {"DIAGNOSTICS", "TF", "TF_STATIC", "CLOCK", "AP_TF"}
+    assert absolute == {"DIAGNOSTICS", "TF", "TF_STATIC", "CLOCK"}
     assert len(set(topics.values())) == len(topics)  # no two constants name the same topic
 
 

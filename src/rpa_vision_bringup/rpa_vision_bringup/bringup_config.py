@@ -4,6 +4,7 @@ A bring-up file is the suite's replacement for a launch file (``launch`` is not 
 PyPI). It is YAML::
 
     namespace: ""            # optional, e.g. uav1 -> /uav1/vps/... (bringup --namespace replaces it)
+    prefix_frames: true      # optional (default true): in a namespace, the vehicle's frame ids get it too
     env: {ROS_DOMAIN_ID: "7"}
     processes:
       - name: camera          # becomes the node name (__node:=camera)
@@ -17,6 +18,14 @@ PyPI). It is YAML::
 
 ``package://PKG/path`` resolves through the ament index to ``share/PKG/path``;
 a relative path resolves against the bring-up file's folder.
+
+**A fleet's TF tree.** In a namespace (``uav1``), every frame id that belongs to the vehicle
+(:data:`rpa_common.names.VEHICLE_FRAMES`: ``odom``, ``base_link``, ``camera_optical_frame``) is
+prefixed with it (``uav1/base_link``), so that vehicles sharing ``/tf`` do not give one
+``base_link`` two parents; ``map``, ``board`` and ``target`` are the world's and stay shared. The
+nodes' frame parameters (:data:`VEHICLE_FRAME_PARAMS`) are set to the prefixed frame unless the
+file (``params`` or the ``params_file``) already gives them a frame of its own; ``prefix_frames:
+false`` turns this off. The runner and the launch files both go through :func:`load`.
 """
 
 from __future__ import annotations
@@ -44,6 +53,7 @@ class Bringup:
     respawn: dict[str, bool] = field(default_factory=dict)
     namespace: str = ""
     env: dict[str, str] = field(default_factory=dict)
+    frame_prefix: str = ""  # what the vehicle's frame ids were prefixed with ("" = none)
 
 
 def resolve_path(path: str, base: Path) -> Path:
@@ -68,10 +78,42 @@ def load(path: str | Path, namespace: str | None = None) -> Bringup:
     return parse(data, path.parent, str(path), namespace)
 
 
+VEHICLE_FRAME_PARAMS: dict[tuple[str, str], dict[str, str]] = {
+    ("rpa_camera", "camera_node"): {"frame_id": names.CAMERA_FRAME},
+    ("rpa_vps", "vps_node"): {"camera_frame_id": names.CAMERA_FRAME, "base_frame_id": names.BASE_FRAME,
+                              "odom_frame_id": names.ODOM_FRAME},
+    ("rpa_mavlink_bridge", "bridge_node"): {"attitude_frame_id": names.BASE_FRAME},
+}
+"""Per executable: the parameters that hold one of the vehicle's frame ids, with their defaults."""
+
+
+def _file_params(path: Path, node: str) -> dict[str, Any]:
+    """The parameters a ROS params file gives node ``node`` (sections ``/**``, ``node``, ``/**/node``)."""
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise BringupError(f"params_file {path}: cannot be read ({exc.__class__.__name__})") from None
+    out: dict[str, Any] = {}
+    if isinstance(data, Mapping):
+        for key, sec in data.items():
+            if str(key) in ("/**", node, f"/**/{node}") and isinstance(sec, Mapping):
+                out.update(sec.get("ros__parameters") or {})
+    return out
+
+
+def _prefix_vehicle_frames(spec_key: tuple[str, str], params: dict[str, Any], file_params: Mapping[str, Any],
+                           prefix: str) -> None:
+    """Set each vehicle frame parameter of this executable to its ``prefix``-ed frame, in ``params``."""
+    for name, default in VEHICLE_FRAME_PARAMS.get(spec_key, {}).items():
+        value = params.get(name, file_params.get(name, default))
+        if value in names.VEHICLE_FRAMES:
+            params[name] = names.prefixed_frame(str(value), prefix)
+
+
 _PROCESS_KEYS = {"name", "package", "executable", "params", "params_file", "args", "remaps", "respawn", "env"}
 
 
-def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> ProcessSpec:
+def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str], prefix: str = "") -> ProcessSpec:
     """One checked ``processes`` entry (``where`` names it in errors; ``taken``: names used before)."""
     if not isinstance(p, Mapping):
         raise BringupError(f"{where} is not a mapping")
@@ -88,11 +130,16 @@ def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> 
     if not all(isinstance(k, str) for k in params):
         raise BringupError(f"{where}: parameter names must be strings")
     extra: list[str] = []
+    file_params: dict[str, Any] = {}
     if p.get("params_file"):
         pf = resolve_path(str(p["params_file"]), base)
         if not pf.is_file():
             raise BringupError(f"{where}: params_file not found: {pf}")
         extra = ["--params-file", str(pf)]
+        if prefix:
+            file_params = _file_params(pf, p["name"])
+    if prefix:
+        _prefix_vehicle_frames((p["package"], p["executable"]), params, file_params, prefix)
     remaps = {str(k): str(v) for k, v in (p.get("remaps") or {}).items()}
     if ns:
         remaps["__ns"] = "/" + ns
@@ -103,7 +150,7 @@ def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> 
 def parse(data: Any, base: Path, source: str = "bring-up", namespace: str | None = None) -> Bringup:
     if not isinstance(data, Mapping) or not isinstance(data.get("processes"), list) or not data["processes"]:
         raise BringupError(f"{source}: needs a non-empty 'processes' list")
-    unknown = set(data) - {"processes", "namespace", "env"}
+    unknown = set(data) - {"processes", "namespace", "env", "prefix_frames"}
     if unknown:
         raise BringupError(f"{source}: unknown key(s) {', '.join(sorted(unknown))}")
     given = namespace if namespace is not None else str(data.get("namespace") or "")
@@ -111,14 +158,17 @@ def parse(data: Any, base: Path, source: str = "bring-up", namespace: str | None
         ns = names.normalize_namespace(given).strip("/")
     except ValueError as exc:
         raise BringupError(f"{source}: {exc}") from None
+    if not isinstance(data.get("prefix_frames", True), bool):
+        raise BringupError(f"{source}: prefix_frames must be true or false")
+    prefix = ns if data.get("prefix_frames", True) else ""
     env = {str(k): str(v) for k, v in (data.get("env") or {}).items()}
     procs: list[ProcessSpec] = []
     respawn: dict[str, bool] = {}
     for i, p in enumerate(data["processes"]):
-        spec = _process(p, f"{source}: processes[{i}]", base, ns, respawn)
+        spec = _process(p, f"{source}: processes[{i}]", base, ns, respawn, prefix)
         procs.append(spec)
         respawn[spec.name] = bool(p.get("respawn", False))
-    return Bringup(procs, respawn, ns, env)
+    return Bringup(procs, respawn, ns, env, prefix)
 
 
 RESPAWN_DELAY_S = 1.0  # launch_ros respawns after a fixed delay; the runner's first backoff step

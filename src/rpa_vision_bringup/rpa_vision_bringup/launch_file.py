@@ -13,7 +13,10 @@ the YAML changes both; there is nothing to regenerate::
 
 Launch arguments:
 
-- ``namespace``: the namespace of every node (default: the YAML's ``namespace``);
+- ``namespace``: the namespace of every node (default: the YAML's ``namespace``); as under the
+  runner, it also prefixes the vehicle's frame ids (``uav1/base_link``; see
+  :mod:`rpa_vision_bringup.bringup_config`), so the YAML is read again once the argument is known
+  (an ``OpaqueFunction``);
 - ``dds_profile``: ``FASTRTPS_DEFAULT_PROFILES_FILE`` for every node (default: the
   environment's, else the shipped ``config/fastdds_shm.xml``: shared memory, loopback only,
   as ``./rpa`` sets it), unless the YAML's ``env`` sets it.
@@ -47,14 +50,11 @@ def config_for(launch_file: str | Path) -> Path:
 def describe(launch_file: str | Path) -> Any:
     """The ``LaunchDescription`` of the bring-up YAML that belongs to ``launch_file``."""
     from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, Shutdown
-    from launch.substitutions import EnvironmentVariable, LaunchConfiguration
-    from launch_ros.actions import Node
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import EnvironmentVariable
 
     yaml_path = config_for(launch_file)
-    b = load(yaml_path)
-    namespace = LaunchConfiguration("namespace")
-    dds = LaunchConfiguration("dds_profile")
+    b = load(yaml_path)  # a bad file fails here, before anything starts
     entities: list[Any] = [
         DeclareLaunchArgument("namespace", default_value=b.namespace,
                               description=f"namespace of every node (default: {yaml_path.name}'s)"),
@@ -63,10 +63,21 @@ def describe(launch_file: str | Path) -> Any:
                               description=f"{DDS_ENV} of every node (default: the environment's, else the shipped "
                                           f"{SHIPPED}: shared memory, loopback only)"),
     ]
+    entities.append(OpaqueFunction(function=_nodes, args=[yaml_path]))
+    return LaunchDescription(entities)
+
+
+def _nodes(context: Any, yaml_path: Path) -> list[Any]:
+    """The nodes, once the ``namespace`` argument is known: the file loaded in that namespace."""
+    from launch.actions import Shutdown
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    b = load(yaml_path, LaunchConfiguration("namespace").perform(context))
+    out = []
     for kw in node_kwargs(b):
-        kw["namespace"] = namespace
-        kw["additional_env"] = {DDS_ENV: dds, **kw["additional_env"]}
+        kw["additional_env"] = {DDS_ENV: LaunchConfiguration("dds_profile"), **kw["additional_env"]}
         if not kw["respawn"]:
             kw["on_exit"] = Shutdown(reason=f"{kw['name']} exited (not marked respawn in {yaml_path.name})")
-        entities.append(Node(**kw))
-    return LaunchDescription(entities)
+        out.append(Node(**kw))
+    return out

@@ -17,7 +17,10 @@ too. The signatures, from the Jazzy sources:
 - ``launch/substitutions/launch_configuration.py``: ``LaunchConfiguration(self, variable_name,
   *, default=None)``; ``environment_variable.py``: ``EnvironmentVariable(self, name, *,
   default_value='')``; ``launch/actions/shutdown_action.py``: ``Shutdown(self, *,
-  reason='reason not given', **kwargs)``; ``launch/launch_description.py``:
+  reason='reason not given', **kwargs)``; ``launch/actions/opaque_function.py``:
+  ``OpaqueFunction(self, *, function, args=None, kwargs=None, **left_over_kwargs)``, whose
+  ``function(context, *args, **kwargs)`` returns the actions, and ``LaunchConfiguration.perform(context)``
+  is ``context.launch_configurations[variable_name]``; ``launch/launch_description.py``:
   ``LaunchDescription(self, initial_entities=None, *, deprecated_reason=None)``.
 
 The expected values come from the YAML itself (``yaml.safe_load``) and the ament index, not
@@ -70,9 +73,22 @@ class Shutdown(_Recorded):
         self.reason = reason
 
 
+class OpaqueFunction(_Recorded):
+    def __init__(self, *, function, args=None, kwargs=None, **left_over_kwargs):
+        self.function, self.args, self.kwargs = function, list(args or []), dict(kwargs or {})
+
+
+class LaunchContext:
+    def __init__(self, launch_configurations):
+        self.launch_configurations = dict(launch_configurations)
+
+
 class LaunchConfiguration(_Recorded):
     def __init__(self, variable_name, *, default=None):
         self.variable_name, self.default = variable_name, default
+
+    def perform(self, context):
+        return context.launch_configurations[self.variable_name]
 
     def __eq__(self, other):
         return isinstance(other, LaunchConfiguration) and other.variable_name == self.variable_name
@@ -100,7 +116,8 @@ class Node(_Recorded):
 def fake_launch(monkeypatch):
     mods = {
         "launch": {"LaunchDescription": LaunchDescription},
-        "launch.actions": {"DeclareLaunchArgument": DeclareLaunchArgument, "Shutdown": Shutdown},
+        "launch.actions": {"DeclareLaunchArgument": DeclareLaunchArgument, "Shutdown": Shutdown,
+                           "OpaqueFunction": OpaqueFunction},
         "launch.substitutions": {"LaunchConfiguration": LaunchConfiguration,
                                  "EnvironmentVariable": EnvironmentVariable},
         "launch_ros": {},
@@ -128,11 +145,17 @@ def bringup_yamls() -> list[Path]:
                   and "processes" in yaml.safe_load(p.read_text()))
 
 
-def split(ld: LaunchDescription) -> tuple[dict[str, DeclareLaunchArgument], list[dict]]:
+def split(ld: LaunchDescription, **given: str) -> tuple[dict[str, DeclareLaunchArgument], list[dict]]:
+    """The declared arguments, and the nodes as ``ros2 launch`` would start them: each argument is
+    its default unless ``given`` (``namespace="uav2"`` as ``namespace:=uav2``), then the opaque
+    functions run with that context."""
     args = {e.name: e for e in ld.entities if isinstance(e, DeclareLaunchArgument)}
-    nodes = [e.kw for e in ld.entities if isinstance(e, Node)]
-    assert len(args) + len(nodes) == len(ld.entities), ld.entities
-    return args, nodes
+    funcs = [e for e in ld.entities if isinstance(e, OpaqueFunction)]
+    assert len(args) + len(funcs) == len(ld.entities), ld.entities
+    context = LaunchContext({**{k: a.default_value for k, a in args.items()}, **given})
+    made = [a for f in funcs for a in f.function(context, *f.args, **f.kwargs)]
+    assert all(isinstance(a, Node) for a in made), made
+    return args, [a.kw for a in made]
 
 
 def test_every_bringup_yaml_has_a_launch_file_and_every_launch_file_a_yaml():
@@ -174,7 +197,7 @@ def test_shipped_launch_file_starts_exactly_the_yaml(fake_launch, yaml_path):
     assert [n["name"] for n in nodes] == [p["name"] for p in raw["processes"]]
     for node, proc in zip(nodes, raw["processes"], strict=True):
         assert (node["package"], node["executable"]) == (proc["package"], proc["executable"])
-        assert node["namespace"] == LaunchConfiguration("namespace")
+        assert node["namespace"] == (raw.get("namespace") or "").strip("/")
         files = [str(resolve_package_url(proc["params_file"]))] if proc.get("params_file") else []
         assert node["parameters"] == files + ([proc["params"]] if proc.get("params") else [])
         for f in files:
@@ -277,3 +300,55 @@ def test_a_launch_file_without_its_yaml_says_which_file(fake_launch, tmp_path):
     shutil.copy(LAUNCH / "pi_vps.launch.py", launch)
     with pytest.raises(BringupError, match=r"config/gone\.yaml"):
         run_launch_file(launch)
+
+
+def test_a_namespace_prefixes_the_vehicle_frames_in_launch_and_runner_alike(fake_launch):
+    """pi_vps with namespace:=uav2 (launch) and --namespace uav2 (runner): the camera's, vps_node's and the
+    bridge's vehicle frames become uav2/..., map and the board stay shared, and both start the same."""
+    from rpa_vision_bringup.runner import ProcessSpec
+
+    _, plain = split(run_launch_file(LAUNCH / "pi_vps.launch.py"))
+    _, fleet = split(run_launch_file(LAUNCH / "pi_vps.launch.py"), namespace="uav2")
+    by = {n["name"]: n for n in fleet}
+    assert all(n["namespace"] == "uav2" for n in fleet)
+    frames = {name: {k: v for d in by[name]["parameters"] if isinstance(d, dict) for k, v in d.items()
+                     if k.endswith("frame_id")} for name in by}
+    assert frames["camera"] == {"frame_id": "uav2/camera_optical_frame"}
+    assert frames["vps_node"] == {"camera_frame_id": "uav2/camera_optical_frame", "base_frame_id": "uav2/base_link",
+                                  "odom_frame_id": "uav2/odom"}  # map_frame_id / board_frame_id: the file's
+    assert frames["mavlink_bridge"] == {"attitude_frame_id": "uav2/base_link"}
+    assert frames["recorder"] == {}
+    # without a namespace nothing is prefixed (the camera's frame_id is the file's own)
+    assert {k: v for n in plain for d in n["parameters"] if isinstance(d, dict) for k, v in d.items()
+            if k.endswith("frame_id")} == {"frame_id": "camera_optical_frame"}
+    # the runner: the same -p values, after the params file (so they win over it)
+    specs = {s.name: s for s in load(CONFIG / "pi_vps.yaml", "uav2").processes}
+    for name, node in by.items():
+        spec: ProcessSpec = specs[name]
+        assert spec.params == ({} if len(node["parameters"]) == len(spec.ros_args) // 2
+                               else node["parameters"][-1])
+        assert spec.remaps["__ns"] == "/uav2"
+
+
+def test_frames_the_file_names_itself_are_kept_and_prefix_frames_false_turns_it_off(tmp_path):
+    (tmp_path / "vps.yaml").write_text("/**:\n  ros__parameters: {base_frame_id: body, odom_frame_id: odom}\n")
+    text = """
+        namespace: uav1
+        processes:
+          - {name: vps_node, package: rpa_vps, executable: vps_node, params_file: vps.yaml,
+             params: {camera_frame_id: uav1/cam}}
+    """
+    b = load(_yaml(tmp_path, "a.yaml", text))
+    assert b.frame_prefix == "uav1"
+    # the file's own frames (body, uav1/cam) stay; odom, a vehicle frame, is prefixed
+    assert b.processes[0].params == {"camera_frame_id": "uav1/cam", "odom_frame_id": "uav1/odom"}
+    with_flag = text.replace("namespace: uav1", "namespace: uav1\n        prefix_frames: FLAG")
+    off = load(_yaml(tmp_path, "b.yaml", with_flag.replace("FLAG", "false")))
+    assert off.frame_prefix == "" and off.processes[0].params == {"camera_frame_id": "uav1/cam"}
+    with pytest.raises(BringupError, match="prefix_frames must be true or false"):
+        load(_yaml(tmp_path, "c.yaml", with_flag.replace("FLAG", "maybe")))
+
+
+def _yaml(tmp_path: Path, name: str, text: str) -> Path:
+    (tmp_path / name).write_text(textwrap.dedent(text).lstrip())
+    return tmp_path / name
