@@ -62,3 +62,36 @@ def test_rpa_run_cli_reports_a_missing_executable_without_traceback():
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()]
     assert "Traceback" not in proc.stderr
+
+
+def _rpa(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(ROOT / "rpa"), *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_rpa_run_and_exec_work_in_the_callers_folder(tmp_path: Path):
+    """From a folder outside the repository, ``./rpa run`` and ``./rpa exec`` resolve relative paths and
+    write relative outputs there (``./rpa`` itself works in the repository to build)."""
+    here = tmp_path / "flights"
+    here.mkdir()
+    assert not here.resolve().is_relative_to(ROOT)
+    proc = _rpa(here, "exec", "python", "-c", "import os, pathlib; print(os.getcwd()); "
+                "pathlib.Path('runs/cnn_x').mkdir(parents=True)")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == str(here)
+    assert (here / "runs" / "cnn_x").is_dir() and not (ROOT / "runs" / "cnn_x").exists()
+    # a relative bring-up file, as the user typed it
+    (here / "one.yaml").write_text("processes:\n  - {name: mon, package: rpa_vision_bringup, "
+                                   "executable: flight_monitor}\n")
+    proc = _rpa(here, "run", "rpa_vision_bringup", "bringup", "one.yaml", "--check")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("mon: ") and "flight_monitor" in proc.stdout
+    # the issue's example: a relative dataset folder is found (and refused for what it holds, not as missing)
+    (here / "bad" / "oneclass" / "cat").mkdir(parents=True)
+    proc = _rpa(here, "run", "rpa_cnn", "train", "bad/oneclass")
+    assert proc.returncode == 2
+    assert "contain no images" in proc.stderr and "does not exist" not in proc.stderr, proc.stderr
+
+
+def test_runs_is_ignored_by_git():
+    proc = subprocess.run(["git", "check-ignore", "-q", "runs/cnn_20260101-000000/model.onnx"], cwd=ROOT)
+    assert proc.returncode == 0
