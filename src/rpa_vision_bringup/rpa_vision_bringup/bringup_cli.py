@@ -3,6 +3,10 @@
 The deployment entry point (a systemd unit runs it on the companion computer).
 Processes marked ``respawn`` are restarted when they die, with a backoff of 1, 2,
 4 ... 30 s; any other process dying stops the whole bring-up with exit code 1.
+A process that exits with code 2 (the suite's start-up refusal: a bad parameter, a missing
+camera_info file) is not restarted, whether marked ``respawn`` or not, since it would only be
+refused again: the bring-up says so with that process's last line and stops with exit code 2
+(which the systemd unit does not restart either: ``RestartPreventExitStatus=2``).
 SIGINT/SIGTERM stop every process cleanly (exit 0).
 """
 
@@ -16,7 +20,7 @@ from pathlib import Path
 
 from rpa_common.cli import SignalStop, cli_main
 
-from rpa_vision_bringup.bringup_config import load, resolve_path
+from rpa_vision_bringup.bringup_config import CONFIG_ERROR_EXIT, load, resolve_path
 from rpa_vision_bringup.runner import Runner
 
 MAX_BACKOFF_S = 30.0
@@ -51,6 +55,13 @@ def _run(argv: Sequence[str] | None) -> int:
                 code = proc.poll()
                 if code is None or name in pending:
                     continue
+                if code == CONFIG_ERROR_EXIT:
+                    last = next((ln for ln in reversed(run.captured.get(name, [])) if ln.strip()), "")
+                    print(f"bringup: {name} refused to start (exit code 2: {last.strip() or 'no output'}); "
+                          "not restarting it: stopping", flush=True)
+                    stop.requested = True
+                    rc = CONFIG_ERROR_EXIT
+                    break
                 if not b.respawn[name]:
                     print(f"bringup: {name} exited with code {code}; stopping", flush=True)
                     stop.requested = True

@@ -171,6 +171,10 @@ def parse(data: Any, base: Path, source: str = "bring-up", namespace: str | None
     return Bringup(procs, respawn, ns, env, prefix)
 
 
+CONFIG_ERROR_EXIT = 2
+"""The exit code of a node that refused to start (``rpa_common.node_main``: a UserError, such as a
+missing camera_info file): the runner and the launch files do not respawn it."""
+
 RESPAWN_DELAY_S = 1.0  # launch_ros respawns after a fixed delay; the runner's first backoff step
 
 

@@ -22,8 +22,9 @@ Launch arguments:
   as ``./rpa`` sets it), unless the YAML's ``env`` sets it.
 
 As under the runner, a process marked ``respawn`` is restarted (after
-:data:`bringup_config.RESPAWN_DELAY_S`; launch has no growing backoff), and any other process
-exiting shuts the whole launch down. ``launch``/``launch_ros`` are imported only here, when
+:data:`bringup_config.RESPAWN_DELAY_S`; launch has no growing backoff) unless it exits with code
+2 (it refused its configuration: the launch shuts down rather than respawn it every second), and
+any other process exiting shuts the whole launch down. ``launch``/``launch_ros`` are imported only here, when
 ``ros2 launch`` calls the launch file; they are not on PyPI (see ``docs/deploy.md``).
 """
 
@@ -32,7 +33,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rpa_vision_bringup.bringup_config import load, node_kwargs
+from rpa_vision_bringup.bringup_config import CONFIG_ERROR_EXIT, load, node_kwargs
 from rpa_vision_bringup.dds_profile import SHIPPED
 
 LAUNCH_SUFFIX = ".launch.py"
@@ -79,5 +80,21 @@ def _nodes(context: Any, yaml_path: Path) -> list[Any]:
         kw["additional_env"] = {DDS_ENV: LaunchConfiguration("dds_profile"), **kw["additional_env"]}
         if not kw["respawn"]:
             kw["on_exit"] = Shutdown(reason=f"{kw['name']} exited (not marked respawn in {yaml_path.name})")
+        else:
+            kw["on_exit"] = _refusal_shuts_down(kw["name"])
         out.append(Node(**kw))
     return out
+
+
+def _refusal_shuts_down(name: str) -> Any:
+    """``on_exit`` of a respawned node: an exit with code 2 (it refused its configuration, e.g. a
+    missing camera_info file) shuts the launch down instead of respawning it every second; the
+    shutdown ends the respawn delay before the respawn happens (launch's ``ExecuteLocal``)."""
+    from launch.actions import Shutdown
+
+    def on_exit(event: Any, context: Any) -> Any:
+        if event.returncode == CONFIG_ERROR_EXIT:
+            return Shutdown(reason=f"{name} refused to start (exit code 2, see its last line); not respawning it")
+        return None
+
+    return on_exit

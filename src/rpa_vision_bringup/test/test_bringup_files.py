@@ -101,3 +101,22 @@ def test_package_paths_resolve_through_the_ament_index_and_name_a_missing_packag
     assert resolve_path("rel.yaml", tmp_path) == tmp_path / "rel.yaml"
     with pytest.raises(BringupError, match=r"^package://nope/b.yaml: package 'nope' not found$"):
         resolve_path("package://nope/b.yaml", tmp_path)
+
+
+def test_a_node_that_refuses_its_configuration_is_not_respawned(tmp_path):
+    """pi_vps's camera with a camera_info file that does not exist: one clear line, exit 2, no restart loop."""
+    f = write(tmp_path, f"""
+        processes:
+          - name: camera
+            package: rpa_camera
+            executable: camera_node
+            params: {{source: sim, fps: 5.0, camera_info_url: {tmp_path / "missing.yaml"}}}
+            respawn: true
+    """)
+    proc = subprocess.run([sys.executable, "-m", "rpa_vision_bringup.bringup_cli", str(f), "--duration", "20"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "restarting in" not in proc.stdout
+    [line] = [ln for ln in proc.stdout.splitlines() if ln.startswith("bringup: camera")]
+    assert "refused to start (exit code 2" in line and "missing.yaml" in line, proc.stdout
+    assert "Traceback" not in proc.stdout + proc.stderr

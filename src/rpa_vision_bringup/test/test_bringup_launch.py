@@ -207,7 +207,12 @@ def test_shipped_launch_file_starts_exactly_the_yaml(fake_launch, yaml_path):
         assert node["ros_arguments"] is None
         assert node["respawn"] is bool(proc.get("respawn", False))
         if node["respawn"]:
-            assert node["respawn_delay"] == RESPAWN_DELAY_S and "on_exit" not in node
+            assert node["respawn_delay"] == RESPAWN_DELAY_S
+            # a start-up refusal (exit 2) shuts the launch down instead of respawning it; a crash respawns
+            refused = node["on_exit"](types.SimpleNamespace(returncode=2), None)
+            assert isinstance(refused, Shutdown) and proc["name"] in refused.reason
+            assert node["on_exit"](types.SimpleNamespace(returncode=1), None) is None
+            assert node["on_exit"](types.SimpleNamespace(returncode=-9), None) is None
         else:
             assert isinstance(node["on_exit"], Shutdown) and proc["name"] in node["on_exit"].reason
         env = {**(raw.get("env") or {}), **(proc.get("env") or {})}
