@@ -284,6 +284,7 @@ class VpsNode(Node):
 
     def _aiding_config(self, p: dict) -> AidingConfig:
         self.aiding = bool(p["attitude_aiding"])
+        self._aiding_warned: set[str] = set()  # the fallback states warned about once already
         self.attitude_max_age_s = float(p["attitude_max_age_s"])
         self.attitude_default_sigma = math.radians(p["attitude_default_sigma_deg"])
         return AidingConfig(enabled=self.aiding, max_age_s=self.attitude_max_age_s, gate_chi2=p["attitude_gate_chi2"],
@@ -397,8 +398,15 @@ class VpsNode(Node):
             self.diag.count("poses_published")
             self.diag.count(f"aiding_{res.aiding}")
             if res.aiding not in (AidingState.AIDED, AidingState.OFF):
-                self.log.info(f"attitude aiding: {res.aiding}{': ' + res.aiding_detail if res.aiding_detail else ''}; "
-                              "unaided pose", key=f"aiding_{res.aiding}")
+                # WARN the first time per state (e.g. no bridge running), then DEBUG: the count is in diagnostics
+                line = (f"attitude aiding: {res.aiding}{': ' + res.aiding_detail if res.aiding_detail else ''}; "
+                        "unaided pose")
+                if res.aiding not in self._aiding_warned:
+                    self._aiding_warned.add(res.aiding)
+                    self.log.warning(f"{line} (further ones at DEBUG, counted in diagnostics aiding_{res.aiding})",
+                                     throttle=False)
+                else:
+                    self.log.debug(line, key=f"aiding_{res.aiding}")
             self._outcomes.append(Outcome.POSE)
         elif res.rejected is not None:
             self.diag.count(rejected_counter(res))

@@ -111,7 +111,11 @@ def _err(h: Harness) -> float:
 def test_1_without_attitude_the_pose_is_unaided_and_says_missing(graph):
     h, proc = graph
     assert h.send_until(lambda: h.last_status("missing")), (proc.output_lines[-10:], h.status[-1:])
-    assert wait_for(lambda: h.counters.get("aiding_missing", 0) > 0, 5.0)
+    # more unaided poses, until diagnostics has counted several
+    assert h.send_until(lambda: h.counters.get("aiding_missing", 0) >= 3), h.counters
+    # one WARN, not an INFO line every 2 s: the rest are DEBUG (not shown) and counted
+    said = [line for line in proc.output_lines if "attitude aiding: missing" in line]
+    assert len(said) == 1 and "[WARN]" in said[0] and "aiding_missing" in said[0], said
 
 
 def test_2_a_fresh_true_attitude_aids_the_pose(graph):
