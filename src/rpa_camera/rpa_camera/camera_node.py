@@ -106,8 +106,9 @@ PARAMETERS = ParamSpec(
     Param("reconnect_initial_s", 0.5, "first re-open delay of a lost stream/device (s)", 0.01, 60.0),
     Param("reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0),
     Param("stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0),
-    Param("wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
-          "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
+    Param("wait_for_subscribers", 0, "wait until this many subscribers matched the image topics "
+          "(camera/image_raw and camera/image_raw/compressed together) before the first frame (for a file or "
+          "folder played once: no frame lost to discovery); 0: do not wait",
           0, 10000),
     Param("wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
           "0: wait as long as it takes", 0.0, 86400.0),
@@ -313,17 +314,22 @@ class CameraNode(Node):
             self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
         return True
 
+    def _image_subscribers(self) -> int:
+        """Subscribers matched on the image topics: camera/image_raw and camera/image_raw/compressed."""
+        return self.image_pub.get_subscription_count() + self.jpeg_pub.get_subscription_count()
+
     def _wait_for_subscribers(self, stop: threading.Event) -> None:
-        """Hold the first frame until ``wait_for_subscribers`` subscribers matched camera/image_raw
-        (or ``wait_for_subscribers_timeout_s`` passed)."""
+        """Hold the first frame until ``wait_for_subscribers`` subscribers matched the image topics the
+        camera offers, raw or compressed (or ``wait_for_subscribers_timeout_s`` passed)."""
         n = self.wait_subscribers
         if n <= 0:
             return
         t0 = time.monotonic()
-        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} before the first frame"
+        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} or "
+                      f"{self.jpeg_pub.topic_name} before the first frame"
                       + (f" (at most {self.wait_timeout_s:g} s)" if self.wait_timeout_s else ""), throttle=False)
         while not stop.is_set():
-            have = self.image_pub.get_subscription_count()
+            have = self._image_subscribers()
             waited = time.monotonic() - t0
             if have >= n:
                 self.log.info(f"{have} subscriber(s) matched after {waited:.1f} s: publishing", throttle=False)
@@ -362,7 +368,7 @@ class CameraNode(Node):
         info.header = img.header
         if self.clock_pub is not None:
             self.clock_pub.publish(self._Clock(clock=stamp))
-        if self.image_pub.get_subscription_count() == 0:
+        if self._image_subscribers() == 0:
             self.diag.count("published unmatched")  # nobody could receive it: not a drop, but lost
         self.image_pub.publish(img)
         self.info_pub.publish(info)
@@ -444,8 +450,8 @@ class CameraNode(Node):
         if self.failed:
             self.diag.status(ERROR, f"capture stopped: {self.failed}")
         elif self.waiting:
-            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on camera/image_raw "
-                                   f"({self.image_pub.get_subscription_count()} matched)")
+            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on the image topics "
+                                   f"({self._image_subscribers()} matched)")
         elif self.finished:
             self.diag.status(WARN, f"finished: {self.finished}")
         elif not s.connected:

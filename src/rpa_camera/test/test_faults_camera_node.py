@@ -14,7 +14,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rpa_common.qos import RELIABLE_QOS, SENSOR_QOS
 from rpa_common.testing import node_process, ros_context, wait_for
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CompressedImage, Image
 
 from rpa_camera.camera_sources import CameraSource, Frame
 from rpa_camera.image_codec import image_to_array
@@ -94,7 +94,10 @@ def _grey_folder(folder: Path, n: int, corrupt: tuple[int, ...] = ()) -> Path:
     return folder
 
 
-def _index(img: Image) -> int:
+def _index(img: Image | CompressedImage) -> int:
+    if isinstance(img, CompressedImage):  # a JPEG of a uniform grey decodes to within a level or two
+        grey = cv2.imdecode(np.frombuffer(bytes(img.data), np.uint8), cv2.IMREAD_GRAYSCALE)
+        return round((int(grey[0, 0]) - 5) / 10)
     return (int(image_to_array(img)[0, 0]) - 5) // 10
 
 
@@ -124,9 +127,11 @@ def test_folder_with_a_corrupt_image_keeps_publishing_with_no_logger_error(tmp_p
     assert {_index(i) for i in images} == {0, 1, 3, 4}
 
 
-def test_wait_for_subscribers_loses_no_frame_to_a_late_subscriber(tmp_path: Path) -> None:
+@pytest.mark.parametrize("topic", ["camera/image_raw", "camera/image_raw/compressed"])
+def test_wait_for_subscribers_loses_no_frame_to_a_late_subscriber(tmp_path: Path, topic: str) -> None:
+    """Any image topic counts: a recorder of only the compressed images is waited for too."""
     folder = _grey_folder(tmp_path / "frames", 12)
-    images: list[Image] = []
+    images: list = []
     diags: list[DiagnosticArray] = []
     params = {"source": str(folder), "fps": 10.0, "encoding": "mono8", "loop": False, "wait_for_subscribers": 1}
     with ros_context("faults_camera_wait") as node:
@@ -136,7 +141,8 @@ def test_wait_for_subscribers_loses_no_frame_to_a_late_subscriber(tmp_path: Path
             # the node is up and holding its first frame: only then does the subscriber start
             assert wait_for(lambda: any("waiting for 1 subscriber" in s.message for s in _statuses(diags)),
                             30.0), out()
-            node.create_subscription(Image, "camera/image_raw", images.append, SENSOR_QOS)
+            node.create_subscription(Image if topic == "camera/image_raw" else CompressedImage, topic,
+                                     images.append, SENSOR_QOS)
             assert wait_for(lambda: len(images) >= 12, 30.0), out()
             assert wait_for(lambda: any(s.message.startswith("finished") for s in _statuses(diags)), 10.0), out()
             last = _values(_statuses(diags)[-1])
