@@ -390,14 +390,42 @@ def track_summary(status: Sequence[Any]) -> dict[str, Any]:
     }
 
 
+def _publisher_key(msg: Any) -> str | None:
+    """Which publisher a message on a many-publisher topic came from: a DiagnosticArray's first status
+    name (``camera: camera``; each node publishes its own array on /diagnostics); None otherwise."""
+    status = getattr(msg, "status", None)
+    if isinstance(status, (list, tuple)) and status and hasattr(status[0], "hardware_id"):
+        return str(status[0].name)
+    return None
+
+
+def _missing(stamps: list[float]) -> int:
+    """Frames missing from one publisher's stream: gaps beyond its median period (StreamStats)."""
+    stamps = sorted(stamps)
+    dt = np.diff(np.array(stamps))
+    dt = dt[dt > 0]
+    s = StreamStats(expected_period_s=float(np.median(dt)) if dt.size else None)
+    for st in stamps:
+        s.add(st, st)
+    return s.missing
+
+
 def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-topic statistics from (topic, bag time ns, decoded msg) tuples."""
+    """Per-topic statistics from (topic, bag time ns, decoded msg) tuples.
+
+    ``missing`` counts gaps per publisher: on /diagnostics, where every node publishes its own
+    array, per node (``publishers`` says how many), since the interleaved stamps of several
+    publishers have no one period to miss frames of."""
     per: dict[str, list[tuple[float, float]]] = {}
+    by_pub: dict[str, dict[str, list[float]]] = {}
     counts: dict[str, int] = {}
     for topic, t_ns, msg in messages:
         counts[topic] = counts.get(topic, 0) + 1
         if hasattr(msg, "header"):
             per.setdefault(topic, []).append((header_stamp_s(msg), t_ns * 1e-9))
+            key = _publisher_key(msg)
+            if key is not None and header_stamp_s(msg) > 0.0:
+                by_pub.setdefault(topic, {}).setdefault(key, []).append(header_stamp_s(msg))
     out: dict[str, dict[str, Any]] = {}
     for topic, n in sorted(counts.items()):
         pairs = sorted(per.get(topic, []))
@@ -421,13 +449,15 @@ def topic_stats(messages: Iterable[tuple[str, int, Any]]) -> dict[str, dict[str,
             entry.update({
                 "rate_hz_from_stamps": (len(pairs) - 1) / (stamps[-1] - stamps[0])
                 if stamps[-1] > stamps[0] else math.nan,
-                "missing": s.missing,
+                "missing": sum(_missing(v) for v in by_pub[topic].values()) if topic in by_pub else s.missing,
                 "latency_median_ms": s.latency_percentile_ms(50),
                 "latency_p95_ms": s.latency_percentile_ms(95),
                 "bag_time_span_s": float(rx.max() - rx.min()),
                 "stamp_clock_ratio": float((stamps[-1] - stamps[0]) / (rx.max() - rx.min()))
                 if rx.max() > rx.min() else math.nan,
             })
+        if topic in by_pub:
+            entry["publishers"] = len(by_pub[topic])
         out[topic] = entry
     return out
 

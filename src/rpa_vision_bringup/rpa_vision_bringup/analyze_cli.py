@@ -112,12 +112,16 @@ def _bag_topics(bag: Path) -> list[str]:
 def _namespace(bag: Path, given: str | None) -> str:
     """The pipeline namespace to analyse in ``bag``: ``--namespace``, else the only one the bag's VPS
     topics are under (the root when there are none, or when the root is among them)."""
+    found = an.bag_namespaces(_bag_topics(bag))
     if given is not None:
         try:
-            return names.normalize_namespace(given)
+            ns = names.normalize_namespace(given)
         except ValueError as exc:
             raise UserError(f"--namespace: {exc}") from None
-    found = an.bag_namespaces(_bag_topics(bag))
+        if found and ns not in found:
+            raise UserError(f"--namespace {ns or '/'}: {bag} has no pipeline there; its namespaces: "
+                            + ", ".join(f or "/ (the root)" for f in found))
+        return ns
     if not found or "" in found:
         return ""
     if len(found) > 1:

@@ -65,6 +65,13 @@ def test_a_fleet_bag_needs_the_namespace_and_each_gives_its_own_accuracy(tmp_pat
         assert rep["accuracy"]["position_error_mean_m"] == pytest.approx(want, abs=1e-9)
     assert analyze_main([str(tmp_path / "b"), "--namespace", "1bad", "--out", str(tmp_path / "y")]) == 2
     assert "--namespace" in capsys.readouterr().err
+    # a namespace the bag does not hold: exit 2 naming those it does (it used to report "skipped", exit 0)
+    for wrong in ("uav3", "/"):
+        assert analyze_main([str(tmp_path / "b"), "--namespace", wrong, "--out", str(tmp_path / "z")]) == 2
+        err = capsys.readouterr().err
+        assert "has no pipeline there; its namespaces: /uav1, /uav2" in err and "Traceback" not in err, err
+        assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "z").exists()
 
 
 def test_compare_finds_the_old_bags_own_namespace(tmp_path):

@@ -36,3 +36,28 @@ def test_steady_rate_excludes_the_warm_up():
     assert math.isclose(s.steady_rate_hz, 10.0, rel_tol=1e-9)
     assert s.rate_hz < 9.0
     assert StreamStats().steady_rate_hz == 0.0
+
+
+def test_diagnostics_missing_counts_per_publishing_node():
+    """/diagnostics carries one array per node: two nodes at 1 Hz, interleaved, one losing 2 arrays -> 2
+    missing (over one stream of both the 'period' would be 0.5 s and 'missing' a count of nothing)."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    from rpa_vision_bringup.analysis import topic_stats
+
+    def arr(name: str, t: float) -> DiagnosticArray:
+        m = DiagnosticArray(status=[DiagnosticStatus(name=name, hardware_id="x")])
+        m.header.stamp = Time(sec=int(t), nanosec=round((t % 1) * 1e9))
+        return m
+
+    msgs = []
+    for i in range(20):
+        msgs.append(("/diagnostics", round((1000 + i) * 1e9), arr("camera: camera", 1000.0 + i)))
+        if i not in (7, 8):
+            msgs.append(("/diagnostics", round((1000.3 + i) * 1e9), arr("vps_node: vps", 1000.3 + i)))
+    # a burst of a third node's arrays 0.1 s apart: its own period, nothing missing
+    msgs += [("/diagnostics", round((1005 + k / 10) * 1e9), arr("recorder: recorder", 1005 + k / 10)) for k in range(5)]
+    d = topic_stats(sorted(msgs, key=lambda m: m[1]))["/diagnostics"]
+    assert d["messages"] == 43 and d["publishers"] == 3
+    assert d["missing"] == 2
