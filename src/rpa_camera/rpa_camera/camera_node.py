@@ -204,9 +204,19 @@ class CameraNode(Node):
                               on_give_up=self._on_capture_give_up, backoff_s=0.2, max_backoff_s=2.0,
                               max_restarts=max_restarts, stop=self._stop)
         self._worker.start()
-        size = f"{width or 'native'}x{height or 'native'}"
-        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
-                      f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({self._size_and_rate(fps)}, "
+                      f"{encoding}), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+
+    def _size_and_rate(self, fps: float) -> str:
+        """``1280x720, 30 fps`` as published: the output size where the source knows its native one
+        (a bag, before the first frame), and the source's own rate when ``fps`` is 0."""
+        native = self.source.native_size
+        w, h = self.source.output.target_size(*native) if native else (self.cfg.width, self.cfg.height)
+        size = f"{w or 'native'}x{h or 'native'}"
+        rate = fps or float(getattr(self.source, "fps", 0.0) or 0.0)
+        if not rate:
+            return f"{size}, as fast as the source delivers"
+        return f"{size}, {rate:.4g} fps" + ("" if fps else " (the source's)")
 
     def _create_publishers(self) -> None:
         """camera/image_raw, its JPEG and camera/camera_info (REP-2003: a driver publishes reliable);

@@ -141,3 +141,21 @@ def test_an_undecodable_frame_is_skipped_and_counted(tmp_path):
     assert stamps == [T0_NS, T0_NS + 2]
     assert stats.read_failures == 1 and "frame 1" in stats.last_error and "not decodable" in stats.last_error
     assert any(level == "warning" and "skipped" in m for level, m in events)
+
+
+def test_camera_node_on_a_bag_logs_its_real_size_and_rate(tmp_path):
+    """camera_node with width/height/fps 0 on a bag: the start line says what it publishes (it said
+    'nativexnative, 0 fps')."""
+    from rpa_common.testing import node_process, wait_for
+
+    _write_bag(tmp_path / "bag", n=40, w=32, h=24)  # 20 fps recorded
+    params = {"source": f"bag://{tmp_path / 'bag'}", "fps": 0.0, "width": 0, "height": 0, "encoding": "bgr8"}
+    with node_process("rpa_camera", "camera_node", params=params) as proc:
+        assert wait_for(lambda: any("camera_node: bag" in ln for ln in proc.output_lines), 30.0), proc.output_lines
+    line = next(ln for ln in proc.output_lines if "camera_node: bag" in ln)
+    assert "(32x24, 20 fps (the source's), bgr8)" in line, line
+    assert "native" not in line and " 0 fps" not in line
+    half = dict(params, width=16)  # one side given: the other keeps the aspect ratio
+    with node_process("rpa_camera", "camera_node", params=half) as proc:
+        assert wait_for(lambda: any("camera_node: bag" in ln for ln in proc.output_lines), 30.0), proc.output_lines
+    assert "(16x12, 20 fps" in next(ln for ln in proc.output_lines if "camera_node: bag" in ln)

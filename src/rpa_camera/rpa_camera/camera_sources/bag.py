@@ -144,7 +144,10 @@ class BagSource(CameraSource):
         for conn, _, raw in self._reader.messages(connections=self._conns):
             if len(stamps) >= 200:
                 break
-            stamps.append(header_stamp_ns(self._reader.deserialize(raw, conn.msgtype)))
+            msg = self._reader.deserialize(raw, conn.msgtype)
+            if self.native_size is None and msg.width and msg.height:
+                self.native_size = (int(msg.width), int(msg.height))  # the recorded size, known before playing
+            stamps.append(header_stamp_ns(msg))
         dt = np.diff(np.sort(np.array(stamps, dtype=np.int64))) * 1e-9
         dt = dt[dt > 0]
         self.recorded_fps = float(1.0 / np.median(dt)) if dt.size else 0.0
