@@ -126,6 +126,46 @@ class _TopicInfo:
     serialization_format: str = "cdr"
 
 
+ROS_DISTRO = "jazzy"
+"""``ros_distro`` of metadata.yaml (and of the MCAP's embedded copy, and sqlite3's schema table), as
+rosbag2 Jazzy writes it (rosbags' writer says ``rosbags``)."""
+
+
+def _jazzy_mcap_storage(st: Any) -> None:
+    """Make rosbags' MCAP storage write what rosbag2 Jazzy writes: each channel's metadata has
+    ``topic_type_hash`` (the type's RIHS01) beside ``offered_qos_profiles``, and the embedded
+    ``serialized_metadata`` says ``ros_distro: jazzy``. rosbags' ``add_connection`` writes the
+    channel record at once, so it is replaced (the same record, one more metadata entry)."""
+    from rosbags.rosbag2.storage_mcap import Channel, write_channel, write_string
+
+    def add_connection(connection: Any, offered_qos_profiles: str) -> None:
+        meta = BytesIO()
+        for key, value in (("offered_qos_profiles", offered_qos_profiles), ("topic_type_hash", connection.digest)):
+            write_string(meta, key)
+            write_string(meta, value)
+        st.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                   connection.ext.serialization_format, meta.getvalue()))
+        st.channel_stats[connection.id] = 0
+        write_channel(st.chunk.bio, st.channels[-1], st.schemas)
+
+    close = st.close
+
+    def close_as_jazzy(version: int, metadata: str) -> None:
+        data = _load_yaml(metadata)
+        data["ros_distro"] = ROS_DISTRO
+        close(version, _dump_yaml(data).strip())
+
+    st.add_connection = add_connection
+    st.close = close_as_jazzy
+
+
+def _set_ros_distro(bag: Path, fsync: bool) -> None:
+    """metadata.yaml as rosbags' writer left it, with rosbag2's ``ros_distro``."""
+    meta = _load_yaml((bag / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"]["ros_distro"] = ROS_DISTRO
+    write_metadata(bag, meta, fsync=fsync)
+
+
 def _metadata(storage_id: str, file_name: str, topics: Iterable[_TopicInfo], start_ns: int, end_ns: int) -> dict:
     """``metadata.yaml`` content, version 9, as rosbag2 (and rosbags' writer) writes it."""
     topics = list(topics)
@@ -152,7 +192,7 @@ def _metadata(storage_id: str, file_name: str, topics: Iterable[_TopicInfo], sta
         "compression_format": "", "compression_mode": "",
         "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start},
                    "duration": {"nanoseconds": duration}, "message_count": count}],
-        "custom_data": None, "ros_distro": "rosbags"}}
+        "custom_data": None, "ros_distro": ROS_DISTRO}}
 
 
 def write_metadata(bag: Path, meta: dict, fsync: bool = False) -> None:
@@ -734,6 +774,10 @@ class BagWriter:
         try:
             writer = Writer(self.path, version=9, storage_plugin=plugin)
             writer.open()
+            if self.storage == "mcap":
+                _jazzy_mcap_storage(writer.storage)
+            else:
+                writer.storage.conn.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
             self._writer = writer
             self._flush()  # the MCAP header and a first metadata.yaml are on disk from the start
         except Exception as exc:
@@ -833,6 +877,7 @@ class BagWriter:
                     for topic in list(self._pending):
                         self._connect(topic)  # never published: in the bag with no message, as rosbag2 does
                     self._writer.close()  # rosbags writes the summary and metadata.yaml
+                    _set_ros_distro(self.path, self.fsync)
                     return
                 except _WRITE_ERRORS as exc:
                     self._fail(exc)

@@ -86,3 +86,90 @@ def test_sqlite3_storage_round_trip_and_unknown_type(tmp_path):
     got = list(read_bag(tmp_path / "s"))
     assert [m.msg.data for m in got] == [0.0, 1.0, 2.0, 3.0, 4.0]
     assert [m.timestamp_ns for m in got] == [1000, 1001, 1002, 1003, 1004]
+
+
+def _rosidl_rihs01(msgtype: str) -> str:
+    """The type's RIHS01 as rosidl generated it at build time (share/<pkg>/msg/<Name>.json)."""
+    import json
+    from pathlib import Path
+
+    from ament_index_python.packages import get_package_share_directory
+
+    pkg, _, name = msgtype.split("/")
+    doc = json.loads((Path(get_package_share_directory(pkg)) / "msg" / f"{name}.json").read_text())
+    return next(h["hash_string"] for h in doc["type_hashes"] if h["type_name"] == msgtype)
+
+
+TYPES = {"/n": "std_msgs/msg/Float64", "/pose": "geometry_msgs/msg/PoseStamped",
+         "/img": "sensor_msgs/msg/CompressedImage", "/status": "rpa_interfaces/msg/VpsStatus"}
+
+
+def _record(path, storage: str, close: bool = True) -> BagWriter:
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    w = BagWriter(path, storage=storage, flush_period_s=0.05)
+    for topic, msgtype in TYPES.items():
+        w.add_topic(topic, msgtype)
+    for i in range(5):
+        w.write("/n", 1000 + i, store.serialize_cdr(store.types["std_msgs/msg/Float64"](data=float(i)),
+                                                    "std_msgs/msg/Float64"))
+    if close:
+        w.close()
+    return w
+
+
+@pytest.mark.parametrize("how", ["closed", "reindexed"])
+def test_mcap_channels_carry_the_types_rihs01_and_the_bag_says_jazzy(tmp_path, how):
+    """As rosbag2 Jazzy writes them: each MCAP channel's ``topic_type_hash`` (read with the mcap library)
+    equals the RIHS01 rosidl generated for its type, and metadata.yaml and the MCAP's embedded copy say
+    ``ros_distro: jazzy``; also after a kill -9 (the file left unfinished) and ``reindex``."""
+    from mcap.reader import make_reader
+
+    from rpa_vision_bringup.recording import bag_state, reindex
+
+    bag = tmp_path / "m"
+    if how == "closed":
+        _record(bag, "mcap")
+    else:
+        w = _record(bag, "mcap", close=False)
+        assert wait_for(lambda: w.flushed_messages == 5, 10.0)
+        w._writer.storage.bio.flush()
+        mcap_file = next(bag.glob("*.mcap"))
+        kept = mcap_file.read_bytes()
+        w.close()
+        mcap_file.write_bytes(kept)  # the file as the killed recorder left it: no summary, no footer
+        assert bag_state(bag)
+        reindex(bag)
+    assert bag_state(bag) == ""
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "jazzy"
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        channels = {c.topic: c for c in summary.channels.values()}
+        embedded = [m for m in reader.iter_metadata() if m.name == "rosbag2"]
+    # a killed recorder had written the channel of the one topic with messages; close() writes them all
+    want = TYPES if how == "closed" else {"/n": TYPES["/n"]}
+    assert set(channels) == set(want)
+    for topic, msgtype in want.items():
+        assert summary.schemas[channels[topic].schema_id].name == msgtype
+        assert channels[topic].metadata["topic_type_hash"] == _rosidl_rihs01(msgtype), topic
+        assert "offered_qos_profiles" in channels[topic].metadata
+    [rosbag2] = embedded
+    assert yaml.safe_load(rosbag2.metadata["serialized_metadata"])["ros_distro"] == "jazzy"
+    assert [t["topic_metadata"]["type_description_hash"] for t in meta["topics_with_message_count"]] == \
+        [_rosidl_rihs01(TYPES[t["topic_metadata"]["name"]]) for t in meta["topics_with_message_count"]]
+
+
+def test_sqlite3_bag_says_jazzy(tmp_path):
+    import sqlite3
+
+    _record(tmp_path / "s", "sqlite3")
+    con = sqlite3.connect(next((tmp_path / "s").glob("*.db3")))
+    try:
+        assert con.execute("SELECT ros_distro FROM schema").fetchall() == [("jazzy",)]
+    finally:
+        con.close()
+    meta = yaml.safe_load((tmp_path / "s" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "jazzy"
