@@ -15,6 +15,8 @@ an MCAP that was never closed sequentially (no summary needed), and :func:`reind
 reader: it cuts the file after its last complete chunk, appends the message indexes,
 summary and footer, and rebuilds ``metadata.yaml`` from what the file holds. A write error
 (a full disk) stops the writing at once, is reported, and the bag is salvaged the same way.
+The MCAP records are read and written by the ``mcap`` library (``StreamReader``,
+``mcap.records``); only the file offsets of an in-place repair are computed here.
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ import contextlib
 import os
 import queue
 import sqlite3
-import struct
 import sys
 import threading
 import time
@@ -206,66 +207,16 @@ def write_metadata(bag: Path, meta: dict, fsync: bool = False) -> None:
     os.replace(tmp, bag / "metadata.yaml")
 
 
-# --------------------------------------------------------------------------- MCAP records
-# MCAP (https://mcap.dev/spec): magic, then records of opcode u8 + length u64 + body.
+# --------------------------------------------------------------------------- MCAP (the mcap library)
+# MCAP (https://mcap.dev/spec): magic, then records of opcode u8 + length u64 + body. Records are
+# parsed and serialised by the ``mcap`` library (``StreamReader``, ``mcap.records``); what is
+# written here is only what it has no API for: where each record starts in the file (a cut file
+# is repaired in place, after its last complete chunk) and each message's offset inside its chunk
+# (the message index), and the layout of a summary appended to an existing data section (mcap's
+# ``Writer`` only writes a file from its start).
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
-_OP_CHUNK, _OP_MSG_INDEX, _OP_CHUNK_INDEX, _OP_STATS = 0x06, 0x07, 0x08, 0x0B
-_OP_METADATA, _OP_METADATA_INDEX, _OP_SUMMARY_OFFSET, _OP_DATA_END = 0x0C, 0x0D, 0x0E, 0x0F
-
-
-def _u16(v: int) -> bytes:
-    return struct.pack("<H", v)
-
-
-def _u32(v: int) -> bytes:
-    return struct.pack("<I", v)
-
-
-def _u64(v: int) -> bytes:
-    return struct.pack("<Q", v)
-
-
-def _str(s: str) -> bytes:
-    b = s.encode()
-    return _u32(len(b)) + b
-
-
-def _record(op: int, body: bytes) -> bytes:
-    return struct.pack("<BQ", op, len(body)) + body
-
-
-def _read_str(buf: bytes, o: int) -> tuple[str, int]:
-    (n,) = struct.unpack_from("<I", buf, o)
-    return bytes(buf[o + 4:o + 4 + n]).decode(), o + 4 + n
-
-
-def _read_map(buf: bytes, o: int) -> tuple[dict[str, str], int]:
-    (n,) = struct.unpack_from("<I", buf, o)
-    end, o, out = o + 4 + n, o + 4, {}
-    while o < end:
-        k, o = _read_str(buf, o)
-        v, o = _read_str(buf, o)
-        out[k] = v
-    return out, end
-
-
-@dataclass
-class _Schema:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass
-class _Channel:
-    id: int
-    schema_id: int
-    topic: str
-    encoding: str
-    metadata: dict[str, str]
+_TAIL = 29 + len(MCAP_MAGIC)  # a footer record (opcode, length, 20 bytes) and the closing magic
 
 
 @dataclass
@@ -288,8 +239,8 @@ class McapScan:
 
     size: int
     header_end: int
-    schemas: dict[int, _Schema]
-    channels: dict[int, _Channel]
+    schemas: dict[int, Any]   # id -> mcap.records.Schema
+    channels: dict[int, Any]  # id -> mcap.records.Channel
     chunks: list[_Chunk]
     finished: bool            # has a data end, a summary and a footer: every reader opens it
     stopped: str              # why the scan stopped before the end ("" when it did not)
@@ -307,142 +258,123 @@ class McapScan:
         return sum(self.counts().values())
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        try:
-            from compression import zstd  # type: ignore[import-not-found]
-        except ImportError:
-            from backports import zstd  # type: ignore[import-not-found,no-redef]
-        return zstd.decompress(data)
-    if compression == "lz4":
-        from lz4.frame import decompress
+def _chunk_records(chunk: Any) -> Iterator[tuple[int, Any]]:
+    """``(offset in the uncompressed chunk, record)`` of each schema, channel and message of an
+    ``mcap.records.Chunk``: ``mcap.stream_reader.breakup_chunk``, keeping the offsets it drops."""
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import get_chunk_data_stream
 
-        return decompress(data)
-    raise RecordingError(f"unsupported MCAP chunk compression '{compression}'")
+    readers = {Opcode.MESSAGE: Message.read, Opcode.SCHEMA: lambda s, _n: Schema.read(s),
+               Opcode.CHANNEL: lambda s, _n: Channel.read(s)}
 
-
-def _inner_records(raw: bytes) -> Iterator[tuple[int, int, memoryview]]:
-    view, pos, n = memoryview(raw), 0, len(raw)
-    while pos + 9 <= n:
-        op, ln = struct.unpack_from("<BQ", raw, pos)
-        end = pos + 9 + ln
-        if end > n:
+    stream, size = get_chunk_data_stream(chunk)
+    while size - stream.count >= 9:
+        pos = stream.count
+        opcode, length = stream.read1(), stream.read8()
+        if pos + 9 + length > size:
             return
-        yield op, pos, view[pos + 9:end]
-        pos = end
-
-
-def _parse_schema(b: bytes) -> _Schema:
-    (sid,) = struct.unpack_from("<H", b, 0)
-    name, o = _read_str(b, 2)
-    enc, o = _read_str(b, o)
-    (n,) = struct.unpack_from("<I", b, o)
-    return _Schema(sid, name, enc, bytes(b[o + 4:o + 4 + n]))
-
-
-def _parse_channel(b: bytes) -> _Channel:
-    cid, sid = struct.unpack_from("<HH", b, 0)
-    topic, o = _read_str(b, 4)
-    enc, o = _read_str(b, o)
-    meta, _ = _read_map(b, o)
-    return _Channel(cid, sid, topic, enc, meta)
-
-
-def _read_chunk_body(body: bytes) -> tuple[int, int, int, str, int, bytes]:
-    t0, t1, usize, _crc = struct.unpack_from("<QQQI", body, 0)
-    comp, o = _read_str(body, 28)
-    (rlen,) = struct.unpack_from("<Q", body, o)
-    return t0, t1, usize, comp, rlen, _decompress(bytes(body[o + 8:o + 8 + rlen]), comp, usize)
-
-
-def _add_definition(op: int, body: bytes | memoryview, schemas: dict[int, _Schema],
-                    channels: dict[int, _Channel]) -> None:
-    """Keep a schema or channel record (top level or inside a chunk); ignore anything else."""
-    if op == _OP_SCHEMA:
-        s = _parse_schema(body)
-        schemas[s.id] = s
-    elif op == _OP_CHANNEL:
-        c = _parse_channel(body)
-        channels[c.id] = c
-
-
-def _index_chunk(pos: int, end: int, chunk_body: tuple[int, int, int, str, int, bytes],
-                 schemas: dict[int, _Schema], channels: dict[int, _Channel]) -> _Chunk:
-    """A decoded chunk's message index; the schemas and channels inside it go to the tables."""
-    t0, t1, usize, comp, rlen, raw = chunk_body
-    index: dict[int, list[tuple[int, int]]] = defaultdict(list)
-    for iop, ipos, ib in _inner_records(raw):
-        if iop == _OP_MESSAGE:
-            cid, _seq, log_time = struct.unpack_from("<HIQ", ib, 0)
-            index[cid].append((log_time, ipos))
-        else:
-            _add_definition(iop, ib, schemas, channels)
-    return _Chunk(pos, end - pos, t0, t1, comp, rlen, usize, dict(index), index_end=end)
+        read = readers.get(opcode)
+        record = read(stream, length) if read else None
+        stream.read(pos + 9 + length - stream.count)  # what the record holds beyond the fields read
+        if record is not None:
+            yield pos, record
 
 
 def _ends_in_footer(f: Any, size: int) -> bool:
     """Whether the open MCAP file ``f`` of ``size`` bytes ends in a footer and the magic."""
-    if size < 8 + 37:
+    from mcap.opcode import Opcode
+
+    if size < len(MCAP_MAGIC) + _TAIL:
         return False
-    f.seek(size - 37)
-    tail = f.read(37)
-    return tail[-8:] == MCAP_MAGIC and tail[0] == _OP_FOOTER
+    f.seek(size - _TAIL)
+    tail = f.read(_TAIL)
+    return tail[-8:] == MCAP_MAGIC and tail[0] == Opcode.FOOTER
 
 
-_SCANNED_OPS = (_OP_HEADER, _OP_CHUNK, _OP_MSG_INDEX, _OP_SCHEMA, _OP_CHANNEL)
+def _records(f: Any, emit_chunks: bool) -> Iterator[tuple[int, Any]]:
+    """``(file offset after the record, record)`` as mcap's ``StreamReader`` reads the open file ``f``
+    from its start, until the footer or the first record that is cut or cannot be read (the
+    ``RecordingError`` raised then says where)."""
+    from mcap.stream_reader import StreamReader
+
+    it = iter(StreamReader(f, emit_chunks=emit_chunks, record_size_limit=None).records)
+    while True:
+        pos = f.tell()
+        try:
+            record = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:  # EndOfFile at a cut, a bad length or compression: the end of what is whole
+            raise _Cut(pos, exc) from None
+        yield f.tell(), record
+
+
+class _Cut(Exception):
+    def __init__(self, pos: int, exc: BaseException) -> None:
+        super().__init__(f"incomplete or unreadable record at byte {pos} ({type(exc).__name__})")
+        self.pos = pos
 
 
 def scan_mcap(path: Path) -> McapScan:
-    """Read an MCAP file record by record, as far as its records are complete.
+    """Read an MCAP file record by record (mcap's ``StreamReader``), as far as its records are complete.
 
     Works on a file cut anywhere (a killed recorder, a power cut): it stops at the first
     incomplete or undecodable record and says why in ``stopped``.
     """
+    from mcap.records import Channel, Chunk, DataEnd, Footer, Header, MessageIndex, Schema
+
     path = Path(path)
     with open(path, "rb") as f:
         size = os.fstat(f.fileno()).st_size
         if f.read(8) != MCAP_MAGIC:
             raise RecordingError(f"{path} is not an MCAP file" + (" (it is empty)" if size == 0 else ""))
-        schemas: dict[int, _Schema] = {}
-        channels: dict[int, _Channel] = {}
+        f.seek(0)
+        schemas: dict[int, Any] = {}
+        channels: dict[int, Any] = {}
         chunks: list[_Chunk] = []
-        pos, header_end, data_end, stopped = 8, 8, None, ""
-        while True:
-            if pos + 9 > size:
-                stopped = "" if pos == size else f"incomplete record at byte {pos}"
-                break
-            f.seek(pos)
-            op, ln = struct.unpack("<BQ", f.read(9))
-            end = pos + 9 + ln
-            if end > size:
-                stopped = f"incomplete record at byte {pos} (file cut)"
-                break
-            if op == _OP_DATA_END:
-                data_end = pos
-                break
-            if op == _OP_FOOTER:
-                break
-            body = f.read(ln) if op in _SCANNED_OPS else b""
-            if op == _OP_HEADER:
-                header_end = end
-            elif op == _OP_CHUNK:
-                try:
-                    chunk_body = _read_chunk_body(body)
-                except Exception as exc:
-                    stopped = f"undecodable chunk at byte {pos}: {exc}"
+        pos, header_end, data_end, stopped = 8, 8, False, ""
+        try:
+            for end, rec in _records(f, emit_chunks=True):
+                if isinstance(rec, (DataEnd, Footer)):
+                    data_end = isinstance(rec, DataEnd)
                     break
-                chunks.append(_index_chunk(pos, end, chunk_body, schemas, channels))
-            elif op == _OP_MSG_INDEX and chunks:
-                (cid,) = struct.unpack_from("<H", body, 0)
-                chunks[-1].index_offsets[cid] = pos
-                chunks[-1].index_end = end
-            else:
-                _add_definition(op, body, schemas, channels)
-            pos = end
-        finished = data_end is not None and _ends_in_footer(f, size)
+                if isinstance(rec, Header):
+                    header_end = end
+                elif isinstance(rec, Chunk):
+                    try:
+                        chunks.append(_index_chunk(pos, end, rec, schemas, channels))
+                    except Exception as exc:
+                        stopped = f"undecodable chunk at byte {pos}: {exc}"
+                        break
+                elif isinstance(rec, MessageIndex) and chunks:
+                    chunks[-1].index_offsets[rec.channel_id] = pos
+                    chunks[-1].index_end = end
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                pos = end
+        except _Cut as cut:
+            stopped = "" if cut.pos == size else str(cut)
+        finished = data_end and _ends_in_footer(f, size)
     return McapScan(size, header_end, schemas, channels, chunks, finished, stopped, pos)
+
+
+def _index_chunk(pos: int, end: int, chunk: Any, schemas: dict[int, Any], channels: dict[int, Any]) -> _Chunk:
+    """A chunk's message index; the schemas and channels inside it go to the tables."""
+    from mcap.records import Channel, Message, Schema
+
+    index: dict[int, list[tuple[int, int]]] = defaultdict(list)
+    for ipos, rec in list(_chunk_records(chunk)):
+        if isinstance(rec, Message):
+            index[rec.channel_id].append((rec.log_time, ipos))
+        elif isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+    return _Chunk(pos, end - pos, chunk.message_start_time, chunk.message_end_time, chunk.compression,
+                  len(chunk.data), chunk.uncompressed_size, dict(index), index_end=end)
 
 
 def mcap_finished(path: Path) -> bool:
@@ -457,59 +389,76 @@ def mcap_finished(path: Path) -> bool:
 def _finish_mcap(path: Path, scan: McapScan, serialized_metadata: str) -> None:
     """Cut ``path`` after its last complete chunk and append message indexes, summary and footer.
 
-    In place, so it needs only a few kB of free space (a full disk). Earlier chunks keep
-    their message indexes; the last one's are written anew (they may have been cut).
+    In place, so it needs only a few kB of free space (a full disk): mcap's ``Writer`` would
+    rewrite the whole file. The records are ``mcap.records``, serialised by the library; the
+    offsets are where they land after the cut. Earlier chunks keep their message indexes; the
+    last one's are written anew (they may have been cut).
     """
+    from mcap.data_stream import RecordBuilder
+    from mcap.opcode import Opcode
+    from mcap.records import (
+        ChunkIndex,
+        DataEnd,
+        Footer,
+        Header,
+        MessageIndex,
+        Metadata,
+        MetadataIndex,
+        Statistics,
+        SummaryOffset,
+    )
+
     last = scan.chunks[-1] if scan.chunks else None
     cut = last.start + last.length if last else scan.header_end
-    out = BytesIO()
+    out = RecordBuilder()
+
+    def at() -> int:
+        return cut + out.count
+
     if scan.header_end <= 8:  # cut inside the header record: write it again
-        out.write(_record(_OP_HEADER, _str("ros2") + _str("rpa_vision_bringup reindex")))
+        Header("ros2", "rpa_vision_bringup reindex").write(out)
     if last is not None:
         last.index_offsets = {}
         for cid, entries in sorted(last.index.items()):
-            last.index_offsets[cid] = cut + out.tell()
-            out.write(_record(_OP_MSG_INDEX, _u16(cid) + _u32(16 * len(entries))
-                              + b"".join(_u64(t) + _u64(o) for t, o in entries)))
-        last.index_end = cut + out.tell()
-    meta_start = cut + out.tell()
-    out.write(_record(_OP_METADATA, _str("rosbag2") + _map({"serialized_metadata": serialized_metadata})))
-    meta_end = cut + out.tell()
-    out.write(_record(_OP_DATA_END, _u32(0)))
-    schema_start = cut + out.tell()
+            last.index_offsets[cid] = at()
+            MessageIndex(cid, entries).write(out)
+        last.index_end = at()
+    meta_start = at()
+    Metadata("rosbag2", {"serialized_metadata": serialized_metadata}).write(out)
+    meta_end = at()
+    DataEnd(0).write(out)
+    schema_start = at()
     for s in sorted(scan.schemas.values(), key=lambda s: s.id):
-        out.write(_record(_OP_SCHEMA, _u16(s.id) + _str(s.name) + _str(s.encoding) + _u32(len(s.data)) + s.data))
-    channel_start = cut + out.tell()
+        s.write(out)
+    channel_start = at()
     for c in sorted(scan.channels.values(), key=lambda c: c.id):
-        out.write(_record(_OP_CHANNEL, _u16(c.id) + _u16(c.schema_id) + _str(c.topic) + _str(c.encoding)
-                          + _map(c.metadata)))
-    chunk_index_start = cut + out.tell()
+        c.write(out)
+    chunk_index_start = at()
     for c in scan.chunks:
-        offsets = b"".join(_u16(cid) + _u64(off) for cid, off in sorted(c.index_offsets.items()))
-        out.write(_record(_OP_CHUNK_INDEX, _u64(c.t0) + _u64(c.t1) + _u64(c.start) + _u64(c.length)
-                          + _u32(len(offsets)) + offsets + _u64(c.index_end - c.start - c.length)
-                          + _str(c.compression) + _u64(c.compressed_size) + _u64(c.uncompressed_size)))
-    meta_index_start = cut + out.tell()
-    out.write(_record(_OP_METADATA_INDEX, _u64(meta_start) + _u64(meta_end - meta_start) + _str("rosbag2")))
-    stats_start = cut + out.tell()
+        ChunkIndex(message_start_time=c.t0, message_end_time=c.t1, chunk_start_offset=c.start, chunk_length=c.length,
+                   message_index_offsets=dict(sorted(c.index_offsets.items())),
+                   message_index_length=c.index_end - c.start - c.length, compression=c.compression,
+                   compressed_size=c.compressed_size, uncompressed_size=c.uncompressed_size).write(out)
+    meta_index_start = at()
+    MetadataIndex(meta_start, meta_end - meta_start, "rosbag2").write(out)
+    stats_start = at()
     counts = scan.counts()
     with_msgs = [c for c in scan.chunks if any(c.index.values())]
-    t0 = min((c.t0 for c in with_msgs), default=0)
-    t1 = max((c.t1 for c in with_msgs), default=0)
-    cstats = b"".join(_u16(cid) + _u64(n) for cid, n in sorted(counts.items()))
-    out.write(_record(_OP_STATS, _u64(sum(counts.values())) + _u16(len(scan.schemas)) + _u32(len(scan.channels))
-                      + _u32(0) + _u32(1) + _u32(len(scan.chunks)) + _u64(t0) + _u64(t1)
-                      + _u32(len(cstats)) + cstats))
-    summary_offset_start = cut + out.tell()
-    groups = ((_OP_SCHEMA, schema_start, channel_start), (_OP_CHANNEL, channel_start, chunk_index_start),
-              (_OP_CHUNK_INDEX, chunk_index_start, meta_index_start),
-              (_OP_METADATA_INDEX, meta_index_start, stats_start), (_OP_STATS, stats_start, summary_offset_start))
+    Statistics(message_count=sum(counts.values()), schema_count=len(scan.schemas), channel_count=len(scan.channels),
+               attachment_count=0, metadata_count=1, chunk_count=len(scan.chunks),
+               message_start_time=min((c.t0 for c in with_msgs), default=0),
+               message_end_time=max((c.t1 for c in with_msgs), default=0),
+               channel_message_counts=dict(sorted(counts.items()))).write(out)
+    summary_offset_start = at()
+    groups = ((Opcode.SCHEMA, schema_start, channel_start), (Opcode.CHANNEL, channel_start, chunk_index_start),
+              (Opcode.CHUNK_INDEX, chunk_index_start, meta_index_start),
+              (Opcode.METADATA_INDEX, meta_index_start, stats_start),
+              (Opcode.STATISTICS, stats_start, summary_offset_start))
     for op, a, b in groups:
         if b > a:
-            out.write(_record(_OP_SUMMARY_OFFSET, bytes([op]) + _u64(a) + _u64(b - a)))
-    out.write(_record(_OP_FOOTER, _u64(schema_start) + _u64(summary_offset_start) + _u32(0)))
-    out.write(MCAP_MAGIC)
-    data = out.getvalue()
+            SummaryOffset(op, a, b - a).write(out)
+    Footer(schema_start, summary_offset_start, 0).write(out)
+    data = out.end() + MCAP_MAGIC
     fd = os.open(path, os.O_RDWR)
     try:
         saved = os.pread(fd, max(0, os.fstat(fd).st_size - cut), cut)
@@ -532,11 +481,6 @@ def _pwrite_all(fd: int, data: bytes, offset: int) -> None:
     while view:
         n = os.pwrite(fd, view, offset)
         view, offset = view[n:], offset + n
-
-
-def _map(d: dict[str, str]) -> bytes:
-    body = b"".join(_str(k) + _str(v) for k, v in d.items())
-    return _u32(len(body)) + body
 
 
 # --------------------------------------------------------------------------- repair (reindex)
@@ -587,7 +531,8 @@ def _mcap_topics(scan: McapScan, digests: dict[str, str]) -> list[_TopicInfo]:
     for c in sorted(scan.channels.values(), key=lambda c: c.id):
         schema = scan.schemas.get(c.schema_id)
         out.append(_TopicInfo(c.topic, schema.name if schema else "", counts.get(c.id, 0),
-                              c.metadata.get("offered_qos_profiles", ""), digests.get(c.topic, ""), c.encoding))
+                              c.metadata.get("offered_qos_profiles", ""),
+                              digests.get(c.topic) or c.metadata.get("topic_type_hash", ""), c.message_encoding))
     return out
 
 
@@ -993,27 +938,33 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
 
 
 def _read_unfinished_mcap(file: Path, wanted: set[str] | None, store: Any) -> Iterator[BagMessage]:
+    """The messages of an MCAP file that was never closed, as mcap's ``StreamReader`` reads them: chunk
+    by chunk in file order, up to the first chunk that is cut (none of whose messages is complete)."""
+    from mcap.records import Channel, Message, Schema
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
     try:
-        scan = scan_mcap(file)
+        f = open(file, "rb")  # noqa: SIM115 - closed below, also when the caller stops early
     except OSError as exc:
         raise RecordingError(f"cannot read {file}: {exc.strerror or exc}") from None
-    with open(file, "rb") as f:
-        for chunk in scan.chunks:
-            if not any(chunk.index.values()):
-                continue
-            f.seek(chunk.start + 9)
-            *_, raw = _read_chunk_body(f.read(chunk.length - 9))
-            for op, _pos, rec in _inner_records(raw):
-                if op != _OP_MESSAGE:
-                    continue
-                cid, _seq, log_time = struct.unpack_from("<HIQ", rec, 0)
-                ch = scan.channels.get(cid)
-                schema = scan.schemas.get(ch.schema_id) if ch else None
-                if ch is None or schema is None or (wanted is not None and ch.topic not in wanted):
+    try:
+        for _end, rec in _records(f, emit_chunks=False):
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+            elif isinstance(rec, Channel):
+                channels[rec.id] = (rec.topic, rec.schema_id)
+            elif isinstance(rec, Message):
+                topic, sid = channels.get(rec.channel_id, ("", -1))
+                name = schemas.get(sid)
+                if name is None or (wanted is not None and topic not in wanted):
                     continue
                 try:
-                    msg = store.deserialize_cdr(bytes(rec[22:]), schema.name)
+                    msg = store.deserialize_cdr(rec.data, name)
                 except Exception as exc:
-                    raise RecordingError(f"cannot decode a {schema.name} message on {ch.topic} in {file}: "
-                                         f"{exc}") from None
-                yield BagMessage(ch.topic, schema.name, log_time, msg)
+                    raise RecordingError(f"cannot decode a {name} message on {topic} in {file}: {exc}") from None
+                yield BagMessage(topic, name, rec.log_time, msg)
+    except _Cut:
+        return
+    finally:
+        f.close()
