@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -79,7 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--platform", action="append", default=None,
                     help="a platform tag, repeatable (default: every manylinux aarch64 tag of glibc <= 2.39)")
     ap.add_argument("--python-version", default="3.12")
-    ap.add_argument("--dest", type=Path, default=Path("/tmp/rpa-aarch64-wheels"), help="download folder")
+    ap.add_argument("--dest", type=Path, default=None,
+                    help="keep the downloads in this folder (default: a temporary folder, removed at the end)")
     ap.add_argument("--out", type=Path, default=ROOT / "bench_results" / "aarch64_wheels.json")
     ap.add_argument("--also", nargs="*", default=None,
                     help="extra NAME==VERSION to check (default: ros-rclpy at its constraints.txt pin)")
@@ -95,12 +98,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"check_aarch64_wheels: error: --also wants NAME==VERSION, got {spec!r}", file=sys.stderr)
             return 2
         todo.append(tuple(spec.split("==", 1)))
+    dest = args.dest or Path(tempfile.mkdtemp(prefix="rpa-aarch64-wheels-"))
+    try:
+        rows = _check_all(todo, dest, platforms, args.python_version)
+    finally:
+        if args.dest is None:
+            shutil.rmtree(dest, ignore_errors=True)  # ~580 MB of wheels: nothing of it is needed after
+    return _report(rows, platforms, args)
+
+
+def _check_all(todo: Sequence[tuple[str, str]], dest: Path, platforms: Sequence[str], python: str) -> list[dict]:
     rows = []
     label = platforms[0] if len(platforms) == 1 else f"aarch64 manylinux, glibc <= 2.{GLIBC_MAX}"
-    bar = tqdm(todo, desc=f"pip download ({label}, py{args.python_version})", unit="pkg")
+    bar = tqdm(todo, desc=f"pip download ({label}, py{python})", unit="pkg")
     for name, version in bar:
         bar.set_postfix_str(name)
-        rows.append(check(name, version, args.dest, platforms, args.python_version))
+        rows.append(check(name, version, dest, platforms, python))
+    return rows
+
+
+def _report(rows: list[dict], platforms: Sequence[str], args: argparse.Namespace) -> int:
     print(markdown(rows))
     missing = [r["package"] for r in rows if r["aarch64_wheel"] is False]
     errors = [r["package"] for r in rows if r["aarch64_wheel"] is None]
