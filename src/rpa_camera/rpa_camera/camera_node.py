@@ -88,8 +88,9 @@ BASE_PARAMETERS: tuple[Param, ...] = (
     Param("reconnect_initial_s", 0.5, "first re-open delay of a lost stream/device (s)", 0.01, 60.0),
     Param("reconnect_max_s", 10.0, "longest re-open delay (s)", 0.01, 600.0),
     Param("stream_timeout_s", 5.0, "stream open/read timeout (s)", 0.1, 120.0),
-    Param("wait_for_subscribers", 0, "wait until this many subscribers matched camera/image_raw before "
-          "the first frame (for a file or folder played once: no frame lost to discovery); 0: do not wait",
+    Param("wait_for_subscribers", 0, "wait until this many subscribers matched the image topics "
+          "(camera/image_raw and camera/image_raw/compressed together) before the first frame (for a file or "
+          "folder played once: no frame lost to discovery); 0: do not wait",
           0, 10000),
     Param("wait_for_subscribers_timeout_s", 0.0, "start anyway after waiting this long for subscribers (s); "
           "0: wait as long as it takes", 0.0, 86400.0),
@@ -213,9 +214,19 @@ class CameraNode(Node):
                               on_give_up=self._on_capture_give_up, backoff_s=0.2, max_backoff_s=2.0,
                               max_restarts=max_restarts, stop=self._stop)
         self._worker.start()
-        size = f"{width or 'native'}x{height or 'native'}"
-        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({size}, {encoding}, "
-                      f"{fps:g} fps), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+        self.log.info(f"camera_node: {self.source.description} -> camera/image_raw ({self._size_and_rate(fps)}, "
+                      f"{encoding}), camera_info from {self.info_from or 'nothing (uncalibrated)'}", throttle=False)
+
+    def _size_and_rate(self, fps: float) -> str:
+        """``1280x720, 30 fps`` as published: the output size where the source knows its native one
+        (a bag, before the first frame), and the source's own rate when ``fps`` is 0."""
+        native = self.source.native_size
+        w, h = self.source.output.target_size(*native) if native else (self.cfg.width, self.cfg.height)
+        size = f"{w or 'native'}x{h or 'native'}"
+        rate = fps or float(getattr(self.source, "fps", 0.0) or 0.0)
+        if not rate:
+            return f"{size}, as fast as the source delivers"
+        return f"{size}, {rate:.4g} fps" + ("" if fps else " (the source's)")
 
     def _create_publishers(self) -> None:
         """camera/image_raw, its JPEG and camera/camera_info (REP-2003: a driver publishes reliable);
@@ -329,17 +340,22 @@ class CameraNode(Node):
             self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
         return True
 
+    def _image_subscribers(self) -> int:
+        """Subscribers matched on the image topics: camera/image_raw and camera/image_raw/compressed."""
+        return self.image_pub.get_subscription_count() + self.jpeg_pub.get_subscription_count()
+
     def _wait_for_subscribers(self, stop: threading.Event) -> None:
-        """Hold the first frame until ``wait_for_subscribers`` subscribers matched camera/image_raw
-        (or ``wait_for_subscribers_timeout_s`` passed)."""
+        """Hold the first frame until ``wait_for_subscribers`` subscribers matched the image topics the
+        camera offers, raw or compressed (or ``wait_for_subscribers_timeout_s`` passed)."""
         n = self.wait_subscribers
         if n <= 0:
             return
         t0 = time.monotonic()
-        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} before the first frame"
+        self.log.info(f"waiting for {n} subscriber(s) on {self.image_pub.topic_name} or "
+                      f"{self.jpeg_pub.topic_name} before the first frame"
                       + (f" (at most {self.wait_timeout_s:g} s)" if self.wait_timeout_s else ""), throttle=False)
         while not stop.is_set():
-            have = self.image_pub.get_subscription_count()
+            have = self._image_subscribers()
             waited = time.monotonic() - t0
             if have >= n:
                 self.log.info(f"{have} subscriber(s) matched after {waited:.1f} s: publishing", throttle=False)
@@ -378,7 +394,7 @@ class CameraNode(Node):
         info.header = img.header
         if self.clock_pub is not None:
             self.clock_pub.publish(self._Clock(clock=stamp))
-        if self.image_pub.get_subscription_count() == 0:
+        if self._image_subscribers() == 0:
             self.diag.count("published unmatched")  # nobody could receive it: not a drop, but lost
         self.image_pub.publish(img)
         self.info_pub.publish(info)
@@ -460,8 +476,8 @@ class CameraNode(Node):
         if self.failed:
             self.diag.status(ERROR, f"capture stopped: {self.failed}")
         elif self.waiting:
-            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on camera/image_raw "
-                                   f"({self.image_pub.get_subscription_count()} matched)")
+            self.diag.status(WARN, f"waiting for {self.wait_subscribers} subscriber(s) on the image topics "
+                                   f"({self._image_subscribers()} matched)")
         elif self.finished:
             self.diag.status(WARN, f"finished: {self.finished}")
         elif not s.connected:

@@ -13,14 +13,18 @@ the YAML changes both; there is nothing to regenerate::
 
 Launch arguments:
 
-- ``namespace``: the namespace of every node (default: the YAML's ``namespace``);
+- ``namespace``: the namespace of every node (default: the YAML's ``namespace``); as under the
+  runner, it also prefixes the vehicle's frame ids (``uav1/base_link``; see
+  :mod:`rpa_vision_bringup.bringup_config`), so the YAML is read again once the argument is known
+  (an ``OpaqueFunction``);
 - ``dds_profile``: ``FASTRTPS_DEFAULT_PROFILES_FILE`` for every node (default: the
   environment's, else the shipped ``config/fastdds_shm.xml``: shared memory, loopback only,
   as ``./rpa`` sets it), unless the YAML's ``env`` sets it.
 
 As under the runner, a process marked ``respawn`` is restarted (after
-:data:`bringup_config.RESPAWN_DELAY_S`; launch has no growing backoff), and any other process
-exiting shuts the whole launch down. ``launch``/``launch_ros`` are imported only here, when
+:data:`bringup_config.RESPAWN_DELAY_S`; launch has no growing backoff) unless it exits with code
+2 (it refused its configuration: the launch shuts down rather than respawn it every second), and
+any other process exiting shuts the whole launch down. ``launch``/``launch_ros`` are imported only here, when
 ``ros2 launch`` calls the launch file; they are not on PyPI (see ``docs/deploy.md``).
 """
 
@@ -29,7 +33,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rpa_vision_bringup.bringup_config import load, node_kwargs
+from rpa_vision_bringup.bringup_config import CONFIG_ERROR_EXIT, load, node_kwargs
 from rpa_vision_bringup.dds_profile import SHIPPED
 
 LAUNCH_SUFFIX = ".launch.py"
@@ -47,14 +51,11 @@ def config_for(launch_file: str | Path) -> Path:
 def describe(launch_file: str | Path) -> Any:
     """The ``LaunchDescription`` of the bring-up YAML that belongs to ``launch_file``."""
     from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, Shutdown
-    from launch.substitutions import EnvironmentVariable, LaunchConfiguration
-    from launch_ros.actions import Node
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import EnvironmentVariable
 
     yaml_path = config_for(launch_file)
-    b = load(yaml_path)
-    namespace = LaunchConfiguration("namespace")
-    dds = LaunchConfiguration("dds_profile")
+    b = load(yaml_path)  # a bad file fails here, before anything starts
     entities: list[Any] = [
         DeclareLaunchArgument("namespace", default_value=b.namespace,
                               description=f"namespace of every node (default: {yaml_path.name}'s)"),
@@ -63,10 +64,37 @@ def describe(launch_file: str | Path) -> Any:
                               description=f"{DDS_ENV} of every node (default: the environment's, else the shipped "
                                           f"{SHIPPED}: shared memory, loopback only)"),
     ]
+    entities.append(OpaqueFunction(function=_nodes, args=[yaml_path]))
+    return LaunchDescription(entities)
+
+
+def _nodes(context: Any, yaml_path: Path) -> list[Any]:
+    """The nodes, once the ``namespace`` argument is known: the file loaded in that namespace."""
+    from launch.actions import Shutdown
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    b = load(yaml_path, LaunchConfiguration("namespace").perform(context))
+    out = []
     for kw in node_kwargs(b):
-        kw["namespace"] = namespace
-        kw["additional_env"] = {DDS_ENV: dds, **kw["additional_env"]}
+        kw["additional_env"] = {DDS_ENV: LaunchConfiguration("dds_profile"), **kw["additional_env"]}
         if not kw["respawn"]:
             kw["on_exit"] = Shutdown(reason=f"{kw['name']} exited (not marked respawn in {yaml_path.name})")
-        entities.append(Node(**kw))
-    return LaunchDescription(entities)
+        else:
+            kw["on_exit"] = _refusal_shuts_down(kw["name"])
+        out.append(Node(**kw))
+    return out
+
+
+def _refusal_shuts_down(name: str) -> Any:
+    """``on_exit`` of a respawned node: an exit with code 2 (it refused its configuration, e.g. a
+    missing camera_info file) shuts the launch down instead of respawning it every second; the
+    shutdown ends the respawn delay before the respawn happens (launch's ``ExecuteLocal``)."""
+    from launch.actions import Shutdown
+
+    def on_exit(event: Any, context: Any) -> Any:
+        if event.returncode == CONFIG_ERROR_EXIT:
+            return Shutdown(reason=f"{name} refused to start (exit code 2, see its last line); not respawning it")
+        return None
+
+    return on_exit
