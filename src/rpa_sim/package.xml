@@ -20,8 +20,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
-  <!-- rosdistro's key for pip pymavlink (python3-pymavlink-pip is not a key) -->
-  <exec_depend>python-pymavlink</exec_depend>
+  <!-- pip pymavlink: python3-pymavlink-pip (rosdistro #52833, 2026-07-22; python-pymavlink went in #51719) -->
+  <exec_depend>python3-pymavlink-pip</exec_depend>
   <!-- the SITL flight's trajectory plot -->
   <exec_depend>python3-matplotlib</exec_depend>
 
