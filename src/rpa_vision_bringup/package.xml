@@ -33,6 +33,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-opencv</test_depend>
   <!-- mcap (an MCAP reader independent of ours): no rosdep key (pip only, requirements.in) -->
 
