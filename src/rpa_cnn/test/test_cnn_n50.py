@@ -78,13 +78,87 @@ def test_fit_recovers_a_known_n50_and_its_interval_covers_it():
     truth, chance = 3.7, 0.25
     n = np.tile(grid, (400, 1))
     y = rng.random(n.shape) < chance + (1 - chance) * eq48(n, truth)
-    tf = n50.fit(n50.TaskFit(n50.Task("t", (("a",), ("b",), ("c",), ("d",))), grid, n, y), bootstrap=300)
-    assert tf.n50 == pytest.approx(truth, rel=0.05)
+    task = n50.Task("t", (("a",), ("b",), ("c",), ("d",)))
+    tf = n50.fit(n50.TaskFit(task, grid, n, y), bootstrap=300)
+    assert tf.n50 == pytest.approx(truth, rel=0.05) and tf.lapse < 0.01
     assert tf.ci[0] < truth < tf.ci[1] and tf.ci[1] - tf.ci[0] < 0.6
-    assert tf.p_value > 0.001 and tf.df == 13  # the right model fits
+    assert tf.p_value > 0.001 and tf.df == 12  # the right model fits; 14 points - N50 - lapse
+    fixed = n50.fit(n50.TaskFit(task, grid, n, y), bootstrap=0, lapse=0.0)  # a given lapse is not a parameter
+    assert fixed.df == 13 and fixed.lapse == 0.0 and not fixed.lapse_fitted
+    assert fixed.n50 == pytest.approx(truth, rel=0.05)
     # the same trials without the chance floor would be a different, worse model
     tf0 = n50.fit(n50.TaskFit(n50.Task("t", (("a",), ("b",))), grid, n, y), bootstrap=0)
     assert tf0.deviance > tf.deviance + 50
+
+
+def _crossing_ref(n50_value, chance, lapse):
+    """Where chance + (1 - chance - lapse) Eq 4.8 reaches chance + (1 - chance) / 2, by bisection here."""
+    lo, hi = n50_value / 100, n50_value * 100
+    level = chance + (1 - chance) / 2
+    for _ in range(200):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if chance + (1 - chance - lapse) * eq48(mid, n50_value) < level else (lo, mid)
+    return math.sqrt(lo * hi)
+
+
+# (N50 of Eq 4.8, alternatives, lapse): the issue's case (2 classes, 2.5 %) and others
+LAPSE_CURVES = [(10.0, 2, 0.025), (10.0, 2, 0.0), (6.0, 2, 0.08), (2.0, 3, 0.04), (4.0, 4, 0.06), (3.0, 2, 0.05),
+                (15.0, 2, 0.03), (1.5, 2, 0.1)]
+
+
+def _simulate(rng, n50_value, chance, lapse, images, grid):
+    n = np.tile(grid, (images, 1))
+    return n, rng.random(n.shape) < chance + (1 - chance - lapse) * eq48(n, n50_value)
+
+
+def test_lapse_fit_serves_the_curves_50_percent_above_chance_point():
+    """Issue 24's goal on synthetic curves of known N50, guess rate and lapse: the served N50 is within
+    15 % of the curve's own 50 %-above-chance crossing (the true one, and a held-out measured one), and
+    its bootstrap interval covers it; the fit without a lapse term misses by more and is rejected."""
+    grid = np.geomspace(0.5, 40, 14)
+    covered = 0
+    for i, (truth, m, lapse) in enumerate(LAPSE_CURVES):
+        chance = 1.0 / m
+        rng = np.random.default_rng(100 + i)
+        n, y = _simulate(rng, truth, chance, lapse, 300, grid)
+        task = n50.Task("t", tuple((f"c{j}",) for j in range(m)))
+        tf = n50.fit(n50.TaskFit(task, grid, n, y), bootstrap=200, seed=i)
+        cross = _crossing_ref(truth, chance, lapse)
+        held_n, held_y = _simulate(rng, truth, chance, lapse, 2000, np.geomspace(0.5, 40, 40))
+        held = n50.measured_crossing(held_n.mean(0), held_y.mean(0), chance)
+        assert abs(tf.n50 / cross - 1) < 0.15, (truth, m, lapse, tf.n50, cross)
+        assert abs(tf.n50 / held - 1) < 0.15, (truth, m, lapse, tf.n50, held)
+        assert tf.lapse == pytest.approx(lapse, abs=0.02)
+        assert tf.n50_ttpf == pytest.approx(truth, rel=0.15)
+        assert tf.p_value > 0.01 and not n50.judge([tf], n50.MIN_FIT_P)
+        covered += tf.ci[0] <= cross <= tf.ci[1]
+        if lapse >= 0.04:  # without the lapse term the fit pushes N50 up to reach P = 1, and the deviance says so
+            old = n50.fit(n50.TaskFit(task, grid, n, y), bootstrap=0, lapse=0.0)
+            assert old.n50 > 1.15 * cross and old.p_value < 0.01 and n50.judge([old], n50.MIN_FIT_P) == [old]
+    assert covered >= len(LAPSE_CURVES) - 1  # 95 % intervals: at most one of eight may miss
+
+
+def test_crossing_is_n50_without_lapse_and_above_it_with_one():
+    assert float(n50.crossing(4.0, 0.5, 0.0)) == pytest.approx(4.0, rel=1e-9)
+    for chance, lapse in ((0.5, 0.025), (0.25, 0.1), (1 / 3, 0.05)):
+        c = float(n50.crossing(4.0, chance, lapse))
+        assert c > 4.0 and c == pytest.approx(_crossing_ref(4.0, chance, lapse), rel=1e-6)
+        assert float(n50.model_p(c, 4.0, chance, lapse)) == pytest.approx(chance + (1 - chance) / 2, abs=1e-9)
+
+
+def test_grid_points_that_floor_to_the_same_input_are_counted_once():
+    grid = np.array([0.25, 0.435, 1.0, 2.0, 16.0, 20.0])
+    # two images: 0.25 and 0.435 both give 1 px (N 0.5), 16 and 20 are both at the model's resolution
+    n = np.array([[0.5, 0.5, 1.0, 2.0, 16.0, 16.0], [0.5, 0.5, 1.0, 2.0, 16.0, 16.0]])
+    y = np.array([[1, 1, 0, 1, 1, 1], [0, 0, 1, 1, 1, 1]], bool)
+    tf = n50.dedupe_points(n50.TaskFit(n50.Task("t", (("a",), ("b",))), grid, n, y))
+    assert tf.n_grid.tolist() == [0.25, 1.0, 2.0, 16.0] and tf.dropped_points == [0.435, 20.0]
+    assert tf.n.shape == (2, 4) and tf.correct[:, 0].tolist() == [True, False]
+    assert n50.fit(tf, bootstrap=0).df == 2  # 4 distinct points - N50 - lapse
+    # an N that differs for one image only is a different point
+    n2 = n.copy()
+    n2[1, 1] = 0.6
+    assert n50.dedupe_points(n50.TaskFit(n50.Task("t", (("a",), ("b",))), grid, n2, y)).dropped_points == [20.0]
 
 
 def test_task_specs():
@@ -147,7 +221,7 @@ def measured(gratings, tmp_path_factory):
             d = tmp_path_factory.mktemp(f"n50_{k}")
             rc = n50_main([str(model / "model.onnx"), str(test), "--name", f"grating{k}", "--critical-px",
                            str(SOURCE_PX), "--n-points", "24", "--out", str(d), "--no-progress", "--seed", "1",
-                           *(["--install"] if k == 2 else [])])
+                           "--min-fit-p", "0", *(["--install"] if k == 2 else [])])
             assert rc == 0
             out[k] = json.loads((d / "n50_report.json").read_text())
             out[k]["dir"] = d
@@ -167,6 +241,11 @@ def test_grating_n50_near_the_sampling_limit_and_moves_with_k(measured):
         assert t["ci95"][0] <= t["n50"] <= t["ci95"][1]
         pts = t["points"]
         assert pts[0]["p"] < 0.65 and pts[-1]["p"] > 0.95  # chance when unresolved, right when resolved
+        # a perfect model at full resolution: no lapse. Below the limit a grating aliases (P dips back to
+        # chance between 1.5 and 2.5 cycles for k = 2), which no Eq 4.8 curve follows: the deviance says so, and
+        # the fixture serves it only because it passes --min-fit-p 0
+        assert t["lapse"] < 0.01 and t["served"] and not t["rejected"]
+        assert t["p_value"] < 0.01
         n50s[k] = t["n50"]
     assert 1.5 <= n50s[5] - n50s[2] <= 4.5, n50s  # theory: 3 cycles apart
     assert reports[2]["tasks"][0]["ci95"][1] < reports[5]["tasks"][0]["ci95"][0]
@@ -184,6 +263,14 @@ def test_outputs_criteria_file_report_and_plot(measured):
         assert crit.provenance[key]
     assert crit.provenance["model"].endswith("model.onnx") and "test" in crit.provenance["data"]
     assert "forced choice" in reports[2]["forced_choice_correction"]
+    # the fit's record: lapse, full-precision p_value, duplicate grid points dropped (N 0.25 .. 0.75 all give 1 px)
+    t = reports[2]["tasks"][0]
+    fit_prov = crit.provenance["fit"]["recognition"]
+    assert fit_prov["p_value"] == t["p_value"] and fit_prov["deviance"] == t["deviance"]
+    assert fit_prov["lapse_fitted"] and 0.0 <= fit_prov["lapse"] <= 0.2 and fit_prov["served"]
+    assert t["dropped_grid_points"] and min(t["dropped_grid_points"]) < 0.75
+    assert len(t["points"]) + len(t["dropped_grid_points"]) == 24 and t["df"] == len(t["points"]) - 2
+    assert len({p["n_mean"] for p in t["points"]}) == len(t["points"])
     assert (crit_dir / "grating2.yaml").is_file() and not (crit_dir / "grating5.yaml").exists()
     png = (d / "n50.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
@@ -282,6 +369,45 @@ def test_envelope_and_point_services_use_the_fitted_n50(measured):
                                                             criteria="cnn:../../etc/passwd"))
         assert not res.success and "letters, digits" in res.message
         assert proc.poll() is None
+
+
+def test_undecodable_images_are_skipped_and_counted(gratings, tmp_path, capsys):
+    _, test = gratings[2]
+    data = tmp_path / "set"
+    shutil.copytree(test, data)
+    (data / "c2" / "broken.png").write_bytes(b"not a png")
+    out = tmp_path / "out"
+    assert n50_main([str(gratings[2][0] / "model.onnx"), str(data), "--name", "skip", "--critical-px",
+                     str(SOURCE_PX), "--n-points", "8", "--bootstrap", "20", "--out", str(out), "--no-progress",
+                     "--min-fit-p", "0"]) == 0
+    err = capsys.readouterr().err
+    assert "1 undecodable image(s) skipped" in err and "broken.png" in err
+    r = json.loads((out / "n50_report.json").read_text())
+    assert r["provenance"]["skipped_images"] == 1 and r["provenance"]["images"] == 200
+
+
+def test_a_fit_the_deviance_rejects_is_not_served(gratings, tmp_path, capsys):
+    """The k = 2 grating aliases below its sampling limit (P back at chance near 2.5 cycles), which no
+    Eq 4.8 curve follows: the deviance rejects the fit, and n50 serves nothing unless told to."""
+    import yaml
+
+    model, test = gratings[2]
+    out = tmp_path / "out"
+    argv = [str(model / "model.onnx"), str(test), "--name", "bad", "--critical-px", str(SOURCE_PX), "--n-points",
+            "10", "--bootstrap", "20", "--out", str(out), "--no-progress"]
+    _one_line_error(capsys, argv, "no criteria written: the deviance rejects every fit")
+    assert not (out / "bad.yaml").exists()
+    (t,) = json.loads((out / "n50_report.json").read_text())["tasks"]
+    assert t["rejected"] and not t["served"] and t["p_value"] < 0.01
+    # --min-fit-p 0 serves it anyway; the YAML keeps the tiny p value in full precision; a given lapse is held
+    assert n50_main([*argv, "--min-fit-p", "0", "--lapse", "0.02"]) == 0
+    doc = yaml.safe_load((out / "bad.yaml").read_text())
+    (t,) = json.loads((out / "n50_report.json").read_text())["tasks"]
+    assert 0.0 < doc["provenance"]["fit"]["recognition"]["p_value"] == t["p_value"] < 1e-6
+    assert doc["thresholds"]["recognition"] == t["n50"]
+    assert t["lapse"] == 0.02 and not t["lapse_fitted"] and t["df"] == len(t["points"]) - 1
+    _one_line_error(capsys, [*argv, "--lapse", "often"], "--lapse must be 'fit' or a rate")
+    _one_line_error(capsys, [*argv, "--min-fit-p", "1.5"], "--min-fit-p must be in [0, 1)")
 
 
 # ---- clear errors ----------------------------------------------------------------------
