@@ -6,7 +6,8 @@
     # The model exported by `train` (.onnx for onnxruntime, .ts for torch); its metadata
     # (model.json, or the same stem + .json) must lie beside it. Empty or unloadable: the
     # node still starts, answers success=false "no model loaded: ..." and reports ERROR;
-    # setting model_path later (ros2 param set) loads it.
+    # setting model_path later (ros2 param set) loads it. Once a model is loaded, a model_path
+    # that cannot be loaded is refused with the reason and the loaded model keeps serving.
     model_path: ""
     backend: onnxruntime        # onnxruntime | torch
     threads: 1                  # inference threads (1 keeps latency steady on a busy CPU)
@@ -15,3 +16,5 @@
     topic_mode: true            # subscribe image_in, publish classification / vision_info / overlay
     rate_hz: 30.0               # topic mode: at most this many classifications per second (0 = no cap)
     health_no_frames_s: 3.0     # topic mode: /diagnostics ERROR when no image arrived for this long
+    min_input_px: 8             # images / regions narrower or lower than this are refused (too_small)
+    request_queue_depth: 1000   # ~/classify requests that may wait (ROS 2's default 10 loses requests in a burst)

@@ -22,9 +22,20 @@ Newest-frame policy: the image callback only stores the newest image; a worker t
 classifies it, at most ``rate_hz`` times a second. A frame that arrives while another is
 pending replaces it and is counted as dropped, so frames never queue up.
 
-A missing or unloadable model does not stop the node: it keeps serving, answers
+A missing or unloadable model at start does not stop the node: it keeps serving, answers
 success=false "no model loaded: ...", reports ERROR on /diagnostics, and loads the model
-when ``model_path`` (or ``backend``, ``threads``, ``class_labels_path``) is set again.
+when ``model_path`` (or ``backend``, ``threads``, ``class_labels_path``) is set again. Setting
+``model_path`` or ``class_labels_path`` to a file it cannot load is refused at
+``set_parameters`` with the reason, and the loaded model goes on serving (a ``backend`` or
+``threads`` change that fails to reload also leaves the loaded model serving).
+
+Faults are counted in /diagnostics under their own key and logged (throttled) under the same
+key: ``model_missing``, ``model_metadata``, ``model_unreadable``, ``model_mismatch``,
+``model_backend``, ``labels_invalid`` (loading); ``too_small`` (an image or region narrower or
+lower than ``min_input_px``), ``roi_outside``, ``bad_image`` (undecodable message),
+``inference_failed`` (the model raised), ``no_model`` (classifying); ``model_file_changed``
+(the loaded model's file was replaced or removed on disk: WARN, the loaded model keeps
+serving until model_path is set again). A camera that stops is ERROR "no images for N s".
 """
 
 from __future__ import annotations
@@ -59,6 +70,7 @@ DESCRIPTION = ("CNN image classifier: the ~/classify service (an image and an op
 BACKENDS = ("onnxruntime", "torch")
 LATENCY_WINDOW = 300
 RELOAD_PARAMS = ("model_path", "backend", "threads", "class_labels_path")
+FILE_PARAMS = ("model_path", "class_labels_path")  # checked at set_parameters: refused unless the model loads
 
 PARAMETERS = ParamSpec(
     Param("model_path", "", "the model: .onnx or .ts exported by `train`, with its metadata JSON beside it "
@@ -71,6 +83,11 @@ PARAMETERS = ParamSpec(
     Param("topic_mode", True, "subscribe image_in and publish classification, vision_info and overlay"),
     Param("rate_hz", 30.0, "topic mode: most classifications per second (0 = no cap)", 0.0, 1e4, live=True),
     Param("health_no_frames_s", 3.0, "topic mode: ERROR when no image arrived for this long (s)", 0.01, 3600.0),
+    Param("request_queue_depth", 1000, "~/classify requests that may wait for the node (the service's QoS "
+          "depth): ROS 2's default of 10 silently loses requests in a burst; each waiting request holds its image",
+          1, 100000),
+    Param("min_input_px", 8, "images or regions narrower or lower than this (pixels) are refused: upscaled to the "
+          "model's input they hold nothing to classify", 1, 4096, live=True),
     notes="See src/rpa_cnn/README.md and config/cnn_node.yaml.",
 )
 
@@ -83,6 +100,8 @@ class CnnNode(Node):
         self.model_path, self.backend, self.threads = str(p["model_path"]), str(p["backend"]), int(p["threads"])
         self.top_k, self.labels_path = int(p["top_k"]), str(p["class_labels_path"])
         self.topic_mode, self.rate_hz = bool(p["topic_mode"]), float(p["rate_hz"])
+        self.min_input_px = int(p["min_input_px"])
+        queue_depth = int(p["request_queue_depth"])
         no_frames_s = float(p["health_no_frames_s"])
 
         self.diag = Diagnostics(self, "cnn")
@@ -91,6 +110,9 @@ class CnnNode(Node):
         self.model_error = "no model loaded: starting"
         self.models_loaded = 0
         self._model_lock = threading.Lock()
+        self._model_stat: tuple | None = None  # (inode, size, mtime) of the loaded model file
+        self._file_changed = ""
+        self._staged: tuple | None = None  # (load settings, classifier, labels) checked by set_parameters
         self._latencies: deque[float] = deque(maxlen=LATENCY_WINDOW)
 
         self.pub_info = None
@@ -100,8 +122,8 @@ class CnnNode(Node):
             self.pub_overlay = self.create_publisher(Image, names.CNN_OVERLAY, SENSOR_QOS)
             self.diag.expect_flow("frames_received", no_frames_s, "images", level=ERROR)
         self._load_model()
-        PARAMETERS.watch(self, self._params_set)
-        self.create_service(Classify, "~/classify", self._on_classify)
+        PARAMETERS.watch(self, self._params_set, self._validate)
+        self.create_service(Classify, "~/classify", self._on_classify, qos_profile=service_qos(queue_depth))
 
         self._cond = threading.Condition()
         self._pending: Image | None = None
@@ -117,32 +139,88 @@ class CnnNode(Node):
                       f"{self._model_summary()}", throttle=False)
 
     # ---- the model --------------------------------------------------------------------------
+    def _settings(self, changes: dict | None = None) -> tuple[str, str, int, str]:
+        """(model_path, backend, threads, class_labels_path): the current ones with ``changes`` applied."""
+        c = changes or {}
+        return (str(c.get("model_path", self.model_path)), str(c.get("backend", self.backend)),
+                int(c.get("threads", self.threads)), str(c.get("class_labels_path", self.labels_path)))
+
+    @staticmethod
+    def _try_load(settings: tuple[str, str, int, str]) -> tuple[Any, list[str] | None]:
+        """Load a model with ``settings``; a LoadError (its kind and message) when it cannot be."""
+        path, backend, threads, labels_path = settings
+        from rpa_cnn.infer import Classifier
+
+        try:
+            clf = Classifier.load(path, backend=backend, threads=threads)
+        except UserError as exc:
+            raise LoadError(getattr(exc, "kind", "") or "model_unreadable", str(exc)) from None
+        except Exception as exc:  # an unreadable file can raise anything from the backends
+            raise LoadError("model_unreadable", f"{path}: {type(exc).__name__}: {exc}") from None
+        try:
+            labels = read_labels(labels_path, len(clf.classes)) if labels_path else None
+        except UserError as exc:
+            raise LoadError("labels_invalid", str(exc)) from None
+        return clf, labels
+
     def _load_model(self) -> None:
-        """Load ``model_path``; on failure keep serving without a model and say why."""
+        """Load ``model_path`` (at start); on failure keep serving without a model and say why."""
         if not self.model_path:
             self._set_model(None, None, "no model loaded: parameter model_path is empty")
             return
         try:
-            from rpa_cnn.infer import Classifier
-
-            clf = Classifier.load(self.model_path, backend=self.backend, threads=self.threads)
-            labels = read_labels(self.labels_path, len(clf.classes)) if self.labels_path else None
-        except UserError as exc:
-            self._set_model(None, None, f"no model loaded: {exc}")
-            return
-        except Exception as exc:  # an unreadable file can raise anything from the backends
-            self._set_model(None, None, f"no model loaded: {self.model_path}: {type(exc).__name__}: {exc}")
+            clf, labels = self._try_load(self._settings())
+        except LoadError as exc:
+            self._set_model(None, None, f"no model loaded: {exc.message}", exc.kind)
             return
         self._set_model(clf, labels, "")
 
-    def _set_model(self, clf: Any, labels: list[str] | None, error: str) -> None:
+    def _reload(self) -> None:
+        if self.classifier is None or not self.model_path:
+            self._load_model()
+            return
+        try:
+            clf, labels = self._try_load(self._settings())
+        except LoadError as exc:
+            msg = f"cannot reload the model: {exc.message}; the loaded model keeps serving"
+            self.diag.error(exc.kind, msg)
+            self.log.error(msg, key=exc.kind)
+            return
+        self._set_model(clf, labels, "")
+
+    def _validate(self, changes: dict) -> str | None:
+        """set_parameters: a new ``model_path`` or ``class_labels_path`` is accepted only if the model it
+        names loads (the loaded one serves on otherwise); the loaded classifier waits in ``_staged`` for
+        :meth:`_params_set`. ``backend`` and ``threads`` alone are not checked here: ``ros2 param set``
+        sets one parameter per call, and a backend usually changes together with its model file."""
+        if not any(name in FILE_PARAMS for name in changes):
+            return None
+        settings = self._settings(changes)
+        if not settings[0]:
+            self._staged = (settings, None, None)
+            return None
+        try:
+            clf, labels = self._try_load(settings)
+        except LoadError as exc:
+            keep = "the loaded model keeps serving" if self.classifier is not None else "still no model loaded"
+            reason = f"cannot load the model: {exc.message} ({keep})"
+            self.diag.error(exc.kind, reason)
+            self.log.error(f"set_parameters refused: {reason}", key=exc.kind)
+            return reason
+        self._staged = (settings, clf, labels)
+        return None
+
+    def _set_model(self, clf: Any, labels: list[str] | None, error: str, kind: str = "") -> None:
         with self._model_lock:
             self.classifier, self.labels, self.model_error = clf, labels, error
             if clf is not None:
                 self.models_loaded += 1
+        self._model_stat, self._file_changed = (_file_stat(clf.model_path) if clf is not None else None), ""
         if clf is None:
             self.diag.error("model_load_failed", error)
-            self.log.error(error, key="model_load")
+            if kind:
+                self.diag.count(kind)
+            self.log.error(error, key=kind or "no_model")
             return
         self.log.info(f"model loaded: {self._model_summary()}", throttle=False)
         self._publish_vision_info()
@@ -152,7 +230,7 @@ class CnnNode(Node):
         if clf is None:
             return self.model_error
         h, w = clf.input_size
-        return (f"{self.model_path} ({self.backend}, {self.threads} thread(s)), {len(self._classes(clf))} classes, "
+        return (f"{clf.model_path} ({clf.backend}, {self.threads} thread(s)), {len(self._classes(clf))} classes, "
                 f"input {w}x{h}")
 
     def _classes(self, clf: Any) -> list[str]:
@@ -166,8 +244,17 @@ class CnnNode(Node):
         self.labels_path = str(changes.get("class_labels_path", self.labels_path))
         self.top_k = int(changes.get("top_k", self.top_k))
         self.rate_hz = float(changes.get("rate_hz", self.rate_hz))
+        self.min_input_px = int(changes.get("min_input_px", self.min_input_px))
         if any(name in RELOAD_PARAMS for name in changes):
-            self._load_model()
+            staged, self._staged = self._staged, None
+            if staged is not None and staged[0] == self._settings():
+                _, clf, labels = staged
+                if clf is None:
+                    self._set_model(None, None, "no model loaded: parameter model_path is empty")
+                else:
+                    self._set_model(clf, labels, "")
+            else:  # backend / threads: reload; if that fails, a loaded model keeps serving
+                self._reload()
 
     def _metadata_path(self, clf: Any) -> str:
         """The metadata JSON beside the loaded model (what vision_info names as its database)."""
@@ -185,7 +272,7 @@ class CnnNode(Node):
         meta = getattr(clf, "metadata", {}) or {}
         info = VisionInfo()
         info.header.stamp = self.get_clock().now().to_msg()
-        info.method = f"rpa_cnn {meta.get('architecture', 'cnn')} ({self.backend})"
+        info.method = f"rpa_cnn {meta.get('architecture', 'cnn')} ({clf.backend})"
         info.database_location = self.labels_path or self._metadata_path(clf)
         info.database_version = int(self.models_loaded)
         self.pub_info.publish(info)
@@ -200,18 +287,35 @@ class CnnNode(Node):
         with self._model_lock:
             clf, labels, error = self.classifier, self.labels, self.model_error
         if clf is None:
-            raise UserError(error)
-        arr = image_to_array(image)
-        enc = image.encoding
-        pixels = to_gray(arr, enc) if enc in ("mono8", "mono16") else to_bgr(arr, enc)
+            raise Refused("no_model", error)
+        try:
+            arr = image_to_array(image)
+            enc = image.encoding
+            pixels = to_gray(arr, enc) if enc in ("mono8", "mono16") else to_bgr(arr, enc)
+        except UserError as exc:
+            raise Refused("bad_image", str(exc)) from None
+        ih, iw = pixels.shape[:2]
+        w, h = iw, ih
         if roi is not None:
             x, y, w, h = roi
-            ih, iw = pixels.shape[:2]
             if x + w > iw or y + h > ih:
-                raise UserError(f"roi x={x} y={y} {w}x{h} is outside the {iw}x{ih} image")
+                raise Refused("roi_outside", f"roi x={x} y={y} {w}x{h} is outside the {iw}x{ih} image")
+        m = self.min_input_px
+        if w < m or h < m:
+            what = "region" if roi is not None else "image"
+            mh, mw = clf.input_size
+            raise Refused("too_small", f"{what} {w}x{h} is smaller than min_input_px {m} (the model's input is "
+                                       f"{mw}x{mh}): nothing to classify")
         k = max(1, min(int(top_k), len(clf.classes)))
         t0 = time.perf_counter()
-        results = clf.classify(pixels, roi=roi, top_k=k)
+        try:
+            results = clf.classify(pixels, roi=roi, top_k=k)
+        except UserError as exc:
+            raise Refused("bad_image", str(exc)) from None
+        except Exception as exc:  # the model itself failed: say so, keep serving
+            lines = str(exc).strip().splitlines()
+            raise Refused("inference_failed", f"inference failed: {type(exc).__name__}: "
+                                              f"{lines[-1][:300] if lines else ''}") from None
         latency_ms = (time.perf_counter() - t0) * 1e3
         if labels is not None:
             results = [(int(i), labels[int(i)], float(p)) for i, _, p in results]
@@ -225,9 +329,11 @@ class CnnNode(Node):
         try:
             results, latency_ms, _ = self.classify_msg(req.image, roi, req.top_k or self.top_k)
         except UserError as exc:
+            kind = getattr(exc, "kind", "bad_request")
             resp.success, resp.message = False, str(exc)
             self.diag.count("requests_failed")
-            self.log.warning(f"classify refused: {exc}", key="classify_refused")
+            self.diag.error(kind, str(exc))
+            self.log.warning(f"classify refused: {exc}", key=f"classify_{kind}")
             return resp
         except Exception as exc:  # a bug must not take the service down; answer and say it
             resp.success, resp.message = False, f"internal error: {type(exc).__name__}: {exc}"
@@ -271,9 +377,9 @@ class CnnNode(Node):
         try:
             results, latency_ms, pixels = self.classify_msg(msg, None, self.top_k)
         except UserError as exc:
-            key = "no_model" if self.classifier is None else "bad_image"
+            key = getattr(exc, "kind", "bad_image")
             self.diag.error(key, str(exc))
-            self.log.warning(f"frame refused: {exc}", key=key)
+            self.log.warning(f"frame refused: {exc}", key=f"frame_{key}")
             return
         self._latencies.append(latency_ms)
         out = Classification()
@@ -300,12 +406,30 @@ class CnnNode(Node):
         d.set("model", self._model_summary())
         if self.topic_mode:
             d.set("classification_rate_hz", float(d.rates.get("classifications", 0.0)))
+        self._check_model_file()
         if self.classifier is None:
             d.status(ERROR, self.model_error)
+        elif self._file_changed:
+            d.status(WARN, self._file_changed)
         elif self.topic_mode and not d.counters.get("classifications", 0):
             d.status(WARN, "model loaded; no frame classified yet")
         else:
-            d.status(OK, f"{len(self._classes(self.classifier))} classes, {self.backend}")
+            d.status(OK, f"{len(self._classes(self.classifier))} classes, {self.classifier.backend}")
+
+    def _check_model_file(self) -> None:
+        """Count and report once when the loaded model's file is replaced or removed on disk: the model in
+        memory keeps serving; setting model_path (again) loads the file as it is now."""
+        clf = self.classifier
+        if clf is None or self._file_changed or self._model_stat is None:
+            return
+        now = _file_stat(clf.model_path)
+        if now == self._model_stat:
+            return
+        what = "removed" if now is None else "replaced"
+        self._file_changed = (f"model file {clf.model_path} was {what} on disk after it was loaded; the loaded "
+                              f"model keeps serving (set model_path to load the file as it is now)")
+        self.diag.error("model_file_changed", self._file_changed)
+        self.log.warning(self._file_changed, key="model_file_changed")
 
     def close(self) -> None:
         if self._worker is not None:
@@ -316,6 +440,41 @@ class CnnNode(Node):
 
 
 # ---- helpers ----------------------------------------------------------------------------------------
+class Refused(UserError):
+    """A request or frame that cannot be classified; ``kind`` is its diagnostics counter and throttle key."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+class LoadError(Exception):
+    """A model that cannot be loaded: ``kind`` (counter and throttle key) and ``message``."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind, self.message = kind, message
+
+
+def service_qos(depth: int) -> Any:
+    """The services' default QoS (reliable, volatile) with a deeper request queue."""
+    from rclpy.qos import QoSProfile, qos_profile_services_default
+
+    q = QoSProfile(depth=depth)
+    q.reliability, q.durability = qos_profile_services_default.reliability, qos_profile_services_default.durability
+    q.history = qos_profile_services_default.history
+    return q
+
+
+def _file_stat(path: Any) -> tuple | None:
+    """(device, inode, size, mtime in ns) of ``path``, or None when it is gone."""
+    try:
+        st = Path(path).stat()
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
 def read_labels(path: str, num_classes: int) -> list[str]:
     """Labels from a text file, one per line (blank lines and '#' comments skipped)."""
     try:

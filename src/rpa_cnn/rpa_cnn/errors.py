@@ -11,4 +11,12 @@ from rpa_common.errors import UserError
 
 
 class CnnError(UserError):
-    """A user-caused problem in rpa_cnn (dataset, config, model file or input image)."""
+    """A user-caused problem in rpa_cnn (dataset, config, model file or input image).
+
+    ``kind`` names the kind of problem where a caller counts them apart (cnn_node's diagnostics
+    counters and throttle keys): e.g. ``model_missing``, ``model_metadata``, ``model_unreadable``,
+    ``model_mismatch``; empty when nobody needs it."""
+
+    def __init__(self, message: str = "", kind: str = "") -> None:
+        super().__init__(message)
+        self.kind = kind

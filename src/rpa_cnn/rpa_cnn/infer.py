@@ -23,7 +23,8 @@ def find_metadata(model_path: Path) -> Path:
     for cand in (model_path.with_suffix(".json"), model_path.parent / "model.json"):
         if cand.is_file():
             return cand
-    raise CnnError(f"model {model_path}: no metadata beside it ({model_path.with_suffix('.json').name} or model.json)")
+    raise CnnError(f"model {model_path}: no metadata beside it ({model_path.with_suffix('.json').name} or model.json)",
+                   kind="model_metadata")
 
 
 def load_metadata(path: str | os.PathLike) -> dict:
@@ -31,12 +32,14 @@ def load_metadata(path: str | os.PathLike) -> dict:
     try:
         meta = json.loads(p.read_text())
     except (OSError, ValueError) as exc:
-        raise CnnError(f"model metadata {p}: cannot read it ({exc})") from None
+        raise CnnError(f"model metadata {p}: cannot read it ({exc})", kind="model_metadata") from None
+    if not isinstance(meta, dict):
+        raise CnnError(f"model metadata {p}: not a JSON object", kind="model_metadata")
     for key in ("classes", "input_size", "channels", "mean", "std"):
         if key not in meta:
-            raise CnnError(f"model metadata {p}: missing {key!r}")
+            raise CnnError(f"model metadata {p}: missing {key!r}", kind="model_metadata")
     if len(meta["mean"]) != meta["channels"] or len(meta["std"]) != meta["channels"]:
-        raise CnnError(f"model metadata {p}: mean/std need one value per channel")
+        raise CnnError(f"model metadata {p}: mean/std need one value per channel", kind="model_metadata")
     return meta
 
 
@@ -60,22 +63,22 @@ class Classifier:
     def load(cls, model_path: str | os.PathLike, backend: str = "onnxruntime", threads: int = 1) -> Classifier:
         """Load ``model_path`` (.onnx or .ts; a folder means its model.onnx / model.ts) with ``backend``."""
         if backend not in BACKENDS:
-            raise CnnError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+            raise CnnError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}", kind="model_backend")
         if not isinstance(threads, int) or threads < 1:
             raise CnnError(f"threads must be a positive integer, got {threads!r}")
         p = Path(model_path).expanduser()
         if p.is_dir():
             p = p / ("model.onnx" if backend == "onnxruntime" else "model.ts")
         if not p.is_file():
-            raise CnnError(f"model {p} does not exist")
+            raise CnnError(f"model {p} does not exist", kind="model_missing")
         meta = load_metadata(find_metadata(p))
         if backend == "onnxruntime":
             if p.suffix != ".onnx":
-                raise CnnError(f"backend onnxruntime needs a .onnx model, got {p.name}")
+                raise CnnError(f"backend onnxruntime needs a .onnx model, got {p.name}", kind="model_backend")
             run = _ort_runner(p, threads)
         else:
             if p.suffix not in (".ts", ".pt2", ".jit"):
-                raise CnnError(f"backend torch needs a TorchScript .ts model, got {p.name}")
+                raise CnnError(f"backend torch needs a TorchScript .ts model, got {p.name}", kind="model_backend")
             run = _torch_runner(p, threads)
         clf = cls(run, meta, backend, p)
         clf._check(run)
@@ -87,10 +90,10 @@ class Classifier:
             out = run(np.zeros((1, self.channels, h, w), np.float32))
         except Exception as exc:
             raise CnnError(f"model {self.model_path}: does not run on a {self.channels}x{h}x{w} input "
-                           f"({exc})") from None
+                           f"({exc})", kind="model_mismatch") from None
         if out.shape != (1, len(self.classes)):
             raise CnnError(f"model {self.model_path}: gives {out.shape[-1]} outputs but the metadata lists "
-                           f"{len(self.classes)} classes")
+                           f"{len(self.classes)} classes", kind="model_mismatch")
 
     def preprocess(self, image, roi=None) -> np.ndarray:
         """One image -> float32 [C, H, W] normalised as in training."""
@@ -180,7 +183,8 @@ def _ort_runner(path: Path, threads: int):
     try:
         sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
     except Exception as exc:
-        raise CnnError(f"model {path}: ONNX Runtime cannot load it ({str(exc).splitlines()[0][:300]})") from None
+        raise CnnError(f"model {path}: ONNX Runtime cannot load it ({str(exc).splitlines()[0][:300]})",
+                       kind="model_unreadable") from None
     name = sess.get_inputs()[0].name
 
     def run(x: np.ndarray) -> np.ndarray:
@@ -199,7 +203,8 @@ def _torch_runner(path: Path, threads: int):
             warnings.simplefilter("ignore", DeprecationWarning)
             mod = torch.jit.load(str(path), map_location="cpu").eval()
     except Exception as exc:
-        raise CnnError(f"model {path}: TorchScript cannot load it ({str(exc).splitlines()[0][:300]})") from None
+        raise CnnError(f"model {path}: TorchScript cannot load it ({str(exc).splitlines()[0][:300]})",
+                       kind="model_unreadable") from None
 
     def run(x: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
