@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,28 +25,32 @@ def test_spread_std_and_minmax_by_hand():
         sweep.spread([0.1, 0.2], "iqr")
 
 
-@pytest.mark.parametrize("diff, noise, effect", [
-    (0.05, 0.02, "positive"),
-    (-0.05, 0.02, "negative"),
-    (0.019, 0.02, "within noise"),
-    (-0.02, 0.02, "within noise"),      # exactly the spread: not distinguishable
-    (0.001, 0.0, "positive"),           # no spread (one run): the sign decides
-    (float("nan"), 0.01, "within noise"),
-])
-def test_classify_effect(diff, noise, effect):
-    assert sweep.classify_effect(diff, noise) == effect
+@pytest.mark.parametrize("t", [0.5, 1.0, 2.0, 5.0, 12.706])
+def test_t_distribution_matches_closed_forms(t):
+    # df 1 is Cauchy: p = 1 - 2 atan|t| / pi; df 2: p = 1 - |t| / sqrt(2 + t^2)
+    assert sweep.t_two_sided_p(t, 1) == pytest.approx(1 - 2 * math.atan(t) / math.pi, rel=1e-10)
+    assert sweep.t_two_sided_p(t, 2) == pytest.approx(1 - t / math.sqrt(2 + t * t), rel=1e-10)
+    assert sweep.t_two_sided_p(2.776445, 4) == pytest.approx(0.05, abs=1e-6)  # the t table's 97.5 % point, df 4
 
 
-def test_compare_uses_the_larger_spread():
-    base = sweep.Summary("baseline", [0.70, 0.72, 0.74])              # std 0.02
-    noisy = sweep.Summary("v", [0.70, 0.76, 0.82])                    # mean 0.76, std 0.06
-    c = sweep.compare(noisy, base)
-    assert c["diff"] == pytest.approx(0.04) and c["noise"] == pytest.approx(0.06)
-    assert c["effect"] == "within noise"                              # 4 pp < the variant's 6 pp spread
-    clear = sweep.Summary("w", [0.80, 0.81, 0.82])
-    assert sweep.compare(clear, base)["effect"] == "positive"
-    one = sweep.compare(sweep.Summary("x", [0.5]), sweep.Summary("baseline", [0.6]))
-    assert one["effect"] == "negative" and "single run" in one["note"]
+def test_paired_effect_by_hand():
+    # d = 1, 2, 3 pp: mean 2, sd 1, se 1/sqrt(3), t = 2 sqrt(3) = 3.464 on 2 df, p = 1 - t / sqrt(2 + t^2)
+    e = sweep.paired_effect([0.01, 0.02, 0.03])
+    t = 2 * math.sqrt(3)
+    assert e["t"] == pytest.approx(t) and e["p_value"] == pytest.approx(1 - t / math.sqrt(2 + t * t))
+    assert e["effect"] == "within noise" and e["pairs"] == 3          # p 0.074: three pairs are not enough here
+    lo, hi = e["ci95"]
+    assert (lo + hi) / 2 == pytest.approx(0.02) and hi - lo == pytest.approx(2 * 4.302653 * 0.01 / math.sqrt(3))
+    # consistent gains of 4-6 pp over 4 seeds: positive; losses: negative
+    assert sweep.paired_effect([0.04, 0.05, 0.06, 0.05])["effect"] == "positive"
+    assert sweep.paired_effect([-0.04, -0.05, -0.06, -0.05])["effect"] == "negative"
+    # a big mean difference driven by one seed is not an effect (a mean-vs-spread rule can call it)
+    assert sweep.paired_effect([0.30, -0.01, 0.02, 0.00])["effect"] == "within noise"
+    # below 3 pairs no verdict, whatever the numbers
+    two = sweep.paired_effect([0.15, 0.16])
+    assert two["effect"] == "not enough repeats" and "3 needed" in two["note"] and two["diff"] == pytest.approx(0.155)
+    assert sweep.paired_effect([0.0, 0.0, 0.0])["effect"] == "within noise"
+    assert sweep.paired_effect([0.02, 0.02, 0.02])["effect"] == "positive"   # identical gains: p = 0
 
 
 def test_mean_curve_over_runs_of_different_length():
@@ -115,11 +120,11 @@ class _Split:
         self.skipped, self.root = [], ""
 
 
-FINALS = {  # (filters, pool_size) -> final accuracy per seed
-    (32, 2): [0.70, 0.72],          # baseline, std 0.014
-    (64, 2): [0.80, 0.82],          # clearly better
-    (32, 3): [0.71, 0.73],          # +1 pp: within noise
-    (32, 4): [0.50, 0.52],          # clearly worse
+FINALS = {  # (filters, pool_size) -> final accuracy per seed 0, 1, 2
+    (32, 2): [0.70, 0.72, 0.68],          # baseline
+    (64, 2): [0.80, 0.83, 0.79],          # d = +10, +11, +11 pp: positive
+    (32, 3): [0.73, 0.70, 0.69],          # d = +3, -2, +1 pp: within noise
+    (32, 4): [0.50, 0.53, 0.47],          # d = -20, -19, -21 pp: negative
 }
 
 
@@ -129,20 +134,28 @@ def _fake_trainer(mcfg, tcfg, split, out_dir=None, progress=True, log=None):
 
 
 def test_sweep_table_from_known_finals(tmp_path):
-    cfg = sweep.parse_config({"repeats": 2, "baseline": {"epochs": 2},
+    cfg = sweep.parse_config({"repeats": 3, "baseline": {"epochs": 2},
                               "variants": {"f64": {"filters": 64}, "p3": {"pool_size": 3}, "p4": {"pool_size": 4}}})
     res = sweep.run_sweep(cfg, _Split(), tmp_path, progress=False, trainer=_fake_trainer)
     eff = {r["variant"]: r["effect"] for r in res.rows}
     assert eff == {"baseline": "baseline", "f64": "positive", "p3": "within noise", "p4": "negative"}
-    mean = {r["variant"]: r["mean"] for r in res.rows}
-    assert mean["f64"] == pytest.approx(0.81)
+    row = {r["variant"]: r for r in res.rows}
+    assert row["f64"]["mean"] == pytest.approx(0.8067, abs=1e-4)
+    assert row["f64"]["diff"] == pytest.approx(0.32 / 3) and row["f64"]["pairs"] == 3
+    assert row["p3"]["ci95"][0] < 0 < row["p3"]["ci95"][1] and row["p4"]["ci95"][1] < 0
     doc = json.loads((tmp_path / "effects.json").read_text())
     assert [r["effect"] for r in doc["table"]] == ["baseline", "positive", "within noise", "negative"]
-    assert len(doc["runs"]) == 8 and doc["seeds"] == [0, 1]
+    assert len(doc["runs"]) == 12 and doc["seeds"] == [0, 1, 2] and "paired" in doc["effect_rule"]
     assert (tmp_path / "curves.png").read_bytes()[:8] == PNG_MAGIC
     md = (tmp_path / "effects.md").read_text()
-    assert "| p4 | pool_size 2 -> 4 |" in md and "negative" in md
+    assert "| p4 | pool_size 2 -> 4 |" in md and "negative" in md and "p 0.0" in md
     assert (tmp_path / "effects.csv").read_text().splitlines()[0].startswith("variant,change,n,mean,spread")
+    # two repeats (--quick): the differences, and no verdict
+    cfg.repeats = 2
+    res = sweep.run_sweep(cfg, _Split(), tmp_path / "two", progress=False, trainer=_fake_trainer)
+    assert [r["effect"] for r in res.rows[1:]] == ["not enough repeats"] * 3
+    assert res.rows[1]["diff"] == pytest.approx(0.105)
+    assert "not enough repeats (2 paired repeat(s), 3 needed for the test)" in sweep.format_table(res.rows)
 
 
 # ---------------------------------------------------------------- real sweeps on a generated set
@@ -163,6 +176,7 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
     assert sweep.main(args) == 0
     printed = capsys.readouterr().out
     assert "baseline" in printed and "filters_64" in printed and "pool_4x4" in printed
+    assert printed.count("decoded the 60 images once") == 1
     doc = json.loads((out / "effects.json").read_text())
     assert [r["variant"] for r in doc["table"]] == ["baseline", "filters_64", "pool_4x4"]
     assert len(doc["runs"]) == 6 and {r["seed"] for r in doc["runs"]} == {0, 1}
@@ -172,8 +186,9 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
         finals.setdefault(r["config"], []).append(r["final_val_acc"])
         assert len(r["history"]) == 1 and 0.0 <= r["final_val_acc"] <= 1.0
     for row in doc["table"][1:]:
-        v, b = sweep.Summary("v", finals[row["variant"]]), sweep.Summary("b", finals["baseline"])
-        assert row["effect"] == sweep.classify_effect(v.mean - b.mean, max(v.spread, b.spread))
+        assert row["effect"] == "not enough repeats" and row["pairs"] == 2
+        assert row["diff"] == pytest.approx((sum(finals[row["variant"]]) - sum(finals["baseline"])) / 2)
+    assert doc["decode_seconds"] > 0
     assert (out / "curves.png").read_bytes()[:8] == PNG_MAGIC
     assert (out / "runs" / "pool_4x4" / "seed1" / "history.csv").is_file()
     assert not (out / "runs" / "pool_4x4" / "seed1" / "checkpoint.pt").exists()   # only with --run-checkpoints

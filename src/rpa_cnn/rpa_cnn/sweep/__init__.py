@@ -12,11 +12,14 @@ variant (Table 5.6: ONE knob changed each) ``repeats`` times with seeds ``seed, 
   ``--run-checkpoints`` also train's per-epoch checkpoint.pt and history.png); a run whose
   ``run.json`` matches its knobs and the exact split is reused, so an interrupted sweep resumes.
 
-The effect rule (:func:`classify_effect`): with ``d = mean(variant) - mean(baseline)`` and
-``noise = max(spread(variant), spread(baseline))``, the effect is "within noise" when
-``|d| <= noise``, else "positive" or "negative". The spread is the sample standard deviation
-(``spread: std``, the default) or half the min-max range (``spread: minmax``). With one repeat
-there is no spread; the effect is still given by the sign, and marked as a single run.
+The effect rule (:func:`paired_effect`): every variant runs with the same seeds as the baseline
+on the same split, so each seed gives a paired difference ``d = final(variant) -
+final(baseline)``. A two-sided paired t-test on the d's decides: "positive" or "negative" when
+p < 0.05, else "within noise"; with fewer than 3 pairs there is no test and the effect is "not
+enough repeats" (``--quick``'s 2 repeats show the differences, not a verdict). The table gives
+the mean d, its 95 % t-interval and p. The spread column (``spread: std``, the default, or half
+the min-max range with ``spread: minmax``) describes each configuration's repeats. Images are
+decoded once before the first run (reported once), so s/run is training only.
 
 ``sweep DATA_DIR --data-size --sizes 50,100,250,500,1000`` trains the baseline on at most N
 training images per class (the validation set stays the same for every N), ``repeats`` times
@@ -24,7 +27,7 @@ each, and writes ``datasize.{json,csv,md,png}``: the thesis's open question (7.2
 images per class are needed. Sizes above what the data set has are replaced by "all".
 
 The code is split along its concerns: :mod:`.config` (Tables 5.5/5.6, the YAML), :mod:`.run` (the
-runs and their reuse), :mod:`.stats` (the spread and the effect rule), :mod:`.report` (tables and
+runs and their reuse), :mod:`.stats` (the spread and the paired effect test), :mod:`.report` (tables and
 files), :mod:`.plots` and :mod:`.cli` (the ``sweep`` console script).
 """
 
@@ -42,11 +45,61 @@ from rpa_cnn.sweep.config import (
 )
 from rpa_cnn.sweep.plots import plot_curves, plot_data_size
 from rpa_cnn.sweep.report import format_data_size, format_table, write_data_size, write_sweep
-from rpa_cnn.sweep.run import RunRecord, SweepResult, Trainer, effective_sizes, run_data_size, run_sweep, split_id
-from rpa_cnn.sweep.stats import EFFECTS, Summary, classify_effect, compare, effects_table, mean_curve, spread
+from rpa_cnn.sweep.run import (
+    RunRecord,
+    SweepResult,
+    Trainer,
+    effective_sizes,
+    run_data_size,
+    run_sweep,
+    split_id,
+    warm_decode,
+)
+from rpa_cnn.sweep.stats import (
+    EFFECTS,
+    MIN_REPEATS,
+    Summary,
+    effects_table,
+    mean_curve,
+    paired_diffs,
+    paired_effect,
+    spread,
+    t_two_sided_p,
+)
 
-__all__ = ["DEFAULT_CONFIG", "EFFECTS", "RESERVED", "RunRecord", "Summary", "SweepConfig", "SweepResult", "Trainer",
-           "Variant", "build_parser", "change_text", "classify_effect", "compare", "effective_sizes", "effects_table",
-           "format_data_size", "format_table", "load_config", "main", "mean_curve", "parse_config", "parse_sizes",
-           "plot_curves", "plot_data_size", "run_data_size", "run_sweep", "split_id", "split_knobs", "spread",
-           "write_data_size", "write_sweep"]
+__all__ = [
+    "DEFAULT_CONFIG",
+    "EFFECTS",
+    "MIN_REPEATS",
+    "RESERVED",
+    "RunRecord",
+    "Summary",
+    "SweepConfig",
+    "SweepResult",
+    "Trainer",
+    "Variant",
+    "build_parser",
+    "change_text",
+    "effective_sizes",
+    "effects_table",
+    "format_data_size",
+    "format_table",
+    "load_config",
+    "main",
+    "mean_curve",
+    "paired_diffs",
+    "paired_effect",
+    "parse_config",
+    "parse_sizes",
+    "plot_curves",
+    "plot_data_size",
+    "run_data_size",
+    "run_sweep",
+    "split_id",
+    "split_knobs",
+    "spread",
+    "t_two_sided_p",
+    "warm_decode",
+    "write_data_size",
+    "write_sweep",
+]

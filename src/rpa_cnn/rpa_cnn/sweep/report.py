@@ -11,12 +11,25 @@ from typing import TYPE_CHECKING, Any
 
 from rpa_cnn.sweep.plots import plot_curves, plot_data_size
 
+EFFECT_RULE = ("paired same-seed differences d = final(variant) - final(baseline), two-sided paired t-test: "
+               "positive / negative when p < 0.05, else within noise; fewer than 3 pairs: not enough repeats; "
+               "s/run is timed after the images are decoded (decode_seconds, once)")
+
 if TYPE_CHECKING:
     from rpa_cnn.sweep.config import SweepConfig
     from rpa_cnn.sweep.run import SweepResult
 
 def _pct(x: float) -> str:
     return "n/a" if math.isnan(x) else f"{100 * x:.1f}"
+
+
+def _diff_text(r: dict[str, Any]) -> str:
+    """The paired difference: mean, its 95 % interval and the test's p (or the number of pairs)."""
+    d = f"{100 * r['diff']:+.1f}"
+    if r.get("pairs", 0) < 3 or math.isnan(r.get("p_value", float("nan"))):
+        return f"{d} ({r.get('pairs', 0)} pair(s))"
+    lo, hi = r["ci95"]
+    return f"{d} [{100 * lo:+.1f}, {100 * hi:+.1f}], p {r['p_value']:.2g}"
 
 
 def format_table(rows: Sequence[dict[str, Any]], markdown: bool = False) -> str:
@@ -28,7 +41,7 @@ def format_table(rows: Sequence[dict[str, Any]], markdown: bool = False) -> str:
         eff = r["effect"] + (f" ({r['note']})" if r.get("note") else "")
         body.append([r["variant"], r["change"] or "-", str(r["n"]), f"{_pct(r['mean'])} ± {_pct(r['spread'])}",
                      f"{_pct(r['min'])}-{_pct(r['max'])}",
-                     "-" if r["variant"] == "baseline" else f"{100 * r['diff']:+.1f} (noise {_pct(r['noise'])})",
+                     "-" if r["variant"] == "baseline" else _diff_text(r),
                      eff, r["thesis"] or "-", f"{r['seconds_per_run']:.1f}"])
     if markdown:
         lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
@@ -61,15 +74,16 @@ def write_sweep(out: Path, res: SweepResult, cfg: SweepConfig, split: Any) -> di
     paths = {"json": out / "effects.json", "csv": out / "effects.csv", "md": out / "effects.md",
              "png": out / "curves.png"}
     doc = {"what": "one-at-a-time parameter study (thesis Tables 5.5-5.7), final = last-epoch validation accuracy",
-           "effect_rule": "within noise if |mean(variant) - mean(baseline)| <= max(spread(variant), "
-                          f"spread(baseline)); spread = {cfg.spread}",
+           "effect_rule": EFFECT_RULE, "spread": cfg.spread,
            "repeats": cfg.repeats, "seeds": [cfg.seed + r for r in range(cfg.repeats)], "baseline": cfg.baseline,
            "dataset": _split_info(split), "table": res.rows, "runs": [r.to_dict() for r in res.runs],
            "seconds": res.seconds}
+    if res.decode_seconds is not None:
+        doc["decode_seconds"] = res.decode_seconds
     paths["json"].write_text(json.dumps(doc, indent=1, default=str))
     _write_csv(paths["csv"], res.rows)
-    paths["md"].write_text(f"Final validation accuracy over {cfg.repeats} repeat(s); spread = {cfg.spread}.\n\n"
-                           + format_table(res.rows, markdown=True) + "\n")
+    paths["md"].write_text(f"Final validation accuracy over {cfg.repeats} repeat(s); spread = {cfg.spread}. "
+                           f"Effect: {EFFECT_RULE}.\n\n" + format_table(res.rows, markdown=True) + "\n")
     plot_curves(res.runs, [r["variant"] for r in res.rows], paths["png"], cfg.spread)
     return {k: str(v) for k, v in paths.items()}
 
@@ -95,7 +109,8 @@ def write_data_size(out: Path, res: dict[str, Any], cfg: SweepConfig, split: Any
     doc = {"what": "final validation accuracy against training images per class (validation set fixed)",
            "knobs": knobs, "repeats": cfg.repeats, "dataset": _split_info(split),
            "available_per_class": res["available_per_class"], "dropped_sizes": res["dropped_sizes"],
-           "table": res["rows"], "runs": [r.to_dict() for r in res["runs"]], "seconds": res["seconds"]}
+           "table": res["rows"], "runs": [r.to_dict() for r in res["runs"]], "seconds": res["seconds"],
+           "decode_seconds": res.get("decode_seconds")}
     paths["json"].write_text(json.dumps(doc, indent=1, default=str))
     _write_csv(paths["csv"], res["rows"])
     paths["md"].write_text(format_data_size(res["rows"], markdown=True) + "\n")

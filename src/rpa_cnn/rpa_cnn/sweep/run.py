@@ -155,6 +155,24 @@ class SweepResult:
     rows: list[dict[str, Any]]          # the effects table, baseline first
     paths: dict[str, str] = field(default_factory=dict)
     seconds: float = 0.0
+    decode_seconds: float | None = None  # the one-time decode before the timed runs (None: nothing to decode)
+
+
+def warm_decode(split: Any, configs: Iterable[dict[str, Any]], channels: int | None = None) -> float | None:
+    """Decode (and cache) every image at each input size and channel count the configurations use,
+    before the first timed run, so s/run measures training only; the seconds it took, or None when
+    the split has no decode cache (a stand-in)."""
+    if not hasattr(split, "arrays"):
+        return None
+    shapes: dict[tuple[int, int], int] = {}
+    for knobs in configs:
+        mcfg, tcfg = split_knobs(knobs, len(split.classes), channels)
+        shapes.setdefault((int(mcfg.input_size), int(mcfg.channels)), int(getattr(tcfg, "threads", 1)))
+    t0 = time.perf_counter()
+    for (size, ch), threads in shapes.items():
+        for which in ("train", "val"):
+            split.arrays(which, size, ch, threads=threads)
+    return time.perf_counter() - t0
 
 
 def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, progress: bool = True,
@@ -181,10 +199,11 @@ def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, p
             raise CnnError(f"{name}: {exc}") from None
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     t0 = time.perf_counter()
+    decode_s = warm_decode(split, (knobs for _, knobs, _ in plan), channels)
     runs = _run_all(((name, name, knobs, split) for name, knobs, _ in plan), len(plan), seeds, "sweep", progress,
                     out, trainer, channels, checkpoints)
     rows = effects_table(runs, plan, cfg)
-    res = SweepResult(runs, rows, seconds=time.perf_counter() - t0)
+    res = SweepResult(runs, rows, seconds=time.perf_counter() - t0, decode_seconds=decode_s)
     if out is not None:
         res.paths = write_sweep(out, res, cfg, split)
     return res
@@ -213,6 +232,7 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
     split_knobs(knobs, len(split.classes), channels)
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     t0 = time.perf_counter()
+    decode_s = warm_decode(split, [knobs], channels)  # the limited splits share the full split's cache
     jobs = ((f"n={n}", f"n{n}", knobs, split.limit(n, seed=cfg.seed) if n < per_class else split) for n in run_sizes)
     runs = _run_all(jobs, len(run_sizes), seeds, "data size", progress, out, trainer, channels, checkpoints)
     rows = []
@@ -223,7 +243,7 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
                      "spread_mode": cfg.spread, "min": summ.min, "max": summ.max,
                      "seconds_per_run": statistics.fmean(secs)})
     res = {"rows": rows, "dropped_sizes": dropped, "available_per_class": per_class, "runs": runs,
-           "seconds": time.perf_counter() - t0, "paths": {}}
+           "seconds": time.perf_counter() - t0, "decode_seconds": decode_s, "paths": {}}
     if out is not None:
         res["paths"] = write_data_size(out, res, cfg, split, knobs)
     return res

@@ -1,5 +1,5 @@
-"""The sweep's statistics: the spread of repeats, the effect rule and the mean curves (pure,
-unit-tested with hand-made numbers)."""
+"""The sweep's statistics: the spread of repeats, the effect rule (a paired t-test on same-seed
+differences) and the mean curves (pure, unit-tested with hand-made numbers and closed forms)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from rpa_cnn.sweep.config import SweepConfig, Variant
     from rpa_cnn.sweep.run import RunRecord
 
-EFFECTS = ("positive", "negative", "within noise")
+EFFECTS = ("positive", "negative", "within noise", "not enough repeats")
 
 
 def spread(values: Sequence[float], mode: str = "std") -> float:
@@ -31,13 +31,83 @@ def spread(values: Sequence[float], mode: str = "std") -> float:
     raise CnnError(f"spread must be 'std' or 'minmax' (got {mode!r})")
 
 
-def classify_effect(diff: float, noise: float) -> str:
-    """'positive' / 'negative' when ``|diff| > noise``, else 'within noise' (the spread hides it)."""
-    if math.isnan(diff):
-        return "within noise"
-    if abs(diff) <= noise:
-        return "within noise"
-    return "positive" if diff > 0 else "negative"
+def _betacf(a: float, b: float, x: float) -> float:
+    """The continued fraction of the regularised incomplete beta function (modified Lentz)."""
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 300):
+        m2 = 2 * m
+        even = m * (b - m) * x / ((a + m2 - 1) * (a + m2))
+        odd = -(a + m) * (a + b + m) * x / ((a + m2) * (a + m2 + 1))
+        for num in (even, odd):
+            d = 1.0 + num * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + num / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < 1e-15:
+            break
+    return h
+
+
+def betainc(a: float, b: float, x: float) -> float:
+    """The regularised incomplete beta function I_x(a, b)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1.0) / (a + b + 2.0):
+        return front * _betacf(a, b, x) / a
+    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
+
+
+def t_two_sided_p(t: float, df: int) -> float:
+    """P(|T| >= |t|) for Student's t with ``df`` degrees of freedom."""
+    if math.isinf(t):
+        return 0.0
+    return betainc(df / 2.0, 0.5, df / (df + t * t))
+
+
+def t_quantile(q: float, df: int) -> float:
+    """The ``q`` quantile (q > 0.5) of Student's t, by bisection on :func:`t_two_sided_p`."""
+    lo, hi = 0.0, 1e3
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if t_two_sided_p(mid, df) > 2 * (1 - q) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+MIN_REPEATS = 3  # fewer paired repeats than this: "not enough repeats"
+ALPHA = 0.05  # the paired t-test's level
+
+
+def paired_effect(diffs: Sequence[float], alpha: float = ALPHA) -> dict[str, Any]:
+    """The effect from paired same-seed differences d = variant - baseline: a two-sided paired t-test.
+
+    "positive" / "negative" when p < ``alpha``, else "within noise"; below MIN_REPEATS pairs no
+    test is made and the effect is "not enough repeats". Returns the mean difference, its 95 %
+    t-interval, t, p and the number of pairs."""
+    d = [float(x) for x in diffs if not math.isnan(float(x))]
+    n = len(d)
+    out: dict[str, Any] = {"diff": statistics.fmean(d) if d else float("nan"), "pairs": n, "t": float("nan"),
+                           "p_value": float("nan"), "ci95": [float("nan"), float("nan")], "test": "paired t"}
+    if n < MIN_REPEATS:
+        out.update(effect="not enough repeats", note=f"{n} paired repeat(s), {MIN_REPEATS} needed for the test")
+        return out
+    mean, sd = out["diff"], statistics.stdev(d)
+    se = sd / math.sqrt(n)
+    if se == 0.0:
+        t = 0.0 if mean == 0.0 else math.copysign(math.inf, mean)
+    else:
+        t = mean / se
+    p = 1.0 if t == 0.0 else t_two_sided_p(t, n - 1)
+    half = t_quantile(0.975, n - 1) * se
+    out.update(t=t, p_value=p, ci95=[mean - half, mean + half], note="")
+    out["effect"] = ("positive" if mean > 0 else "negative") if p < alpha else "within noise"
+    return out
 
 
 @dataclass
@@ -69,12 +139,11 @@ class Summary:
         return max(self.finals) if self.finals else float("nan")
 
 
-def compare(variant: Summary, baseline: Summary) -> dict[str, Any]:
-    """The effect of a variant against the baseline: difference, noise, effect and a note."""
-    diff = variant.mean - baseline.mean
-    noise = max(variant.spread, baseline.spread)
-    note = "single run: no spread estimate" if min(variant.n, baseline.n) < 2 else ""
-    return {"diff": diff, "noise": noise, "effect": classify_effect(diff, noise), "note": note}
+def paired_diffs(runs: Sequence[RunRecord], name: str, baseline: str = "baseline") -> list[float]:
+    """final(name, seed) - final(baseline, seed) for every seed both have, in seed order."""
+    base = {r.seed: r.final for r in runs if r.config == baseline}
+    var = {r.seed: r.final for r in runs if r.config == name}
+    return [var[s] - base[s] for s in sorted(set(base) & set(var))]
 
 
 def mean_curve(histories: Sequence[Sequence[float]], mode: str = "std") -> tuple[list[float], list[float], list[float]]:
@@ -99,7 +168,6 @@ def mean_curve(histories: Sequence[Sequence[float]], mode: str = "std") -> tuple
 def effects_table(runs: Sequence[RunRecord], plan: Sequence[tuple[str, dict, Variant | None]],
                   cfg: SweepConfig) -> list[dict[str, Any]]:
     by = {name: Summary(name, [r.final for r in runs if r.config == name], cfg.spread) for name, _, _ in plan}
-    base = by["baseline"]
     rows = []
     for name, _, v in plan:
         s = by[name]
@@ -109,8 +177,9 @@ def effects_table(runs: Sequence[RunRecord], plan: Sequence[tuple[str, dict, Var
                "seconds_per_run": statistics.fmean(secs) if secs else float("nan"),
                "thesis": "" if v is None else v.thesis}
         if v is None:
-            row.update(diff=0.0, noise=s.spread, effect="baseline", note="")
+            row.update(diff=0.0, pairs=s.n, t=float("nan"), p_value=float("nan"), ci95=[0.0, 0.0], test="",
+                       effect="baseline", note="")
         else:
-            row.update(compare(s, base))
+            row.update(paired_effect(paired_diffs(runs, name)))
         rows.append(row)
     return rows
