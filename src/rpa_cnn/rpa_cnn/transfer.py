@@ -272,6 +272,12 @@ class TransferConfig:
     threads: int = 1
     feature_batch: int = 32
     device: str = "auto"        # "auto" (cuda when present), "cpu", "cuda"; the returned model is on the CPU
+    optimizer: str = "adam"     # adam | sgd | adamw, as train's (both phases)
+    early_stop_gain: float | None = None  # stop a phase when its val-accuracy gain < this for `patience` epochs
+    early_stop_patience: int = 1
+    steps_per_epoch: int | None = None    # batches per epoch (None: one pass over the cached training set)
+    restore_best: bool = False  # at the end, the weights of the best val_acc epoch (over both phases)
+    augment: bool = False       # always False: the backbone sees each image once, unaugmented (cached)
 
     def validate(self) -> TransferConfig:
         if self.input_size < 32:
@@ -292,6 +298,21 @@ class TransferConfig:
             raise CnnError(f"device must be auto, cpu or cuda (got {self.device!r})")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise CnnError("device cuda requested but no CUDA device is available")
+        return self._validate_training()
+
+    def _validate_training(self) -> TransferConfig:
+        """The options shared with train's TrainConfig: optimizer, early stop, steps, augmentation."""
+        from rpa_cnn.train import OPTIMIZERS
+
+        if self.optimizer not in OPTIMIZERS:
+            raise CnnError(f"optimizer must be one of {', '.join(OPTIMIZERS)} (got {self.optimizer!r})")
+        if int(self.early_stop_patience) < 1:
+            raise CnnError(f"early_stop_patience must be >= 1 (got {self.early_stop_patience})")
+        if self.steps_per_epoch is not None and int(self.steps_per_epoch) < 1:
+            raise CnnError(f"steps_per_epoch must be >= 1 (got {self.steps_per_epoch})")
+        if self.augment:
+            raise CnnError("augmentation does not apply to --backbone: the backbone's features are computed once "
+                           "per image, unaugmented, and cached (leave --augment out or pass --no-augment)")
         return self
 
     def torch_device(self) -> torch.device:
@@ -333,6 +354,8 @@ class TransferResult:
     history: list[TransferEpoch] = field(default_factory=list)
     feature_seconds: float = 0.0    # the one pass of the frozen backbone over all images
     images_per_s: float = 0.0       # throughput of that pass
+    stopped_early: bool = False     # a phase stopped on the early-stop rule
+    restored_epoch: int | None = None  # with restore_best: the epoch whose weights the model has
 
     @property
     def final_val_acc(self) -> float:
@@ -352,19 +375,55 @@ def _evaluate(fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor, y: to
     return correct / len(y), loss_sum / len(y)
 
 
+@dataclass
+class _Best:
+    """restore_best: the best val_acc seen so far and a copy of the network's weights then."""
+
+    enabled: bool
+    acc: float = -1.0
+    epoch: int | None = None
+    state: dict | None = None
+
+    def offer(self, net: nn.Module, ep: TransferEpoch) -> None:
+        if self.enabled and ep.val_acc > self.acc:
+            self.acc, self.epoch = ep.val_acc, ep.epoch
+            self.state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+
+
+def _batches(n: int, batch: int, steps: int | None, gen: torch.Generator):
+    """Index batches of one epoch: one pass over a fresh permutation, or ``steps`` batches drawn from
+    successive permutations (more or less than one pass)."""
+    count = steps or math.ceil(n / batch)
+    order, pos = torch.randperm(n, generator=gen), 0
+    for _ in range(count):
+        if pos >= n:
+            order, pos = torch.randperm(n, generator=gen), 0
+        yield order[pos:pos + batch]
+        pos += batch
+
+
 def _fit(params: list[nn.Parameter], fwd: Callable[[torch.Tensor], torch.Tensor], set_train: Callable[[bool], None],
-         xt: torch.Tensor, yt: torch.Tensor, xv: torch.Tensor, yv: torch.Tensor, epochs: int, lr: float,
-         weight_decay: float, batch: int, gen: torch.Generator, phase: str, start_epoch: int,
-         last_acc: float, on_epoch: Callable[[TransferEpoch], None] | None) -> list[TransferEpoch]:
-    opt = torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
-    hist = []
-    for e in range(epochs):
+         data: tuple, cfg: TransferConfig, phase: tuple[str, int, float, int, float],
+         gen: torch.Generator, best: _Best, net: nn.Module,
+         on_epoch: Callable[[TransferEpoch], None] | None) -> tuple[list[TransferEpoch], bool]:
+    """One phase on cached inputs ``data`` = (xt, yt, xv, yv) with ``cfg``'s optimizer, batches per epoch
+    and early-stop rule; ``phase`` = (name, epochs, lr, epochs before it, the val accuracy before it).
+    Returns (its epochs, whether the early-stop rule ended it)."""
+    from types import SimpleNamespace
+
+    from rpa_cnn.train import _EarlyStop, _optimizer
+
+    xt, yt, xv, yv = data
+    name, epochs, lr, start_epoch, last_acc = phase
+    opt = _optimizer(params, SimpleNamespace(optimizer=cfg.optimizer, lr=lr, weight_decay=cfg.weight_decay))
+    stop = _EarlyStop(cfg.early_stop_gain, int(cfg.early_stop_patience), int(epochs))
+    hist: list[TransferEpoch] = []
+    for e in range(int(epochs)):
         t0 = time.perf_counter()
         set_train(True)
-        order = torch.randperm(len(yt), generator=gen)
-        loss_sum, correct = 0.0, 0
-        for i in range(0, len(order), batch):
-            idx = order[i:i + batch].to(yt.device)
+        loss_sum, correct, seen = 0.0, 0, 0
+        for batch in _batches(len(yt), cfg.batch_size, cfg.steps_per_epoch, gen):
+            idx = batch.to(yt.device)
             logits = fwd(xt[idx])
             loss = nn.functional.cross_entropy(logits, yt[idx])
             opt.zero_grad(set_to_none=True)
@@ -372,17 +431,21 @@ def _fit(params: list[nn.Parameter], fwd: Callable[[torch.Tensor], torch.Tensor]
             opt.step()
             loss_sum += float(loss.detach()) * len(idx)
             correct += int((logits.detach().argmax(1) == yt[idx]).sum())
+            seen += len(idx)
         set_train(False)
-        va, vl = _evaluate(fwd, xv, yv, max(batch, 64))
-        ep = TransferEpoch(epoch=start_epoch + e + 1, phase=phase, train_acc=correct / len(yt),
-                           train_loss=loss_sum / len(yt), val_acc=va, val_loss=vl,
-                           gain=(va - last_acc) if not math.isnan(last_acc) else float("nan"),
+        va, vl = _evaluate(fwd, xv, yv, max(cfg.batch_size, 64))
+        gain = (va - last_acc) if not math.isnan(last_acc) else float("nan")
+        ep = TransferEpoch(epoch=start_epoch + e + 1, phase=name, train_acc=correct / max(1, seen),
+                           train_loss=loss_sum / max(1, seen), val_acc=va, val_loss=vl, gain=gain,
                            seconds=time.perf_counter() - t0)
         last_acc = va
         hist.append(ep)
+        best.offer(net, ep)
         if on_epoch is not None:
             on_epoch(ep)
-    return hist
+        if stop.update(None if math.isnan(gain) else gain, e + 1):
+            return hist, True
+    return hist, False
 
 
 def _check_inputs(classes: list[str], train_images: Sequence[np.ndarray], train_labels: Sequence[int],
@@ -434,10 +497,9 @@ def _pooled(net: TransferNet, xt: torch.Tensor, xv: torch.Tensor, cut: int | Non
 
 
 def _fine_tune(net: TransferNet, cut: int, cfg: TransferConfig, data: tuple, gen: torch.Generator,
-               history: list[TransferEpoch], on_epoch) -> list[TransferEpoch]:
+               history: list[TransferEpoch], best: _Best, on_epoch) -> tuple[list[TransferEpoch], bool]:
     """Phase 2: the blocks from ``cut`` on, the top and the head, on the cached activations
     ``data`` = (xt, yt, xv, yv); batch-norm statistics stay frozen."""
-    xt, yt, xv, yv = data
     trainable = [*net.blocks[cut:], net.top]
     for m in trainable:
         m.requires_grad_(True)
@@ -450,9 +512,9 @@ def _fine_tune(net: TransferNet, cut: int, cfg: TransferConfig, data: tuple, gen
         net.dropout.train(train)
 
     params = [p for m in trainable for p in m.parameters()] + list(net.head.parameters())
-    return _fit(params, ft_fwd, set_ft, xt, yt, xv, yv, cfg.fine_tune_epochs, cfg.fine_tune_lr,
-                cfg.weight_decay, cfg.batch_size, gen, "fine_tune", len(history),
-                history[-1].val_acc if history else float("nan"), on_epoch)
+    phase = ("fine_tune", cfg.fine_tune_epochs, cfg.fine_tune_lr, len(history),
+             history[-1].val_acc if history else float("nan"))
+    return _fit(params, ft_fwd, set_ft, data, cfg, phase, gen, best, net, on_epoch)
 
 
 def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], train_labels: Sequence[int],
@@ -462,7 +524,9 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     """Frozen-feature head training, then (``cfg.fine_tune_blocks > 0``) fine-tuning of the last blocks.
 
     ``*_images``: uint8 BGR arrays (any size; resized to ``cfg.input_size`` with INTER_AREA);
-    labels index ``classes``. Returns the trained :class:`TransferNet` in eval mode.
+    labels index ``classes``. Both phases use ``cfg``'s optimizer, steps per epoch and early-stop
+    rule; with ``restore_best`` the model returned has the weights of the best validation epoch.
+    Returns the trained :class:`TransferNet` in eval mode.
     """
     cfg.validate()
     classes = list(classes)
@@ -495,14 +559,20 @@ def train_transfer(cfg: TransferConfig, train_images: Sequence[np.ndarray], trai
     def set_head(train: bool) -> None:
         net.dropout.train(train)
 
-    history = _fit(list(net.head.parameters()), head_fwd, set_head, ft_t, yt, ft_v, yv, cfg.epochs, cfg.lr,
-                   cfg.weight_decay, cfg.batch_size, gen, "head", 0, float("nan"), on_epoch)
+    best = _Best(bool(cfg.restore_best))
+    history, stopped = _fit(list(net.head.parameters()), head_fwd, set_head, (ft_t, yt, ft_v, yv), cfg,
+                            ("head", cfg.epochs, cfg.lr, 0, float("nan")), gen, best, net, on_epoch)
     if ft:
-        history += _fine_tune(net, cut, cfg, (xt, yt, xv, yv), gen, history, on_epoch)
+        more, stopped_ft = _fine_tune(net, cut, cfg, (xt, yt, xv, yv), gen, history, best, on_epoch)
+        history += more
+        stopped = stopped or stopped_ft
+    if best.state is not None:
+        net.load_state_dict(best.state)
     net.requires_grad_(False)
     net = net.cpu().eval()
     return TransferResult(model=net, classes=classes, history=history, feature_seconds=feat_s,
-                          images_per_s=n_img / feat_s if feat_s > 0 else float("nan"))
+                          images_per_s=n_img / feat_s if feat_s > 0 else float("nan"), stopped_early=stopped,
+                          restored_epoch=best.epoch)
 
 
 def history_rows(history: Sequence[TransferEpoch]) -> list[dict[str, Any]]:
@@ -522,11 +592,12 @@ def _as_epoch_metrics(history: Sequence[TransferEpoch]) -> list:
 
 def metrics(res: TransferResult) -> dict:
     """The summary stored in model.json (same keys as the thesis CNN's, plus the transfer figures)."""
-    f = res.history[-1]
     best = max(res.history, key=lambda h: h.val_acc)
+    f = best if res.restored_epoch is not None else res.history[-1]  # the epoch whose weights were exported
     return {"epochs": len(res.history), "val_acc": f.val_acc, "val_loss": f.val_loss, "train_acc": f.train_acc,
             "train_loss": f.train_loss, "best_val_acc": best.val_acc, "best_epoch": best.epoch,
-            "stopped_early": False, "accuracy_means": "validation accuracy",
+            "stopped_early": res.stopped_early, "restored_epoch": res.restored_epoch,
+            "accuracy_means": "validation accuracy",
             "phases": sorted({h.phase for h in res.history}), "feature_seconds": res.feature_seconds,
             "feature_images_per_s": res.images_per_s}
 
@@ -596,7 +667,30 @@ def load_checkpoint(path: str | Path) -> TransferNet:
 
 
 THESIS_ONLY = ("filter_size", "filters", "pool_size", "depth", "dense", "batch_norm")
-TRAIN_KEYS = ("epochs", "batch_size", "lr", "seed", "threads", "weight_decay", "device")
+TRAIN_KEYS = ("epochs", "batch_size", "lr", "seed", "threads", "weight_decay", "device", "optimizer",
+              "early_stop_gain", "early_stop_patience", "steps_per_epoch", "restore_best", "augment")
+TRAIN_NOT_APPLICABLE = {"normalise": "the backbone's input is normalised with the ImageNet mean/std it was trained "
+                                     "with"}
+
+
+def _check_applicable(args: Any, model_d: dict, train_d: dict) -> None:
+    """Every option ``train`` accepts either applies to --backbone (TRAIN_KEYS) or is refused in one line."""
+    if args.backbone != ARCHITECTURE:
+        raise CnnError(f"unknown backbone {args.backbone!r}; available: {ARCHITECTURE}")
+    bad = sorted(k for k in model_d if k in THESIS_ONLY)
+    if bad:
+        raise CnnError(f"--backbone {ARCHITECTURE}: thesis-CNN option(s) {', '.join(bad)} do not apply")
+    if model_d.get("channels") not in (None, 3):
+        raise CnnError(f"--backbone {ARCHITECTURE}: channels {model_d['channels']} does not apply: the backbone "
+                       "takes 3-channel (BGR) images")
+    for k, why in TRAIN_NOT_APPLICABLE.items():
+        if train_d.get(k) is not None:
+            raise CnnError(f"--backbone {ARCHITECTURE}: train option {k} does not apply: {why}")
+    unknown = sorted(set(train_d) - set(TRAIN_KEYS) - set(TRAIN_NOT_APPLICABLE))
+    if unknown:
+        raise CnnError(f"--backbone {ARCHITECTURE}: unknown train option(s) {', '.join(unknown)}")
+    if getattr(args, "resume", None):
+        raise CnnError("--resume does not apply to --backbone (a transfer run takes minutes; run it again)")
 
 
 def run_cli(args: Any, model_d: dict, train_d: dict, data_d: dict) -> int:
@@ -605,13 +699,7 @@ def run_cli(args: Any, model_d: dict, train_d: dict, data_d: dict) -> int:
 
     from rpa_cnn.data import find_dataset
 
-    if args.backbone != ARCHITECTURE:
-        raise CnnError(f"unknown backbone {args.backbone!r}; available: {ARCHITECTURE}")
-    bad = sorted(k for k in model_d if k in THESIS_ONLY)
-    if bad:
-        raise CnnError(f"--backbone {ARCHITECTURE}: thesis-CNN option(s) {', '.join(bad)} do not apply")
-    if getattr(args, "resume", None):
-        raise CnnError("--resume does not apply to --backbone (a transfer run takes minutes; run it again)")
+    _check_applicable(args, model_d, train_d)
     kw: dict[str, Any] = {k: train_d[k] for k in TRAIN_KEYS if train_d.get(k) is not None}
     if model_d.get("input_size") is not None:
         kw["input_size"] = int(model_d["input_size"])

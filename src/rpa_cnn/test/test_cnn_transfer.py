@@ -171,3 +171,50 @@ def test_train_cli_backbone(split, tmp_path, capsys):
     assert cli.main([split.root, "--out", str(out), "--backbone", "efficientnet_lite0", "--filters", "64"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "filters" in err[0]
+
+
+def test_train_cli_backbone_honours_every_training_flag(split, tmp_path, capsys):
+    """Issue 24: --optimizer, --no-augment, --early-stop-gain/--early-stop-patience, --steps-per-epoch and
+    --restore-best were silently ignored with --backbone; now each is used and recorded in config.json."""
+    from rpa_cnn import cli
+
+    out = tmp_path / "flags"
+    base = [split.root, "--backbone", "efficientnet_lite0", "--input-size", str(SIZE), "--no-progress"]
+    # an early-stop gain of 0.5 cannot be met after the first epoch: the head phase stops after epoch 2 of 6
+    assert cli.main([*base, "--out", str(out), "--epochs", "6", "--early-stop-gain", "0.5", "--optimizer", "sgd",
+                     "--steps-per-epoch", "2", "--restore-best", "--no-augment", "--lr", "0.05"]) == 0
+    capsys.readouterr()
+    cfg = json.loads((out / "config.json").read_text())["transfer"]
+    assert cfg["optimizer"] == "sgd" and cfg["early_stop_gain"] == 0.5 and cfg["early_stop_patience"] == 1
+    assert cfg["steps_per_epoch"] == 2 and cfg["restore_best"] is True and cfg["augment"] is False
+    hist = json.loads((out / "history.json").read_text())["history"]
+    assert len(hist) == 2
+    meta = json.loads((out / "model.json").read_text())
+    best = max(hist, key=lambda h: h["val_acc"])
+    assert meta["metrics"]["stopped_early"] is True and meta["metrics"]["restored_epoch"] == best["epoch"]
+    assert meta["metrics"]["val_acc"] == best["val_acc"]
+    # the exported model really is the best epoch's: its validation accuracy, measured here
+    from rpa_cnn.infer import Classifier
+
+    clf = Classifier.load(out / "model.onnx")
+    x, y = split.arrays("val", SIZE, 3)
+    acc = float(np.mean([clf.classify(img)[0][0] == int(t) for img, t in zip(x, y, strict=True)]))
+    assert acc == pytest.approx(best["val_acc"], abs=1e-9)
+    # options that cannot apply are refused in one line
+    bad_cfg = tmp_path / "cfg.yaml"
+    bad_cfg.write_text("train: {normalise: none}\n")
+    for extra, needle in ((["--augment"], "augmentation does not apply"), (["--channels", "1"], "channels 1"),
+                          (["--config", str(bad_cfg)], "normalise does not apply")):
+        assert cli.main([*base, "--out", str(tmp_path / "x"), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and needle in err[0], err
+
+
+def test_steps_per_epoch_and_optimizer_in_the_fit():
+    gen = torch.Generator().manual_seed(0)
+    batches = list(transfer._batches(10, 4, None, gen))
+    assert [len(b) for b in batches] == [4, 4, 2] and sorted(torch.cat(batches).tolist()) == list(range(10))
+    batches = list(transfer._batches(10, 4, 5, gen))  # 5 steps: past one pass, into a new permutation
+    assert [len(b) for b in batches] == [4, 4, 2, 4, 4]
+    with pytest.raises(CnnError, match="optimizer must be one of"):
+        transfer.TransferConfig(optimizer="lbfgs").validate()
