@@ -170,6 +170,9 @@ def train_and_export(args, model_cfg, train_cfg, split, out: Path, data_d: dict,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from rpa_common.memory import keep_large_buffers_unless_disabled
+
+    keep_large_buffers_unless_disabled()  # decode and feature buffers reuse heap pages (rpa_common.memory)
     return cli_main(lambda a: run(parse_cli_args(build_parser(), a)), argv, prog="train")
 
 

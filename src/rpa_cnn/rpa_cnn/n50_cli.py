@@ -181,6 +181,9 @@ def _lapse_arg(v: str) -> float | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from rpa_common.memory import keep_large_buffers_unless_disabled
+
+    keep_large_buffers_unless_disabled()  # degraded batches reuse heap pages (rpa_common.memory)
     return cli_main(lambda a: run(parse_cli_args(build_parser(), a)), argv, prog=PROG)
 
 

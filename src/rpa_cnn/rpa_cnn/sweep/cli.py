@@ -146,7 +146,9 @@ def _print_decode(seconds: float | None, split: Any) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``sweep``: user mistakes end in one line and exit 2."""
     from rpa_common.cli import cli_main
+    from rpa_common.memory import keep_large_buffers_unless_disabled
 
+    keep_large_buffers_unless_disabled()  # decode and training buffers reuse heap pages (rpa_common.memory)
     return cli_main(_main, argv, prog="sweep")
 
 
