@@ -300,8 +300,11 @@ def _check_classes(classes: dict[str, list[str]], where: Path) -> None:
         raise CnnError(f"dataset {where}: the class folders ({', '.join(sorted(classes))}) contain no images "
                        f"({', '.join(sorted(IMAGE_EXTS))})")
     if len(with_images) < 2:
-        raise CnnError(f"dataset {where} has a single class ({next(iter(with_images))}); a classifier needs at "
-                       f"least 2 class folders")
+        empty = sorted(p.name for p in where.iterdir() if p.is_dir() and not p.name.startswith(".")
+                       and p.name not in with_images) if where.is_dir() else []
+        why = (f"; folder(s) {', '.join(empty)} hold no images ({', '.join(sorted(IMAGE_EXTS))})" if empty else "")
+        raise CnnError(f"dataset {where} has a single class with images ({next(iter(with_images))}){why}; a "
+                       f"classifier needs at least 2 class folders of images")
 
 
 @dataclass

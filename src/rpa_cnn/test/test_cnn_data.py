@@ -88,8 +88,9 @@ def test_clear_errors_for_empty_single_class_and_all_corrupt(tmp_path):
     with pytest.raises(CnnError, match="no images"):
         find_dataset(tmp_path / "noimg")
     make_dataset(tmp_path / "one", classes=("circle",), per_class=4)
-    (tmp_path / "one" / "x").mkdir()
-    with pytest.raises(CnnError, match="single class"):
+    (tmp_path / "one" / "dogs").mkdir()
+    (tmp_path / "one" / "dogs" / "notes.txt").write_text("not an image")
+    with pytest.raises(CnnError, match=r"single class with images \(circle\); folder\(s\) dogs hold no images"):
         find_dataset(tmp_path / "one")
     root = make_dataset(tmp_path / "bad", classes=("circle", "stripes"), per_class=0, corrupt_per_class=3)
     make_dataset(root, classes=("stripes",), per_class=3)
