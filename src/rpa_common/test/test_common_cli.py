@@ -52,9 +52,18 @@ def test_parse_cli_args_drops_ros_args_and_reads_sys_argv_when_none(monkeypatch)
     p.add_argument("name")
     args = parse_cli_args(p, ["a", "--ros-args", "-r", "__node:=x", "--", "--n", "3"])
     assert (args.name, args.n) == ("a", 3)
-    monkeypatch.setattr("sys.argv", ["tool", "b", "--n", "5", "--ros-args", "-p", "x:=1"])
+    monkeypatch.setattr("sys.argv", ["tool", "b", "--n", "5", "--ros-args", "-p", "use_sim_time:=true"])
     args = parse_cli_args(p, None)
     assert (args.name, args.n) == ("b", 5)
+
+
+def test_parse_cli_args_refuses_a_ros_parameter_a_plain_cli_never_reads():
+    import argparse
+
+    p = argparse.ArgumentParser(prog="tool")
+    p.add_argument("--url", default="")
+    with pytest.raises(UserError, match=r"^unknown parameter 'url': tool takes no ROS parameters; its options are "):
+        parse_cli_args(p, ["--ros-args", "-r", "__node:=x", "-p", "url:=udpin:0.0.0.0:1"])
 
 
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
@@ -93,5 +102,5 @@ def test_read_user_file_gives_the_text_or_one_line_in_the_callers_error_class(tm
     assert read_user_file(f, "camera file", ToolError) == "a: 1\n"
     with pytest.raises(ToolError, match=rf"^camera file not found: {tmp_path}/nope\.yaml$"):
         read_user_file(tmp_path / "nope.yaml", "camera file", ToolError)
-    with pytest.raises(ToolError, match=rf"^cannot read camera file {tmp_path}: Is a directory$"):
+    with pytest.raises(ToolError, match=rf"^cannot read camera file {tmp_path}: it is a directory, not a regular "):
         read_user_file(tmp_path, "camera file", ToolError)
