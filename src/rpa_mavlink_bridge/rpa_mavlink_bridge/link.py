@@ -44,7 +44,7 @@ from rpa_common.errors import UserError
 from rpa_common.workers import Worker
 
 from rpa_mavlink_bridge.endpoint import parse_url
-from rpa_mavlink_bridge.signing import SignatureCheck, Verdict, sign_outgoing, signing_timestamp
+from rpa_mavlink_bridge.signing import SignatureCheck, Verdict, sign_outgoing
 from rpa_mavlink_bridge.transports import Address, Transport, open_transport
 
 MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
@@ -82,6 +82,7 @@ class LinkConfig:
     reconnect_max_period_s: float = 5.0  # the back-off after repeated failures doubles up to this
     signing_key: bytes | None = None
     signing_link_id: int = 0
+    signing_state_file: str = ""  # where the signing timestamps survive a restart ("": kept in memory only)
     autopilot_system_id: int = 0  # 0: lock onto the first autopilot heard
     autopilot_component_id: int = 0  # 0: whichever component of that system sends the autopilot's heartbeat
     rx_queue_size: int = 1024
@@ -99,8 +100,11 @@ class LinkStats:
     rx_bad_signature: int = 0  # rejected by signature checks (wrong key, unsigned, replay): all of them
     rx_unsigned: int = 0       # of which unsigned while signing is on
     rx_replayed: int = 0       # of which validly signed but not newer than their stream (a replay)
-    rx_foreign: int = 0        # datagrams from an address other than the autopilot's, dropped unread
-    peer_locks: int = 0        # times the link locked onto the autopilot's address (once per open)
+    rx_foreign: int = 0        # datagrams from an address other than the autopilot's, dropped
+    peer_locks: int = 0        # times the link locked onto the autopilot's address (once per open, or a takeover)
+    peer_takeovers: int = 0    # of which a signed autopilot heartbeat newer than anything seen, from a new address
+    signing_state_saves: int = 0   # writes of the signing state file
+    signing_state_errors: int = 0  # writes that failed (the reason: error_messages["signing_state"])
     opens: int = 0
     open_failures: int = 0
     autopilot_losses: int = 0
@@ -167,8 +171,10 @@ class MavlinkLink:
         self._failures = 0  # consecutive open/transport failures, for the back-off
         self._next_open = 0.0  # when the link thread may open the transport again
         self._enc = self._new_mav(for_decoding=False)
-        # One for the link's life: a replay stays a replay across re-opens.
-        self._sig = SignatureCheck(config.signing_key) if config.signing_key is not None else None
+        # One for the link's life, and across restarts with a state file: a replay stays a replay.
+        self._sig = SignatureCheck(config.signing_key, config.signing_state_file or None) \
+            if config.signing_key is not None else None
+        self._sig_errors_seen = 0
 
     # ------------------------------------------------------------ public API
     def start(self) -> MavlinkLink:
@@ -195,6 +201,10 @@ class MavlinkLink:
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._wake_r = self._wake_w = -1
+        if self._sig is not None:
+            with self._io_lock:  # no packet is being signed while the newest timestamp is written
+                self._sig.save(clean=True)
+            self._note_state_errors()
         self._set(state=LinkState.CLOSED)
 
     def send(self, msg: object) -> bool:
@@ -262,6 +272,8 @@ class MavlinkLink:
     def stats(self) -> LinkStats:
         with self._lock:
             st = self._shared.stats
+            if self._sig is not None:
+                st.signing_state_saves, st.signing_state_errors = self._sig.saves, self._sig.save_errors
             return replace(st, errors=dict(st.errors), error_messages=dict(st.error_messages))
 
     def snapshot(self) -> tuple[LinkState, Autopilot | None, int]:
@@ -336,9 +348,12 @@ class MavlinkLink:
         if self.config.signing_key is not None:
             # Follow the wall clock, so a restarted peer never sees timestamps from the past.
             # and never fall behind a timestamp the autopilot sent (the spec's rule).
-            enc.signing.timestamp = max(enc.signing.timestamp, signing_timestamp(), self._sig.newest)
+            # A restored state file also keeps them ahead of what we sent before a restart.
+            enc.signing.timestamp = max(enc.signing.timestamp, self._sig.local_timestamp())
         buf = msg.pack(enc)  # type: ignore[attr-defined]
         enc.seq = (enc.seq + 1) % 256
+        if self._sig is not None:
+            self._sig.sent = enc.signing.timestamp
         return buf
 
     def _write(self, transport: Transport, msg: object) -> bool:
@@ -446,6 +461,18 @@ class MavlinkLink:
         if transport.wants_write():
             with self._io_lock:
                 transport.flush()
+        if self._sig is not None:
+            self._sig.save_if_due()
+            self._note_state_errors()
+
+    def _note_state_errors(self) -> None:
+        """A failed write of the signing state file: counted by the check, its message kept here."""
+        sig = self._sig
+        if sig is not None and sig.save_errors != self._sig_errors_seen:
+            self._sig_errors_seen = sig.save_errors
+            with self._lock:
+                self._shared.stats.error_messages["signing_state"] = sig.last_save_error
+                self._shared.stats.errors["signing_state"] = sig.save_errors
 
     def _session_failed(self, exc: BaseException) -> None:
         """Close the transport and count the loss; re-open at once after a silent autopilot, else back off."""
@@ -483,20 +510,44 @@ class MavlinkLink:
             if not data:
                 return
             peer = self._shared.peer
-            if peer is not None and source != peer:
-                self._count("rx_foreign")  # never parsed: it can neither move the lock nor feed the node
-                continue
             if transport.datagram:
                 _reset_parser(dec)  # a datagram holds whole packets: nothing carries over from another sender
+            if peer is not None and source != peer:
+                if self._sig is None or not self._takeover(dec, data, transport, source):
+                    self._count("rx_foreign")  # it can neither move the lock nor feed the node
+                continue
             for m in dec.parse_buffer(data) or []:
                 self._handle(m, transport, source)
 
-    def _handle(self, m: object, transport: Transport, source: Address | None) -> None:
+    def _takeover(self, dec: mavlink2.MAVLink, data: bytes, transport: Transport, source: Address | None) -> bool:
+        """Signing on, a datagram from another address than the locked one: it takes the lock only with a
+        signed autopilot heartbeat newer than any timestamp seen (a rebooted autopilot on a new port does;
+        a recorded sequence cannot). Nothing else in it is parsed into state."""
+        msgs = dec.parse_buffer(data) or []
+        for i, m in enumerate(msgs):
+            if m.get_type() != "HEARTBEAT" or not self._is_autopilot(
+                    m, m.get_srcSystem(), m.get_srcComponent(), self._shared.autopilot):  # type: ignore[attr-defined]
+                continue
+            if self._sig.check(m, takeover=True) != Verdict.OK:  # type: ignore[union-attr]
+                continue
+            with self._lock:
+                sh = self._shared
+                transport.lock(source)  # type: ignore[arg-type]
+                sh.peer = source
+                sh.stats.peer_locks += 1
+                sh.stats.peer_takeovers += 1
+            self._handle(m, transport, source, checked=True)
+            for later in msgs[i + 1:]:
+                self._handle(later, transport, source)
+            return True
+        return False
+
+    def _handle(self, m: object, transport: Transport, source: Address | None, checked: bool = False) -> None:
         mtype = m.get_type()  # type: ignore[attr-defined]
         if mtype == "BAD_DATA":
             self._count("rx_bad")
             return
-        if not self._signature_ok(m):
+        if not checked and not self._signature_ok(m):
             return
         self._count("rx_messages")
         src_sys, src_comp = m.get_srcSystem(), m.get_srcComponent()  # type: ignore[attr-defined]
