@@ -18,6 +18,7 @@
     pose_publisher_node: vps_node     # poses only while this node is the pose topic's one publisher (README: Security)
     rate_cap_hz: 30.0                 # ArduPilot needs >= 4 Hz and fuses at most one every 20 ms
     pose_timeout_s: 0.3               # ArduPilot calls the sensor unhealthy after 300 ms
+    max_future_stamp_s: 1.0           # a VpsStatus stamped further ahead of the node clock is dropped
     expected_frame_id: map
     covariance_source: message        # falls back to the noise below when a message has none
     position_noise_m: 0.05

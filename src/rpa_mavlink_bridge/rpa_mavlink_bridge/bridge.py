@@ -13,9 +13,10 @@ Rules, in the order they are applied:
    a zero stamp -> ``no_stamp``; a value MAVLink cannot carry (beyond float32, about
    3.4e38, in the position or in the covariance as it would go out) -> ``out_of_range``.
 2. older than ``pose_timeout_s`` (ROS time minus header stamp) -> ``stale``; more
-   than ``pose_timeout_s`` in the future -> ``future_stamp``; not newer than the last
-   accepted pose -> ``out_of_order``. Nothing is ever sent twice, and nothing is sent
-   without a new pose: a stale pose is never re-sent to keep the EKF fed.
+   than ``pose_timeout_s`` or ``max_future_s``, whichever is less, in the future ->
+   ``future_stamp``; not newer than the last accepted pose -> ``out_of_order``. Nothing is
+   ever sent twice, and nothing is sent without a new pose: a stale pose is never re-sent
+   to keep the EKF fed. A dropped pose never becomes the ordering reference.
 3. the link has no autopilot (when required) -> ``link_down``.
 4. the rate cap (a token bucket: the average never exceeds ``rate_cap_hz`` and two
    sends are never closer than half a period) -> ``rate_cap``. This is the only drop
@@ -34,7 +35,16 @@ nearest valid ones. Every fallback and every repair is counted and comes back in
 
 :class:`StatusPairing` holds a pose until the VpsStatus of the same stamp arrived (or a
 short wait passed), so the pose of a frame carries that frame's ``reset_counter``
-whichever of the two messages arrives first.
+whichever of the two messages arrives first. A VpsStatus stamped more than ``max_future_s``
+ahead of the node clock is dropped (``status_future_stamp``): one such status would
+otherwise "overtake" every later pose, and none would be matched.
+
+A clock that steps back (a bag replayed again, ``/clock`` restarted, an NTP step) would leave
+the ordering reference and the pairing stamps in the future, and every later pose would be
+``out_of_order`` until the clock caught up. :meth:`VisionBridge.observe_clock` sees the ROS
+time go back by more than ``CLOCK_STEP_BACK_S`` and resets both (counted as
+``clock_steps_back``); the staleness rule is unchanged, so nothing older than
+``pose_timeout_s`` on the new clock goes out.
 """
 
 from __future__ import annotations
@@ -66,6 +76,7 @@ class DropReason(StrEnum):
 
 
 EXPECTED_DROPS = frozenset({DropReason.RATE_CAP})
+CLOCK_STEP_BACK_S = 0.5  # ROS time going back by more than this is a clock step, not jitter
 COVARIANCE_SOURCES = ("message", "configured", "unknown")
 FLOAT32_MAX = 3.4028234663852886e38  # the largest value a MAVLink float field can carry
 _RANGE_DETAIL = "{where} beyond float32 (|value| > 3.4e38), which MAVLink cannot carry"
@@ -124,6 +135,7 @@ class Decision:
 class BridgeConfig:
     rate_cap_hz: float = 30.0
     pose_timeout_s: float = 0.3
+    max_future_s: float = 1.0  # a VpsStatus (or pose) stamped further ahead of the node clock is dropped
     expected_frame_id: str = "map"  # "" accepts any frame
     covariance_source: str = "message"
     position_noise_m: float = 0.05
@@ -140,6 +152,8 @@ class BridgeConfig:
             raise ValueError("rate_cap_hz must be positive")
         if not self.pose_timeout_s > 0:
             raise ValueError("pose_timeout_s must be positive")
+        if not self.max_future_s > 0:
+            raise ValueError("max_future_s must be positive")
 
     def configured_covariance(self) -> np.ndarray:
         """6x6 NED (x, y, z, roll, pitch, yaw) covariance from the configured 1-sigma noise."""
@@ -199,6 +213,11 @@ class ResetCounterTracker:
     def has(self, stamp_ns: int) -> bool:
         return stamp_ns in self._by_stamp
 
+    def forget_stamps(self) -> None:
+        """The clock stepped back: no stamp recorded so far compares with the new ones (the counter stays)."""
+        self._by_stamp.clear()
+        self.latest_stamp_ns = -1
+
     def lookup(self, stamp_ns: int) -> int:
         exact = self._by_stamp.get(stamp_ns)
         if exact is not None:
@@ -235,6 +254,12 @@ class StatusPairing:
 
     def __len__(self) -> int:
         return len(self._held)
+
+    def clear(self) -> int:
+        """Drop every held pose (the clock stepped back: they are stamped on the old one); how many."""
+        n = len(self._held)
+        self._held.clear()
+        return n
 
     def add(self, pose: PoseSample, now_s: float | None = None) -> None:
         now = self._clock() if now_s is None else now_s
@@ -309,13 +334,37 @@ class VisionBridge:
         self._cap = RateCap(self.config.rate_cap_hz)
         self._last_accepted_ns = -1
         self._last_sent: _Sent | None = None
+        self._last_now_ns: int | None = None
+        self.last_clock_step_s = 0.0
 
-    def on_status(self, stamp_ns: int, reset_counter: int) -> None:
+    def on_status(self, stamp_ns: int, reset_counter: int, now_ros_ns: int | None = None) -> bool:
+        """Record a VpsStatus; False (counted as ``status_future_stamp``) when it is stamped more than
+        ``max_future_s`` ahead of ``now_ros_ns``: it is then never a pairing reference."""
+        if now_ros_ns is not None:
+            self.observe_clock(now_ros_ns)
+            if stamp_ns - now_ros_ns > int(self.config.max_future_s * 1e9):
+                self.counters["status_future_stamp"] += 1
+                return False
         self.reset.record(stamp_ns, reset_counter)
+        return True
+
+    def observe_clock(self, now_ros_ns: int) -> float:
+        """Follow the ROS time; when it went back by more than ``CLOCK_STEP_BACK_S``, reset the ordering and
+        pairing references and return the step in seconds (else 0.0)."""
+        last, self._last_now_ns = self._last_now_ns, now_ros_ns
+        if last is None or last - now_ros_ns <= int(CLOCK_STEP_BACK_S * 1e9):
+            return 0.0
+        self.counters["clock_steps_back"] += 1
+        self._last_accepted_ns = -1
+        self._last_sent = None  # no speed from a pose of the old clock
+        self.reset.forget_stamps()
+        self.last_clock_step_s = (last - now_ros_ns) / 1e9
+        return self.last_clock_step_s
 
     def process(self, pose: PoseSample, now_ros_ns: int, now_mono_s: float, link_ready: bool = True) -> Decision:
         self.counters["received"] += 1
         cfg = self.config
+        self.observe_clock(now_ros_ns)
         reason = self._check_content(pose)
         if reason is not None:
             return self._drop(reason, _RANGE_DETAIL.format(where="position") if reason == DropReason.OUT_OF_RANGE
@@ -369,7 +418,7 @@ class VisionBridge:
         timeout_ns = int(cfg.pose_timeout_s * 1e9)
         if age_ns > timeout_ns:
             return DropReason.STALE, f"{age_ns * 1e-9:.3f} s old, limit {cfg.pose_timeout_s:g} s"
-        if -age_ns > timeout_ns:
+        if -age_ns > min(timeout_ns, int(cfg.max_future_s * 1e9)):
             return DropReason.FUTURE_STAMP, f"{-age_ns * 1e-9:.3f} s ahead of the node clock"
         if pose.stamp_ns <= self._last_accepted_ns:
             return DropReason.OUT_OF_ORDER, ""

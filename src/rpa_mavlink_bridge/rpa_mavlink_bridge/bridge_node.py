@@ -69,11 +69,13 @@ from rpa_mavlink_bridge.bridge import (
     StatusPairing,
     VisionBridge,
 )
+from rpa_mavlink_bridge.endpoint import exposure_warning
 from rpa_mavlink_bridge.feeders import Publisher, PublisherGate, fully_qualified, gid_hex
 from rpa_mavlink_bridge.landing import LandingTargetConfig, LandingTargetSender
 from rpa_mavlink_bridge.link import MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY, LinkConfig, LinkState, MavlinkLink
-from rpa_mavlink_bridge.signing import load_signing_key
+from rpa_mavlink_bridge.signing import load_signing_key, state_file_for
 
+CLOCK_STEP_HEALTH_S = 10.0  # how long health reports a backward step of the ROS clock
 DEFAULT_TOPICS = {"pose_cov": names.VPS_VEHICLE_POSE_COV, "pose": names.VPS_VEHICLE_POSE}
 
 PARAMETERS = ParamSpec(
@@ -106,6 +108,9 @@ PARAMETERS = ParamSpec(
           1.0, 100.0),
     Param("pose_timeout_s", 0.3, "poses older than this (header stamp vs node clock) are dropped, never sent",
           0.01, 5.0),
+    Param("max_future_stamp_s", 1.0, "a VpsStatus stamped more than this ahead of the node clock is dropped "
+          "(status_future_stamp), never a pairing reference; poses: the lesser of this and pose_timeout_s",
+          0.01, 60.0),
     Param("expected_frame_id", names.MAP_FRAME, "frame_id a pose must have; empty = accept any"),
     Param("covariance_source", "message", "message (fallback: configured), configured, or unknown (NaN)",
           choices=COVARIANCE_SOURCES),
@@ -158,7 +163,7 @@ class BridgeNode(Node):
         self.p = p
         try:
             self.bridge = VisionBridge(BridgeConfig(
-                rate_cap_hz=p["rate_cap_hz"], pose_timeout_s=p["pose_timeout_s"],
+                rate_cap_hz=p["rate_cap_hz"], pose_timeout_s=p["pose_timeout_s"], max_future_s=p["max_future_stamp_s"],
                 expected_frame_id=p["expected_frame_id"], covariance_source=p["covariance_source"],
                 position_noise_m=p["position_noise_m"], roll_pitch_noise_rad=math.radians(p["roll_pitch_noise_deg"]),
                 yaw_noise_rad=math.radians(p["yaw_noise_deg"]), send_speed=p["send_speed"],
@@ -173,15 +178,7 @@ class BridgeNode(Node):
         if p["rate_cap_hz"] < 4.0:
             self.log.warning(f"rate_cap_hz {p['rate_cap_hz']} is below the 4 Hz ArduPilot needs", throttle=False)
         key = load_signing_key(p["signing_key_file"]) if p["signing_key_file"] else None
-        # The link thread wakes the executor for each message (the attitude is stamped at its arrival
-        # and published at once); the 50 ms poll drains too, should a wake-up be missed.
-        self._rx_wake = self.create_guard_condition(self._guard(self._drain))
-        self.link = MavlinkLink(LinkConfig(
-            url=p["url"], baud=p["baud"], system_id=p["system_id"], component_id=p["component_id"],
-            heartbeat_rate_hz=p["heartbeat_rate_hz"], autopilot_timeout_s=p["autopilot_timeout_s"],
-            reconnect_period_s=p["reconnect_period_s"], reconnect_max_period_s=p["reconnect_max_period_s"],
-            signing_key=key, autopilot_system_id=p["autopilot_system_id"],
-            autopilot_component_id=p["autopilot_component_id"]), on_receive=self._rx_wake.trigger)
+        self.link = self._make_link(p, key)
         self.url = str(self.link.endpoint)
         self._setup_attitude_and_landing(p)
         self.announcer = OriginAnnouncer(p["origin_retry_period_s"], p["origin_max_attempts"])
@@ -196,6 +193,7 @@ class BridgeNode(Node):
         self._logged_error_kinds: set[str] = set()  # logged once each per outage
         self._callback_s: list[float] = []
         self._held_s: list[float] = []
+        self._clock_step_mono = -math.inf  # when the ROS clock last stepped back (health says so for a while)
 
         self.diag = Diagnostics(self, "mavlink bridge", hardware_id=self.url)
         self.diag.set("url", self.url)
@@ -227,7 +225,7 @@ class BridgeNode(Node):
                                      RELIABLE_QOS)
         steady_timer(self, 1.0, self._guard(self._update_diagnostics))
         self._hold_timer = steady_timer(self, 0.01, self._guard(self._release_held), autostart=False)
-        self.link.start()
+        self._start_link()
         self.log.info(
             f"bridging {topic} ({msg_type.__name__}) -> VISION_POSITION_ESTIMATE on {self.url} as "
             f"{p['system_id']}/{p['component_id']}, cap {p['rate_cap_hz']:g} Hz, signing {'on' if key else 'off'}",
@@ -235,6 +233,26 @@ class BridgeNode(Node):
 
     def close(self) -> None:
         self.link.close()
+
+    def _make_link(self, p: dict, key: bytes | None) -> MavlinkLink:
+        # The link thread wakes the executor for each message (the attitude is stamped at its arrival
+        # and published at once); the 50 ms poll drains too, should a wake-up be missed.
+        self._rx_wake = self.create_guard_condition(self._guard(self._drain))
+        link = MavlinkLink(LinkConfig(
+            url=p["url"], baud=p["baud"], system_id=p["system_id"], component_id=p["component_id"],
+            heartbeat_rate_hz=p["heartbeat_rate_hz"], autopilot_timeout_s=p["autopilot_timeout_s"],
+            reconnect_period_s=p["reconnect_period_s"], reconnect_max_period_s=p["reconnect_max_period_s"],
+            signing_key=key, signing_state_file=str(state_file_for(p["signing_key_file"])) if key else "",
+            autopilot_system_id=p["autopilot_system_id"],
+            autopilot_component_id=p["autopilot_component_id"]), on_receive=self._rx_wake.trigger)
+        return link
+
+    def _start_link(self) -> None:
+        """Start the link (udpin: a port in use is one UserError line, exit 2), then warn of a wide-open udpin."""
+        self.link.start()
+        exposed = exposure_warning(self.link.endpoint)
+        if exposed:
+            self.log.warning(exposed, throttle=False)
 
     def _setup_attitude_and_landing(self, p: dict) -> None:
         try:
@@ -287,6 +305,7 @@ class BridgeNode(Node):
             self.log.warning(f"pose refused: {self.gate.refusal()}", key="drop:foreign_publisher")
             return
         sample = conversions.pose_sample(msg)
+        self._observe_clock()
         if not self._waits_for_status():
             self._forward(sample)
             return
@@ -330,9 +349,31 @@ class BridgeNode(Node):
             self.diag.count("link_send_failed")  # transport closed, stream buffer full, or a message refused
         self._callback_s.append(time.monotonic() - t_in)
 
+    def _observe_clock(self) -> None:
+        """A backward step of the ROS clock: the core resets ordering and pairing; held poses (stamped on the
+        old clock) are dropped; logged, and health says so for CLOCK_STEP_HEALTH_S."""
+        step = self.bridge.observe_clock(self.get_clock().now().nanoseconds)
+        if not step:
+            return
+        dropped = self.pairing.clear()
+        if self.landing is not None:
+            self.landing.clock_stepped_back()
+        self._clock_step_mono = time.monotonic()
+        self.log.warning(f"the ROS clock stepped back {step:.3f} s (bag replayed again, /clock restarted, NTP "
+                         f"step?): pose order and status pairing reset, {dropped} held poses dropped",
+                         key="clock_step_back")
+        self._release_held()
+
     def _on_status(self, msg: VpsStatus) -> None:
         before = self.bridge.reset.latest if self.bridge.reset.seen else None
-        self.bridge.on_status(header_stamp_ns(msg), msg.reset_counter)
+        self._observe_clock()
+        stamp, now = header_stamp_ns(msg), self.get_clock().now().nanoseconds
+        if not self.bridge.on_status(stamp, msg.reset_counter, now):
+            line = (f"VpsStatus dropped: stamped {(stamp - now) * 1e-9:.3f} s ahead of the node clock "
+                    f"(max_future_stamp_s {self.p['max_future_stamp_s']:g})")
+            self.log.warning(line, key="status_future_stamp")
+            self.diag.last_error = line
+            return
         if before is not None and before != self.bridge.reset.latest:
             self.log.info(f"VPS reset counter {before} -> {self.bridge.reset.latest}", throttle=False)
         if len(self.pairing):
@@ -349,6 +390,7 @@ class BridgeNode(Node):
 
     def _poll(self) -> None:
         now = time.monotonic()
+        self._observe_clock()
         state, ap, generation = self.link.snapshot()
         if state == LinkState.CONNECTED and ap is not None and generation != self._hb_generation:
             self._hb_generation = generation  # the detecting heartbeat, before anything says "connected"
@@ -475,19 +517,11 @@ class BridgeNode(Node):
             for k, v in self.landing.counters.items():
                 d.counters[k] = v
         st = self.link.stats()
-        if state in (LinkState.OPENING, LinkState.CLOSED) and st.open_failures:
-            d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
-        elif state == LinkState.LOST:
-            d.status(ERROR, "autopilot lost, reconnecting")
-        elif state != LinkState.CONNECTED:
-            d.status(WARN, "waiting for autopilot heartbeat")
-        else:
-            d.status(OK, "forwarding poses")  # the heartbeat and pose flows judge the rest
-        if self.gate.problem:  # a second publisher, or the wrong one, on the pose topic
-            d.status(ERROR, self.gate.problem)
+        self._health(state, st.open_failures)
         for k in ("heartbeats_sent", "tx_messages", "tx_bytes", "tx_no_peer", "tx_dropped", "tx_errors",
                   "rx_messages", "rx_bad", "rx_bad_signature", "rx_unsigned", "rx_replayed", "rx_foreign",
-                  "peer_locks", "opens", "open_failures", "autopilot_losses",
+                  "peer_locks", "peer_takeovers", "signing_state_saves", "signing_state_errors",
+                  "opens", "open_failures", "autopilot_losses",
                   "autopilot_heartbeats", "thread_restarts"):
             d.counters[f"link_{k}"] = getattr(st, k)
         for kind, n in st.errors.items():
@@ -499,6 +533,22 @@ class BridgeNode(Node):
                 self._logged_error_kinds.add(kind)
                 self.log.warning(f"link {self.url}: {st.error_messages.get(kind, kind)}; retrying with back-off "
                                  f"(counted as link_errors_{kind})", throttle=False)
+
+    def _health(self, state: LinkState, open_failures: int) -> None:
+        d = self.diag
+        if state in (LinkState.OPENING, LinkState.CLOSED) and open_failures:
+            d.status(ERROR, f"cannot open {self.url}: {self.link.last_error}")
+        elif state == LinkState.LOST:
+            d.status(ERROR, "autopilot lost, reconnecting")
+        elif state != LinkState.CONNECTED:
+            d.status(WARN, "waiting for autopilot heartbeat")
+        else:
+            d.status(OK, "forwarding poses")  # the heartbeat and pose flows judge the rest
+        if self.gate.problem:  # a second publisher, or the wrong one, on the pose topic
+            d.status(ERROR, self.gate.problem)
+        elif d.level < WARN and time.monotonic() - self._clock_step_mono < CLOCK_STEP_HEALTH_S:
+            d.status(WARN, f"ROS clock stepped back {self.bridge.last_clock_step_s:.1f} s: pose order and "
+                           "status pairing reset")
 
     def _on_link_state(self, old: LinkState, new: LinkState, ap: object) -> None:
         if new == LinkState.CONNECTED:

@@ -65,3 +65,15 @@ def _serial(url: str, device: str, baud: int) -> Endpoint:
     if baud <= 0:
         raise UserError(f"link URL '{url}': baud must be positive")
     return Endpoint("serial", device=device, baud=baud)
+
+
+_ANY_ADDRESS = frozenset({"0.0.0.0", "::", "*"})
+
+
+def exposure_warning(ep: Endpoint) -> str:
+    """A warning for a udpin endpoint that listens on every interface (``udpin:0.0.0.0:PORT``), else ""."""
+    if ep.kind != "udpin" or ep.host not in _ANY_ADDRESS:
+        return ""
+    return (f"{ep} listens on every network interface: any host on any network this computer is on can "
+            f"reach the link (and, while signing is off, take it before the autopilot does); prefer "
+            f"udpin:127.0.0.1:{ep.port} or the one interface the autopilot is on, and signing_key_file")

@@ -127,6 +127,10 @@ class LandingTargetSender:
         self._R_cf = camera_in_frd(self.config.camera_rpy_deg)
         self._last_ns = -1
 
+    def clock_stepped_back(self) -> None:
+        """The ROS clock went back: the last sent stamp is no reference for the new ones."""
+        self._last_ns = -1
+
     def process(self, stamp_ns: int, position: tuple[float, float, float], orientation_xyzw: tuple[float, ...],
                 now_ros_ns: int, link_ready: bool = True) -> tuple[LandingTarget | None, str]:
         """``(message, "")`` or ``(None, drop reason)``; the reason is counted as ``landing_target_<reason>``."""

@@ -45,7 +45,7 @@ from rpa_common.workers import Worker
 
 from rpa_mavlink_bridge.endpoint import parse_url
 from rpa_mavlink_bridge.signing import SignatureCheck, Verdict, sign_outgoing
-from rpa_mavlink_bridge.transports import Address, Transport, open_transport
+from rpa_mavlink_bridge.transports import Address, PortInUse, Transport, open_transport
 
 MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY = mavlink2.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197
 
@@ -171,6 +171,7 @@ class MavlinkLink:
         self._failures = 0  # consecutive open/transport failures, for the back-off
         self._next_open = 0.0  # when the link thread may open the transport again
         self._enc = self._new_mav(for_decoding=False)
+        self._first: Transport | None = None  # udpin: bound by start(), so a port in use fails the start
         # One for the link's life, and across restarts with a state file: a replay stays a replay.
         self._sig = SignatureCheck(config.signing_key, config.signing_state_file or None) \
             if config.signing_key is not None else None
@@ -178,7 +179,16 @@ class MavlinkLink:
 
     # ------------------------------------------------------------ public API
     def start(self) -> MavlinkLink:
+        """Start the link thread. udpin binds its port here first: a port another process holds is a
+        :class:`UserError` naming it (one bridge per link), not an error retried for ever."""
         if self._worker is None:
+            if self.endpoint.kind == "udpin":
+                try:
+                    self._first = open_transport(self.endpoint)
+                except PortInUse as exc:
+                    raise UserError(exc.strerror) from None
+                except OSError:
+                    pass  # e.g. an address not up yet: the link thread retries it
             self._set(state=LinkState.OPENING)
             cfg = self.config
             self._worker = Worker("mavlink-link", lambda _stop: self._run(), on_error=self._on_thread_error,
@@ -201,6 +211,10 @@ class MavlinkLink:
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._wake_r = self._wake_w = -1
+        if self._first is not None:  # started, never run
+            with contextlib.suppress(OSError):
+                self._first.close()
+            self._first = None
         if self._sig is not None:
             with self._io_lock:  # no packet is being signed while the newest timestamp is written
                 self._sig.save(clean=True)
@@ -374,7 +388,9 @@ class MavlinkLink:
 
     def _open(self) -> Transport | None:
         try:
-            t = open_transport(self.endpoint)  # may block (TCP connect): no lock is held here
+            t, self._first = self._first, None
+            if t is None:
+                t = open_transport(self.endpoint)  # may block (TCP connect): no lock is held here
         except Exception as exc:  # OSError, termios.error (not a tty), UserError (baud), anything: retried
             self._record_error(exc, "open")
             self._failures += 1

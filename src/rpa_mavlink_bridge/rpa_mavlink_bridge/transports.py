@@ -25,6 +25,10 @@ class TransportClosed(OSError):
     """The far end went away (TCP EOF, serial hang-up)."""
 
 
+class PortInUse(OSError):
+    """udpin: another socket (another bridge, a listener) already holds the port."""
+
+
 Address = tuple[str, int]
 
 
@@ -124,14 +128,24 @@ class UdpOut(_Socket):
 
 class UdpIn(_Socket):
     """Listens on HOST:PORT and replies to the peer it was locked onto (:meth:`lock`), never to
-    whoever sent last: reading never changes the destination."""
+    whoever sent last: reading never changes the destination.
+
+    The port is bound exclusively: no SO_REUSEADDR / SO_REUSEPORT, so a second bridge (or a
+    passive listener) on the same port cannot share it, and the kernel's split of the datagrams
+    between two sockets never happens. A port in use is :class:`PortInUse`."""
 
     datagram = True
 
     def __init__(self, host: str, port: int) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._sock.bind((host, port))
+        try:
+            self._sock.bind((host, port))
+        except OSError as exc:
+            self._sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise PortInUse(exc.errno, f"udpin:{host}:{port}: UDP port {port} is already in use by another "
+                                           "process (a second bridge on this link?); one bridge per link") from None
+            raise
         self._sock.setblocking(False)
         self._peer: Address | None = None
 

@@ -230,3 +230,60 @@ def test_fault8_a_connected_state_always_carries_the_heartbeats_content():
             assert all(s.mode == "GUIDED" for s in again), [s.mode for s in again]
     finally:
         peer.stop()
+
+
+# ---------------------------------------------------------------- issue 22: B and C through the node
+def test_issue22_a_future_status_and_a_clock_stepped_back_60_s_on_simulated_time():
+    """B: one VpsStatus stamped 1 h ahead left 322 of 400 poses unmatched. C: after a 60 s backward step of
+    /clock every later pose was dropped as out of order. Now: the status is dropped and counted, the step
+    resets ordering and pairing, health says so, and poses reach the autopilot again within 1 s."""
+    import time
+
+    sim = {"t": 1000 * S}
+    with AutopilotPeer() as peer, bridge(peer, use_sim_time=True) as proc, ros_context("mb_issue22") as node:
+        g = Graph(node, proc)
+        clock = node.create_publisher(Clock, "/clock", 10)
+
+        def tick() -> None:
+            sim["t"] += S // 50
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = divmod(sim["t"], S)
+            clock.publish(c)
+
+        node.create_timer(0.02, tick)
+        g.ready()
+
+        def fly(seconds: float, counter: int) -> list[int]:
+            stamps = []
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                s = sim["t"]
+                g.pose(s)
+                g.status(s, counter)
+                stamps.append(s)
+                time.sleep(0.033)
+            return stamps
+
+        fly(0.5, 0)
+        g.status(sim["t"] + 3600 * S, 0)             # fault B: one status an hour ahead
+        after_b = fly(1.5, 1)
+        assert wait_for(lambda: g.counter("status_future_stamp") == 1, 5), g.values
+        got = [vpe_with(peer, s // 1000, timeout_s=2) for s in after_b[-5:]]
+        assert all(m.reset_counter == 1 for m in got)
+        assert g.counter("reset_counter_unmatched") == 0, g.values
+        assert g.lines("VpsStatus dropped: stamped 3600")
+        sim["t"] -= 60 * S                            # fault C: /clock steps back 60 s
+        t_step = time.monotonic()
+        after_c = fly(2.0, 1)
+        first = next(i for i, s in enumerate(after_c)
+                     if peer.wait_for("VISION_POSITION_ESTIMATE", where=lambda m, s=s: m.usec == s // 1000,
+                                      timeout_s=0.2))
+        recovered_s = first * 0.033
+        print(f"clock stepped back 60 s: poses reach the autopilot again after ~{recovered_s:.2f} s "
+              f"({time.monotonic() - t_step:.1f} s of flight)")
+        assert recovered_s < 1.0
+        assert vpe_with(peer, after_c[-1] // 1000).x == 2.0
+        assert wait_for(lambda: g.counter("clock_steps_back") == 1, 5), g.values
+        assert wait_for(lambda: g.level == DiagnosticStatus.WARN and "stepped back 60" in g.message, 5), g.message
+        assert g.lines("the ROS clock stepped back 59.9") or g.lines("the ROS clock stepped back 60.0"), g.out()
+        assert proc.poll() is None and not g.lines("Traceback")
