@@ -37,8 +37,32 @@ def cli_main(fn: Callable[[Sequence[str] | None], int | None], argv: Sequence[st
 
 def parse_cli_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
     """``argv`` (``sys.argv[1:]`` when None) without its ROS arguments, parsed by ``parser``: the
-    first step of every plain CLI a bring-up may start with ``--ros-args``."""
-    return parser.parse_args(strip_ros_args(sys.argv[1:] if argv is None else argv))
+    first step of every plain CLI a bring-up may start with ``--ros-args``.
+
+    A plain CLI declares no ROS parameter, so a ``-p name:=value`` among them (other than ROS's own
+    ``use_sim_time``) is refused in one line rather than ignored: it is meant as an option."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    for name in ros_parameter_names(args):
+        if name != "use_sim_time":
+            raise UserError(f"unknown parameter '{name}': {parser.prog} takes no ROS parameters; "
+                            "its options are listed by --help")
+    return parser.parse_args(strip_ros_args(args))
+
+
+def ros_parameter_names(argv: Sequence[str]) -> list[str]:
+    """The names set with ``-p NAME:=VALUE`` / ``--param NAME:=VALUE`` inside ``--ros-args``."""
+    names: list[str] = []
+    in_ros = False
+    it = iter(argv)
+    for a in it:
+        if a == "--ros-args":
+            in_ros = True
+        elif in_ros and a == "--":
+            in_ros = False
+        elif in_ros and a in ("-p", "--param"):
+            value = next(it, "")
+            names.append(value.split(":=", 1)[0])
+    return names
 
 
 def strip_ros_args(argv: Sequence[str]) -> list[str]:

@@ -19,6 +19,7 @@ names its successor.
 
 from __future__ import annotations
 
+import difflib
 import math
 import textwrap
 from collections.abc import Callable, Iterator
@@ -208,13 +209,30 @@ class ParamSpec:
     def declare(self, node: Any) -> dict[str, Any]:
         """Declare every parameter on ``node``; return ``{name: value}``, validated.
 
-        A renamed parameter that was set is refused first, then each value is checked
-        (type, range, choices, length); every problem is one :class:`UserError` line.
+        A renamed parameter that was set is refused first, then an override that names no
+        parameter of the table (a misspelling: ``signing_key_fle`` would leave signing off
+        without a word), then each value is checked (type, range, choices, length); every
+        problem is one :class:`UserError` line.
         """
         for r in self.renamed.values():
             if _override(node, r.old) is not None:
                 raise UserError(r.message)
+        self.refuse_unknown(node)
         return {p.name: self._declare_one(node, p) for p in self}
+
+    def refuse_unknown(self, node: Any) -> None:
+        """A :class:`UserError` naming the first override (``-p`` or a params file, for this node) that the
+        table does not declare, with the closest declared name. ROS's own parameters are kept:
+        whatever rclpy declared itself (``use_sim_time``, ``start_type_description_service``) and the
+        ``qos_overrides.`` family."""
+        for name in sorted(_override_names(node)):
+            if name in self.params or name in self.renamed or name.startswith(ROS_PARAMETER_PREFIXES) \
+                    or name in ROS_PARAMETERS or node.has_parameter(name):
+                continue
+            close = difflib.get_close_matches(name, list(self.params), n=1, cutoff=0.6)
+            hint = f"; did you mean '{close[0]}'?" if close else \
+                "; see --help for the parameters it takes"
+            raise UserError(f"unknown parameter '{name}' for {node.get_name()}{hint}")
 
     def _declare_one(self, node: Any, p: Param) -> Any:
         try:
@@ -272,6 +290,17 @@ class ParamSpec:
         if self.notes:
             lines += ["", self.notes]
         return "\n".join(lines)
+
+
+ROS_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+ROS_PARAMETER_PREFIXES = ("qos_overrides.",)
+
+
+def _override_names(node: Any) -> list[str]:
+    """The names of the parameters given to ``node`` (command line and params files, already narrowed by
+    rclpy to this node's name and the ``/**`` wildcard)."""
+    overrides = getattr(node, "_parameter_overrides", None)  # rclpy has no public accessor for them
+    return list(overrides) if isinstance(overrides, dict) else []
 
 
 def _override(node: Any, name: str) -> Any:

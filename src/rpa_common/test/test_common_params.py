@@ -95,11 +95,21 @@ def _node(overrides: dict | None = None):
     ({"mode": "slow"}, "parameter 'mode' is 'slow'; expected one of fast, exact"),
     ({"xyz_m": [1.0]}, "parameter 'xyz_m' must have 3 values, got 1: [1.0]"),
     ({"board_cols": 9}, "parameter 'board_cols' was renamed to 'board_inner_cols': use -p board_inner_cols:=..."),
+    ({"rate_hzz": 30.0}, "unknown parameter 'rate_hzz' for p; did you mean 'rate_hz'?"),
+    ({"board_inner_col": 8}, "unknown parameter 'board_inner_col' for p; did you mean 'board_inner_cols'?"),
+    ({"signing_key_file": "k"}, "unknown parameter 'signing_key_file' for p; see --help for the parameters it takes"),
 ])
 def test_declare_refuses_a_bad_override_in_one_line(overrides, message):
     with _node(overrides) as node, pytest.raises(UserError) as err:
         SPEC.declare(node)
     assert str(err.value) == message
+
+
+@pytest.mark.ros
+def test_ros_own_parameters_are_not_unknown():
+    with _node({"use_sim_time": True, "qos_overrides./camera/image_raw.publisher.depth": 3,
+                "start_type_description_service": False, "count": 3}) as node:
+        assert SPEC.declare(node)["count"] == 3
 
 
 @pytest.mark.ros
