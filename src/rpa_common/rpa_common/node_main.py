@@ -3,7 +3,8 @@
 ``run_node(MyNode, description=...)`` gives a node:
 - ``--help`` (and ``-h``) that prints the description and the node's parameters
   without starting ROS, so ``ros2 run pkg exe --help`` is instant;
-- ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy;
+- ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy; each ``--params-file``
+  checked first (a regular file of at most 1 MiB: rcl would read a device or a FIFO without end);
 - a :class:`~rpa_common.errors.UserError` at start-up (a bad parameter, a missing
   file) reported as one line with exit code 2;
 - clean shutdown on SIGINT / SIGTERM, or when a callback raises :class:`NodeFinished`:
@@ -29,7 +30,7 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 
-from rpa_common.errors import UserError
+from rpa_common.errors import UserError, read_user_bytes
 from rpa_common.memory import keep_large_buffers_unless_disabled
 
 
@@ -54,6 +55,11 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         epilog=(parameters_help + "\n\n" if parameters_help else "")
         + "Set parameters with: --ros-args -p name:=value  (or --params-file FILE.yaml)",
         formatter_class=argparse.RawDescriptionHelpFormatter)
+    try:
+        check_params_files(args)  # before rcl parses the arguments: it reads each params file then
+    except UserError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
     try:
         plain = remove_ros_args(args)
     except Exception as exc:  # RCLInvalidROSArgsError: e.g. '-p name:=' with no value
@@ -142,6 +148,15 @@ def _shut_down(prog: str, node: object, rclpy: object, rc: int) -> int:
     except Exception as exc:
         print(f"{prog}: warning: rclpy shutdown: {type(exc).__name__}: {exc}", file=sys.stderr)
     return rc
+
+
+def check_params_files(args: Sequence[str]) -> None:
+    """Each ``--params-file PATH`` must be a regular file of at most 1 MiB (:func:`read_user_bytes`): rcl
+    would read a device without end, or block on a FIFO, before the node could say anything."""
+    it = iter(args)
+    for a in it:
+        if a == "--params-file":
+            read_user_bytes(next(it, ""), "params file")
 
 
 def ros_args_error(exc: BaseException) -> str:

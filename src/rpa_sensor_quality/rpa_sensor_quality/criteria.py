@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from rpa_common.errors import read_user_file
 
 from rpa_sensor_quality import errors as chk
 from rpa_sensor_quality.errors import SensorQualityError
@@ -245,12 +246,8 @@ def load_criteria_file(path: str | os.PathLike) -> Criteria:
     p = Path(path).expanduser()
     if p.suffix.lower() not in CRITERIA_SUFFIXES:
         raise SensorQualityError(f"criteria file must end in {', '.join(CRITERIA_SUFFIXES)}, got {p.name}")
-    if not p.is_file():
-        raise SensorQualityError(f"criteria file {p} does not exist")
-    if p.stat().st_size > MAX_CRITERIA_FILE_BYTES:
-        raise SensorQualityError(f"criteria file {p} is over {MAX_CRITERIA_FILE_BYTES} bytes; not a criteria set")
+    text = read_user_file(p, "criteria file", SensorQualityError, max_bytes=MAX_CRITERIA_FILE_BYTES)
     try:
-        text = p.read_text()
         if p.suffix.lower() == ".json":
             data = json.loads(text)
         else:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 from rpa_common.cli import cli_main
-from rpa_common.errors import UserError
+from rpa_common.errors import UserError, read_user_file
 from rpa_common.stamps import header_stamp_s
 from tqdm import tqdm
 
@@ -60,10 +60,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def load_vps_params(path: Path) -> dict[str, Any]:
     """vps_node's parameters from a ROS params file (``/**/vps_node:``, ``vps_node:`` or ``/**:``
     with ``ros__parameters``) or a flat mapping of them."""
-    if not path.is_file():
-        raise UserError(f"--vps-params {path}: no such file")
+    text = read_user_file(path, "--vps-params file")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise UserError(f"--vps-params {path}: not YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
@@ -94,7 +93,7 @@ _IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 def _message_count(bag: Path) -> int | None:
     """What metadata.yaml says the bag holds (for the progress bar), or None."""
     try:
-        meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+        meta = yaml.safe_load(read_user_file(bag / "metadata.yaml", "bag metadata"))
         return int(meta["rosbag2_bagfile_information"]["message_count"])
     except Exception:
         return None
@@ -103,7 +102,7 @@ def _message_count(bag: Path) -> int | None:
 def _bag_topics(bag: Path) -> list[str]:
     """The topics metadata.yaml lists (empty when it cannot be read: an unfinished bag)."""
     try:
-        meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+        meta = yaml.safe_load(read_user_file(bag / "metadata.yaml", "bag metadata"))
         return [t["topic_metadata"]["name"] for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]]
     except Exception:
         return []

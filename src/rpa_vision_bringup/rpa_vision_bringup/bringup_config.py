@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rpa_common.errors import UserError
+from rpa_common.errors import UserError, read_user_bytes, read_user_file
 from rpa_common.package_url import PackageNotFound, is_package_url, resolve_package_url
 
 from rpa_common import names
@@ -59,10 +59,9 @@ def resolve_path(path: str, base: Path) -> Path:
 def load(path: str | Path, namespace: str | None = None) -> Bringup:
     """The checked bring-up file; ``namespace`` (e.g. ``uav2``) replaces the file's own."""
     path = Path(path)
+    text = read_user_file(path, "bring-up file", BringupError)
     try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise BringupError(f"bring-up file not found: {path}") from None
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise BringupError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
     return parse(data, path.parent, str(path), namespace)
@@ -90,8 +89,8 @@ def _process(p: Any, where: str, base: Path, ns: str, taken: Container[str]) -> 
     extra: list[str] = []
     if p.get("params_file"):
         pf = resolve_path(str(p["params_file"]), base)
-        if not pf.is_file():
-            raise BringupError(f"{where}: params_file not found: {pf}")
+        read_user_bytes(pf, f"{where}: params_file", BringupError)  # missing, a device, too big: the node's
+        # rcl would read it unbounded (or block on a FIFO)
         extra = ["--params-file", str(pf)]
     remaps = {str(k): str(v) for k, v in (p.get("remaps") or {}).items()}
     if ns:
