@@ -307,7 +307,7 @@ class CameraNode(Node):
             self.diag.error("publish errors", str(exc))
             self.log.warning(f"frame not published: {exc}")
         except Exception as exc:  # e.g. the context going down: counted, never fatal to the thread
-            if stop.is_set():
+            if self._stopping(stop):  # Ctrl-C: rclpy shut the context down before close() set stop
                 return False
             self.diag.error("publish errors", f"{type(exc).__name__}: {exc}")
             self.log.error(f"frame not published: {type(exc).__name__}: {exc}")
@@ -336,7 +336,13 @@ class CameraNode(Node):
         self.waiting = False
         self.diag.expect_flow("frames", self.stall_s, "frames")
 
+    def _stopping(self, stop: threading.Event) -> bool:
+        """Shutting down: ``close()`` asked, or rclpy's SIGINT handler already shut the context down."""
+        return stop.is_set() or not self.context.ok()
+
     def _on_capture_error(self, exc: BaseException, restarts: int) -> None:
+        if self._stopping(self._stop):
+            return  # an rcl call that met the context going away: shutting down, not an error
         reason = f"{type(exc).__name__}: {exc}"
         self.diag.error("capture thread errors", reason)
         self.log.error(f"capture thread failed ({reason}); restarting it (restart {restarts + 1})")

@@ -6,6 +6,7 @@ the node with exit code 1 so that respawn acts."""
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -70,6 +71,34 @@ def test_events_at_three_severities_from_the_capture_thread_keep_frames_flowing(
         if node is not None:
             node.close()
             node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def test_ctrl_c_shuts_the_context_down_under_a_publishing_capture_and_nothing_is_an_error(monkeypatch, tmp_path):
+    """Issue 22: a normal Ctrl-C logged ERROR "frame not published: ... context is invalid". rclpy's SIGINT
+    handler shuts the context down before the node's close() stops the capture; here the same order, in
+    process, with frames at 50 Hz: the capture ends quietly, nothing counted or logged as an error."""
+    import rclpy
+
+    from rpa_camera import camera_node as cn
+
+    folder = _grey_folder(tmp_path / "frames", 1)
+    monkeypatch.setattr(cn, "open_source", lambda cfg, on_event=None: _ChattySource(on_event))
+    rclpy.init(args=["camera_node", "--ros-args", "-p", f"source:={folder}"])
+    node = cn.CameraNode()
+    try:
+        assert wait_for(lambda: node.diag.counters["frames"] >= 10, 15.0), dict(node.diag.counters)
+        errors: list[str] = []
+        real_error = node.log.error
+        node.log.error = lambda msg, *a, **k: (errors.append(msg), real_error(msg, *a, **k))
+        rclpy.shutdown()                                # what the SIGINT handler does first
+        time.sleep(0.5)                                 # ~25 frames' worth of publishing into a dead context
+        assert node.diag.counters["publish errors"] == 0, dict(node.diag.counters)
+        assert node.diag.counters["capture thread errors"] == 0, dict(node.diag.counters)
+        assert errors == []
+    finally:
+        node.close()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 
