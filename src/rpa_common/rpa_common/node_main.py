@@ -28,6 +28,7 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
 from rpa_common.errors import UserError, read_user_bytes
@@ -82,6 +83,9 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         return 2
     node = None
     rc = 0
+    # A node rcl refused to create (e.g. DDS-Security unavailable) makes rclpy warn while it cleans up; the
+    # refusal itself is the one line that matters.
+    warnings.filterwarnings("ignore", message="Failed to fini rosout publisher", category=RuntimeWarning)
     try:
         node = factory()
         # At least 2 threads, so a long callback never blocks the others even on a 1-CPU computer.
@@ -98,10 +102,15 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         print(f"{prog}: failed: {exc}", file=sys.stderr)
         rc = 1
     except Exception as exc:
-        if rclpy.ok() and not stopping["term"]:
+        refusal = security_refusal(exc) if node is None else ""
+        if refusal:  # DDS-Security asked for, and the middleware cannot give it: a set-up fact, not a bug
+            print(f"{prog}: error: {refusal}", file=sys.stderr)
+            rc = 2
+        elif rclpy.ok() and not stopping["term"]:
             raise  # not shutting down: a real fault, with its traceback
-        print(f"{prog}: warning: while shutting down: {type(exc).__name__}: {exc}", file=sys.stderr)
-        rc = 0
+        else:
+            print(f"{prog}: warning: while shutting down: {type(exc).__name__}: {exc}", file=sys.stderr)
+            rc = 0
     finally:
         rc = _shut_down(prog, node, rclpy, rc)
     return rc
@@ -157,6 +166,17 @@ def check_params_files(args: Sequence[str]) -> None:
     for a in it:
         if a == "--params-file":
             read_user_bytes(next(it, ""), "params file")
+
+
+def security_refusal(exc: BaseException) -> str:
+    """One line for rcl's refusal to create a node with ROS_SECURITY_ENABLE=true (SROS2) that the middleware
+    cannot honour (the PyPI Fast DDS has no security plugins, see docs/security.md); "" for anything else."""
+    text = str(exc)
+    if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true" or "secur" not in text.lower():
+        return ""
+    reason = " ".join(text.split(", at /", maxsplit=1)[0].split()).removeprefix("error creating node: ")
+    return (f"ROS_SECURITY_ENABLE=true (SROS2) but DDS-Security cannot start: {reason} (docs/security.md: "
+            "DDS-Security needs ROS 2 from apt; unset ROS_SECURITY_ENABLE to run without it)")
 
 
 def ros_args_error(exc: BaseException) -> str:

@@ -245,6 +245,28 @@ def test_empty_parameter_value_is_one_line_and_exit_2():
     assert len(lines) == 1 and "invalid ROS arguments" in lines[0] and "source:=" in lines[0]
 
 
+@pytest.mark.ros
+def test_sros2_asked_for_without_dds_security_is_one_line_and_exit_2(tmp_path):
+    """Issue 22: ROS_SECURITY_ENABLE=true with the PyPI Fast DDS (no security plugins) was an RCLError
+    traceback. rcl's own INFO line about the keystore stays; the refusal is our one error line."""
+    import os
+
+    from rpa_common.testing import resolve
+
+    (tmp_path / "enclaves" / "rpa").mkdir(parents=True)
+    env = {**os.environ, "ROS_SECURITY_ENABLE": "true", "ROS_SECURITY_STRATEGY": "Enforce",
+           "ROS_SECURITY_KEYSTORE": str(tmp_path)}
+    r = subprocess.run([resolve("rpa_vision_bringup", "flight_monitor"), "--ros-args", "--enclave", "/rpa"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    lines = [ln for ln in (r.stderr + r.stdout).splitlines() if ln.strip() and not ln.startswith("[INFO]")]
+    if r.returncode == 0:
+        pytest.skip("this middleware has DDS-Security: nothing to refuse")
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr and "Warning" not in r.stderr
+    assert lines[0].startswith("flight_monitor: error: ROS_SECURITY_ENABLE=true (SROS2) but DDS-Security cannot "
+                               "start: "), lines[0]
+
+
 def test_cli_main_turns_file_exists_into_one_line(capsys):
     from rpa_common.cli import cli_main
 
