@@ -35,6 +35,7 @@ for ``no_data_warn_s``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
 import time
@@ -244,21 +245,34 @@ class Recorder(Node):
     def close(self) -> None:
         self.bag.close()
         res = self.bag.result
-        if res is not None:
-            counts = res.topics
-            print(f"recorder: kept {res.messages} messages on {len(counts)} topics in {self.bag.path}"
-                  + (f" ({res.note})" if res.note else ""), flush=True)
+        if res is not None:  # salvaged after a write error: every count is what the bag holds, read back
+            received = sum(s.messages for s in self.bag.stats.values())
+            print(f"recorder: kept {res.messages} messages on {len(res.topics)} topics in {self.bag.path} "
+                  f"({_on_disk_mb(self.bag.path):.1f} MB on disk; {received} received, "
+                  f"{max(0, received - res.messages)} not kept)" + (f"; {res.note}" if res.note else ""), flush=True)
+            for topic, n in sorted(res.topics.items()):
+                s = self.bag.stats.get(topic)
+                print(f"  {topic}: {n} msgs kept" + (f" of {s.messages} received" if s is not None else ""),
+                      flush=True)
         else:
             counts = {t: s.messages for t, s in self.bag.stats.items()}
             print(f"recorder: wrote {sum(counts.values())} messages on {len(counts)} topics to {self.bag.path}",
                   flush=True)
-        for topic, n in sorted(counts.items()):
-            s = self.bag.stats.get(topic)
-            mb = f", {s.bytes / 1e6:.1f} MB, {s.dropped} dropped" if s is not None else ""
-            print(f"  {topic}: {n} msgs{mb}", flush=True)
+            for topic, n in sorted(counts.items()):
+                s = self.bag.stats[topic]
+                print(f"  {topic}: {n} msgs, {s.bytes / 1e6:.1f} MB, {s.dropped} dropped", flush=True)
         if self.bag.error is not None and not self.failed:
             self.failed = f"writing the bag failed: {self.bag.error}"
             print(f"recorder: failed: {self.failed}", file=sys.stderr, flush=True)
+
+
+def _on_disk_mb(bag: Path) -> float:
+    """What the bag's files take on disk (blocks allocated, so a full disk never shows more than it holds)."""
+    total = 0
+    for f in Path(bag).iterdir():
+        with contextlib.suppress(OSError):
+            total += f.stat().st_blocks * 512
+    return total / 1e6
 
 
 def _reindex(argv: Sequence[str] | None) -> int:

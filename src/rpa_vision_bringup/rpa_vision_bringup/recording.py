@@ -815,8 +815,8 @@ class BagWriter:
 
     def _fail(self, exc: BaseException) -> None:
         self.error = f"{type(exc).__name__}: {exc}"
-        _report(self.on_error, f"writing bag {self.path} failed: {self.error}; recording stopped, "
-                               f"{self.flushed_messages} messages on disk are kept")
+        _report(self.on_error, f"writing bag {self.path} failed: {self.error}; recording stopped; the "
+                               "complete messages on disk are kept (counted in the summary when the bag closes)")
 
     def _on_thread_error(self, exc: BaseException, restarts: int) -> None:
         _report(self.on_error, f"bag writer thread error (restart {restarts + 1}): {type(exc).__name__}: {exc}")

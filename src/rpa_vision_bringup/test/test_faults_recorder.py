@@ -1,6 +1,7 @@
 """Issue 9, recorder: crash-safe bags, write errors, topics known up front, a writer thread that never dies silently."""
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -169,6 +170,19 @@ def test_a_full_disk_is_an_error_at_once_and_the_recorder_stops_with_what_it_has
     assert [t["message_count"] for t in meta["topics_with_message_count"] if t["topic_metadata"]["name"] == "/big"] \
         == [len(kept)]
     assert [int(m.data[:6]) for t, _, m in _rosbags_read(bag) if t == "/big"] == kept
+    # Issue 22: one consistent summary. It said 42.4 MB written to a 40 MB filesystem, and "kept" 7 and 11.
+    summary = next(ln for ln in out.splitlines() if ln.startswith("recorder: kept "))
+    print(summary)
+    m = re.match(r"recorder: kept (\d+) messages on (\d+) topics in .* \(([\d.]+) MB on disk; (\d+) received, "
+                 r"(\d+) not kept\)", summary)
+    assert m, summary
+    n_kept, mb_on_disk, received, not_kept = int(m[1]), float(m[3]), int(m[4]), int(m[5])
+    assert n_kept == len(list(read_bag(bag))) == meta["message_count"]       # what a reader finds
+    per_topic = [int(x) for x in re.findall(r"^  \S+: (\d+) msgs kept", out, re.M)]
+    assert sum(per_topic) == n_kept and len(per_topic) == int(m[2])
+    assert mb_on_disk <= 0.31                                                # the 300 kB "disk"
+    assert received == n_kept + not_kept and not_kept > 0
+    assert not re.search(r"\d+ messages on disk are kept", err)             # no other count anywhere
 
 
 def test_topics_with_known_types_are_recorded_from_their_first_message(tmp_path):
