@@ -5,6 +5,8 @@ health must follow the frames: 0 fps with ``connected True`` is ERROR, not OK.""
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -149,3 +151,99 @@ def test_camera_node_stream_silent_is_error_and_recovers_after_a_reconnect(mjpeg
             assert any("reconnected" in line for line in proc.output_lines), out()
     finally:
         server.stop()
+
+
+# ---- issue 22: a hostile MJPEG server --------------------------------------------------------------------
+class _HostileServer:
+    """An HTTP MJPEG server whose first ``hostile`` connections misbehave in one way (``mode``), after which
+    it serves good 64x48 frames: ``endless`` (one part that never ends, 64 KiB chunks as fast as the socket
+    takes them), ``announced`` (a part announcing 1 GiB), ``bomb`` (a 60000x60000 JPEG header)."""
+
+    def __init__(self, mode: str, hostile: int = 1) -> None:
+        import socket
+
+        self.mode, self.hostile, self.connections, self.sent_bytes = mode, hostile, 0, 0
+        self._stop = threading.Event()
+        self._sock = socket.socket()
+        self._sock.bind(("127.0.0.1", 0))
+        self._sock.listen(8)
+        self.url = f"http://127.0.0.1:{self._sock.getsockname()[1]}/stream.mjpg"
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._sock.accept()
+            except OSError:
+                return
+            self.connections += 1
+            threading.Thread(target=self._serve, args=(conn, self.connections <= self.hostile), daemon=True).start()
+
+    def _serve(self, conn, hostile: bool) -> None:
+        import numpy as np
+
+        good = cv2.imencode(".jpg", np.full((48, 64, 3), 100, np.uint8))[1].tobytes()
+        try:
+            conn.recv(4096)
+            conn.sendall(b"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary=frame\r\n\r\n")
+            if hostile and self.mode == "endless":
+                conn.sendall(b"--frame\r\nContent-Type: image/jpeg\r\n\r\n\xff\xd8")
+                chunk = b"\x00" * (64 << 10)
+                while not self._stop.is_set():
+                    conn.sendall(chunk)
+                    self.sent_bytes += len(chunk)
+            elif hostile and self.mode == "announced":
+                conn.sendall(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: 1073741824\r\n\r\n" + good)
+                self._stop.wait(10)
+            else:
+                jpg = good
+                if hostile:  # the same small file, its SOF0 header saying 60000 x 60000
+                    i = jpg.find(b"\xff\xc0")
+                    jpg = jpg[:i + 5] + (60000).to_bytes(2, "big") * 2 + jpg[i + 9:]
+                while not self._stop.is_set():
+                    conn.sendall(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+                                 + str(len(jpg)).encode() + b"\r\n\r\n" + jpg + b"\r\n")
+                    self._stop.wait(0.02)
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._sock.close()
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024
+
+
+@pytest.mark.parametrize(("mode", "why"), [("endless", "over the 16 MiB limit"),
+                                           ("announced", "1073741824 bytes announced"),
+                                           ("bomb", "60000x60000 pixels")])
+def test_a_hostile_mjpeg_frame_is_refused_within_the_limit_and_good_frames_follow(take_frames, rclpy_like_sink,
+                                                                                 mode, why):
+    """The issue: one endless frame drove camera_node to 1.3 GB RSS in each 5 s timeout cycle."""
+    server = _HostileServer(mode)
+    sink = rclpy_like_sink()
+    src = StreamSource(server.url, fps=0, output=OutputFormat(encoding="bgr8"), on_event=sink,
+                       reconnect_initial_s=0.05, reconnect_max_s=0.2, timeout_s=5.0)
+    rss0, peak = _rss_mb(), 0.0
+    try:
+        src.open()
+        deadline = time.monotonic() + 15
+        while not any(why in m for m in sink.at("warning") + sink.at("error")) and time.monotonic() < deadline:
+            peak = max(peak, _rss_mb() - rss0)
+            time.sleep(0.02)
+        events = sink.at("warning") + sink.at("error")
+        assert any(why in m for m in events), events
+        frames = take_frames(src, 5, timeout_s=10)       # the next connection serves good frames
+        assert len(frames) == 5 and frames[0].image.shape == (48, 64, 3)
+    finally:
+        src.close()
+        server.stop()
+    print(f"hostile MJPEG ({mode}): {server.sent_bytes / 2**20:.0f} MiB sent, RSS grew at most {peak:.0f} MB")
+    assert peak < 100, f"RSS grew {peak:.0f} MB"
+    if mode == "endless":
+        assert server.sent_bytes > 16 << 20                # it did send more than the limit

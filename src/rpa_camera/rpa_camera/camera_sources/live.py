@@ -23,6 +23,7 @@ import numpy as np
 from rpa_common.workers import Worker
 
 from rpa_camera.camera_sources.base import CameraSource, EventSink, Frame, OutputFormat, Pacer
+from rpa_camera.camera_sources.mjpeg import open_mjpeg
 from rpa_camera.errors import CameraSourceError
 
 STREAM_SCHEMES = ("rtsp", "rtsps", "rtmp", "http", "https", "udp", "tcp", "srt")
@@ -162,12 +163,13 @@ class LiveSource(CameraSource):
             if self._stop.is_set():
                 break
             if not ok or image is None or image.size == 0:
+                why = getattr(self._cap, "last_error", "") or "read failed"  # MjpegCapture says which limit
                 self._release()
                 delay = self._backoff.next_delay()
                 with self._lock:
                     self.stats.read_failures += 1
                     self.stats.connected = False
-                self._error(f"{self.description}: lost (read failed); reopening in {delay:.2g} s")
+                self._error(f"{self.description}: lost ({why}); reopening in {delay:.2g} s")
                 self._stop.wait(delay)
                 continue
             self._backoff.reset()
@@ -276,6 +278,10 @@ class StreamSource(LiveSource):
         return self
 
     def _connect(self) -> cv2.VideoCapture:
+        if self.url.lower().startswith(("http://", "https://")):
+            mjpeg = open_mjpeg(self.url, self.timeout_s, self.description)  # frames with a size limit
+            if mjpeg is not None:
+                return mjpeg  # type: ignore[return-value]
         ms = int(self.timeout_s * 1000)
         cap = cv2.VideoCapture(self.url, cv2.CAP_FFMPEG,
                                [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
