@@ -3,7 +3,8 @@
 ``run_node(MyNode, description=...)`` gives a node:
 - ``--help`` (and ``-h``) that prints the description and the node's parameters
   without starting ROS, so ``ros2 run pkg exe --help`` is instant;
-- ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy;
+- ROS arguments (``--ros-args -p name:=value ...``) passed through to rclpy; each ``--params-file``
+  checked first (a regular file of at most 1 MiB: rcl would read a device or a FIFO without end);
 - a :class:`~rpa_common.errors.UserError` at start-up (a bad parameter, a missing
   file) reported as one line with exit code 2;
 - clean shutdown on SIGINT / SIGTERM, or when a callback raises :class:`NodeFinished`:
@@ -27,9 +28,10 @@ import argparse
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
-from rpa_common.errors import UserError
+from rpa_common.errors import UserError, read_user_bytes
 from rpa_common.memory import keep_large_buffers_unless_disabled
 
 
@@ -55,6 +57,11 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         + "Set parameters with: --ros-args -p name:=value  (or --params-file FILE.yaml)",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     try:
+        check_params_files(args)  # before rcl parses the arguments: it reads each params file then
+    except UserError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         plain = remove_ros_args(args)
     except Exception as exc:  # RCLInvalidROSArgsError: e.g. '-p name:=' with no value
         print(f"{prog}: error: {ros_args_error(exc)}", file=sys.stderr)
@@ -76,6 +83,9 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         return 2
     node = None
     rc = 0
+    # A node rcl refused to create (e.g. DDS-Security unavailable) makes rclpy warn while it cleans up; the
+    # refusal itself is the one line that matters.
+    warnings.filterwarnings("ignore", message="Failed to fini rosout publisher", category=RuntimeWarning)
     try:
         node = factory()
         # At least 2 threads, so a long callback never blocks the others even on a 1-CPU computer.
@@ -92,10 +102,15 @@ def run_node(factory: Callable[[], object], description: str, argv: Sequence[str
         print(f"{prog}: failed: {exc}", file=sys.stderr)
         rc = 1
     except Exception as exc:
-        if rclpy.ok() and not stopping["term"]:
+        refusal = security_refusal(exc) if node is None else ""
+        if refusal:  # DDS-Security asked for, and the middleware cannot give it: a set-up fact, not a bug
+            print(f"{prog}: error: {refusal}", file=sys.stderr)
+            rc = 2
+        elif rclpy.ok() and not stopping["term"]:
             raise  # not shutting down: a real fault, with its traceback
-        print(f"{prog}: warning: while shutting down: {type(exc).__name__}: {exc}", file=sys.stderr)
-        rc = 0
+        else:
+            print(f"{prog}: warning: while shutting down: {type(exc).__name__}: {exc}", file=sys.stderr)
+            rc = 0
     finally:
         rc = _shut_down(prog, node, rclpy, rc)
     return rc
@@ -142,6 +157,26 @@ def _shut_down(prog: str, node: object, rclpy: object, rc: int) -> int:
     except Exception as exc:
         print(f"{prog}: warning: rclpy shutdown: {type(exc).__name__}: {exc}", file=sys.stderr)
     return rc
+
+
+def check_params_files(args: Sequence[str]) -> None:
+    """Each ``--params-file PATH`` must be a regular file of at most 1 MiB (:func:`read_user_bytes`): rcl
+    would read a device without end, or block on a FIFO, before the node could say anything."""
+    it = iter(args)
+    for a in it:
+        if a == "--params-file":
+            read_user_bytes(next(it, ""), "params file")
+
+
+def security_refusal(exc: BaseException) -> str:
+    """One line for rcl's refusal to create a node with ROS_SECURITY_ENABLE=true (SROS2) that the middleware
+    cannot honour (the PyPI Fast DDS has no security plugins, see docs/security.md); "" for anything else."""
+    text = str(exc)
+    if os.environ.get("ROS_SECURITY_ENABLE", "").lower() != "true" or "secur" not in text.lower():
+        return ""
+    reason = " ".join(text.split(", at /", maxsplit=1)[0].split()).removeprefix("error creating node: ")
+    return (f"ROS_SECURITY_ENABLE=true (SROS2) but DDS-Security cannot start: {reason} (docs/security.md: "
+            "DDS-Security needs ROS 2 from apt; unset ROS_SECURITY_ENABLE to run without it)")
 
 
 def ros_args_error(exc: BaseException) -> str:

@@ -148,6 +148,10 @@ class LandingTargetSender:
         self.aim_m = aim
         return changed
 
+    def clock_stepped_back(self) -> None:
+        """The ROS clock went back: the last sent stamp is no reference for the new ones."""
+        self._last_ns = -1
+
     def process(self, stamp_ns: int, position: tuple[float, float, float], orientation_xyzw: tuple[float, ...],
                 now_ros_ns: int, link_ready: bool = True) -> tuple[LandingTarget | None, str]:
         """``(message, "")`` or ``(None, drop reason)``; the reason is counted as ``landing_target_<reason>``."""
