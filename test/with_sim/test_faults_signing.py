@@ -28,7 +28,7 @@ from rpa_mavlink_bridge.signing import (
     signing_timestamp,
     state_file_for,
 )
-from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_sim.autopilot.peer import AutopilotPeer
 
 KEY = hashlib.sha256(b"issue 22 signing state").digest()
 

@@ -13,7 +13,7 @@ from rpa_common.testing import free_port, resolve, wait_for
 
 from rpa_mavlink_bridge.endpoint import exposure_warning, parse_url
 from rpa_mavlink_bridge.link import LinkConfig, LinkState, MavlinkLink
-from rpa_mavlink_bridge.sim.peer import AutopilotPeer
+from rpa_sim.autopilot.peer import AutopilotPeer
 
 
 def test_a_second_link_on_the_same_udpin_port_fails_its_start_in_one_line_naming_the_port():
