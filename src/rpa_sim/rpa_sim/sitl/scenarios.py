@@ -210,15 +210,16 @@ def camera_loss(pilot: Pilot, res: ScenarioResult, cover: Callable[[bool], None]
         "ekf_while_covered": ekf_figures(pilot, t_cover, t_uncover + 1.0),
         "events": events, "modes": [(round(t - t_cover, 2), m, a) for t, m, a in pilot.log.modes if t >= t_cover],
         "health": health_seen})
-    reds = [s for _, s in health_seen if s in ("ERROR", "WARN")]
+    reds = [s for _, s in health_seen if s == "ERROR"]
     res.judge("recovery", not math.isnan(recovered) and pilot.armed,
               f"EKF3 navigated on vision again {recovered:.1f} s after the camera was uncovered; the vehicle was "
               f"{'still flying' if pilot.armed else 'down'} in {pilot.mode}; drift "
               f"{100 * res.figures['drift_max_m']:.1f} cm")
     if health is not None:
+        first_red = next((t for t, s in health_seen if s == "ERROR"), math.nan)
+        went = f"went ERROR {first_red:.1f} s after covering" if reds else "never went ERROR"
         res.judge("health", bool(reds) and health_seen[-1][1] == "OK",
-                  f"bridge health went {'/'.join(sorted(set(reds))) or 'never red'} while covered and "
-                  f"{health_seen[-1][1] if health_seen else '?'} at the end")
+                  f"bridge health {went} and was {health_seen[-1][1] if health_seen else '?'} at the end")
     if pilot.armed:
         _finish(pilot, res)
 
