@@ -58,8 +58,8 @@ def test_arm_take_off_hover_on_vision_and_land_on_real_arducopter(tmp_path):
     from rpa_common import names
     from rpa_vision_bringup.recording import read_bag
 
-    poses = [m.msg for m in read_bag(bag, [names.VPS_VEHICLE_POSE_COV])]
-    local = [m.msg for m in read_bag(bag, [names.AUTOPILOT_LOCAL_POSITION])]
+    poses = [m.msg for m in read_bag(bag, [names.resolve(names.VPS_VEHICLE_POSE_COV)])]
+    local = [m.msg for m in read_bag(bag, [names.resolve(names.AUTOPILOT_LOCAL_POSITION)])]
     assert len(poses) > 300 and local, why
     top = max(p.pose.pose.position.z for p in poses)
     assert 1.4 < top < 1.8, top  # the VPS saw the 1.5 m climb (base_link above map, ENU)

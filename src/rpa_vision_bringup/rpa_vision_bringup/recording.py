@@ -928,6 +928,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
     try:
         with AnyReader([path], default_typestore=store) as reader:
             conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            if wanted is not None and not conns:
+                return  # rosbags reads every connection when given none: none of the topics asked for is here
             for conn, t, raw in reader.messages(connections=conns):
                 yield BagMessage(conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype))
     except RecordingError:

@@ -58,6 +58,9 @@ def test_recorder_node_records_poses_images_and_our_own_types(tmp_path):
     assert [s.reset_counter for s in status] == [i % 3 for i in range(20)]
     images = [m.msg for m in msgs if m.topic == "/camera/image_raw"]
     assert len(images) >= 15  # best effort: allow a few losses
+    # a topic filter reads only those topics, and one that matches nothing reads nothing (not everything)
+    assert {m.topic for m in read_bag(bag, ["/vps/status"])} == {"/vps/status"}
+    assert list(read_bag(bag, ["vps/status"])) == []  # relative: bags hold absolute names
     np.testing.assert_array_equal(image_to_array(images[0]), img)
 
 
