@@ -40,6 +40,7 @@ SETTLE_S = 5.0
 COVER_S = 3.0
 RECOVER_TIMEOUT_S = 10.0
 FAST_SPEED_MPS = 1.0
+PRECLAND_WAIT_S = 10.0
 
 
 @dataclass
@@ -161,17 +162,39 @@ def land(pilot: Pilot, res: ScenarioResult, **_: object) -> None:
     z0 = pilot.history.samples()[0].p_ned[2]
     off = LAND_OFFSET_M / math.sqrt(2.0)
     point = np.array([off, off, z0 - LAND_HEIGHT_M])
+    t_hold = time.time()
     hold(pilot, point, SETTLE_S)
+    # as a pilot does: switch to LAND once precision landing has locked on ("PrecLand: Init Complete"
+    # after 2 s of LANDING_TARGET without a 0.5 s gap), or after PRECLAND_WAIT_S without it
+    locked = _precland_locked(pilot, t_hold)
+    deadline = time.time() + PRECLAND_WAIT_S
+    while not locked and time.time() < deadline:
+        hold(pilot, point, 0.5)
+        locked = _precland_locked(pilot, t_hold)
+    res.figures["precland_locked_before_land"] = locked
     start = pilot.truth_ned()
     res.figures["start_offset_m"] = float(np.hypot(start[0], start[1]))
     res.figures["start_height_m"] = float(z0 - start[2])
     td = land_here(pilot)
     res.figures["landing"] = td
+    res.judge("precision landing", bool(res.figures["precland_locked_before_land"]),
+              "ArduCopter's precision landing locked on the LANDING_TARGETs before LAND ('PrecLand: Init Complete')"
+              if res.figures["precland_locked_before_land"] else
+              f"no 'PrecLand: Init Complete' in {SETTLE_S + PRECLAND_WAIT_S:g} s over the pad: LAND without it")
     res.judge("touchdown", td["touchdown_offset_m"] <= TOUCHDOWN_GOAL_M,
               f"{100 * td['touchdown_offset_m']:.1f} cm from the pad's centre (SITL truth) <= "
               f"{100 * TOUCHDOWN_GOAL_M:g} cm, from {100 * res.figures['start_offset_m']:.0f} cm off at "
               f"{res.figures['start_height_m']:.1f} m (ArduPilot's PrecisionLanding autotest accepts "
               f"{ARDUPILOT_PRECLAND_ACCEPT_M:g} m)")
+
+
+def _precland_locked(pilot: Pilot, since: float) -> bool:
+    """ArduCopter's precision landing has locked on since ``since`` and not lost the target after."""
+    state = None
+    for e in pilot.log.events:
+        if e.kind == "text" and e.t >= since and e.text.startswith("PrecLand: "):
+            state = e.text
+    return state == "PrecLand: Init Complete"
 
 
 def camera_loss(pilot: Pilot, res: ScenarioResult, cover: Callable[[bool], None] | None = None,
