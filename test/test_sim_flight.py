@@ -65,6 +65,10 @@ def test_full_flight_vps_accuracy_and_autopilot_link(tmp_path):
     assert s["timing"] == "sim_time" and s["image"]["clock"] == "sim_time"
     assert s["image"]["stream_rate_hz"] >= 0.95 * 15
     assert 0 < trk["latency_median_ms"] < 1000, trk  # processing latency on a steady clock, not /clock ticks
+    # the report gives the p95 beside the median (issue 21 item 5), and the per-path split covers every frame
+    assert trk["latency_median_ms"] <= trk["latency_p95_ms"] < 1000, trk
+    assert f"latency p50 {trk['latency_median_ms']:.1f} ms / p95 {trk['latency_p95_ms']:.1f} ms" in out
+    assert sum(v["frames"] for v in trk["latency_by_path"].values()) == trk["processed_frames"]
     assert [c["check"] for c in s["verdict"]] == ["processes", "image rate", "VPS", "autopilot"]
     assert all(c["passed"] for c in s["verdict"]), s["verdict"]
 

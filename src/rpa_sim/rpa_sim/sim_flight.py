@@ -14,7 +14,8 @@ own process as on the aircraft:
   ground truth, streams the true attitude (``--attitude-noise-deg``, ``--attitude-latency-s``) as
   ATTITUDE_QUATERNION for the bridge's ``autopilot/imu``, and judges the bridge's LANDING_TARGET
   (on in every simulated flight) against the truth: the flight prints the attitude stamps' error
-  against the samples' true instants, the landing-target angle error and the touchdown offset;
+  against the samples' true instants, the landing-target angle error, and where the scripted
+  trajectory ended (the trajectory's own offset, not a measurement);
 - ``recorder``: a rosbag2 (MCAP) bag of the poses, status, ground truth and
   autopilot feedback;
 - ``flight_monitor``: a consumer that measures what arrives over the image topic.
@@ -106,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="1-sigma noise of the attitude the stand-in autopilot sends (default 0.5)")
     p.add_argument("--attitude-latency-s", type=float, default=0.01,
                    help="the stand-in autopilot sends each attitude sample this late (default 0.01)")
-    p.add_argument("--verbose", action="store_true", help="show every node's log lines")
+    p.add_argument("--verbose", action="store_true",
+                   help="show every node's log lines, and the VPS latency per detector path")
     return p
 
 
@@ -333,7 +335,9 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
         summary["vps_track"] = trk = an.track_summary(status)
         print(f"sim_flight: VPS: processed {trk['processed_frames']}/{len(ref)} frames (skipping stale ones), "
               f"pose in {trk['detected']} ({100 * trk['detection_rate']:.1f} %), resets {trk['resets']}, "
-              f"latency median {trk['latency_median_ms']:.1f} ms")
+              f"latency p50 {trk['latency_median_ms']:.1f} ms / p95 {trk['latency_p95_ms']:.1f} ms")
+        if args.verbose:
+            _report_latency_by_path(trk["latency_by_path"])
     if est and ref:
         acc = an.accuracy(an.PoseSeries.from_msgs(est), an.PoseSeries.from_msgs(ref)).summary()
         summary["vps"] = acc
@@ -365,6 +369,13 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
                   f"{n} VISION_POSITION_ESTIMATE received ({len(est)} VPS poses recorded)")
 
 
+def _report_latency_by_path(by_path: dict) -> None:
+    """``--verbose``: vps_node's latency (vps/status, image receipt to publication) per detector path."""
+    parts = [f"{path} {v['frames']} frames, p50 {v['latency_median_ms']:.1f} / p95 {v['latency_p95_ms']:.1f} ms"
+             for path, v in sorted(by_path.items(), key=lambda kv: -kv[1]["frames"])]
+    print(f"sim_flight: VPS latency by detector path: {'; '.join(parts) or 'no frames'}")
+
+
 def _report_attitude(att: dict | None) -> None:
     """The autopilot/imu line: its stamps (TIMESYNC) against the true instants of the samples."""
     if not att or not att.get("attitude_sent"):
@@ -380,22 +391,25 @@ def _report_attitude(att: dict | None) -> None:
 
 def _report_landing(lnd: dict | None) -> None:
     """The precision-landing line: LANDING_TARGET's angle error against the truth at each image's stamp,
-    the last LANDING_TARGET (how far from the pad, its offset error), and the touchdown offset (the pad's
-    centre relative to the camera at the last frame, body FRD, from the truth)."""
+    the last LANDING_TARGET (how far from the pad, its offset error), and where the scripted trajectory
+    ended (the pad's centre relative to the camera at the last frame, body FRD, from the truth: the
+    trajectory's own offset, not a measurement of the VPS nor a landing; a real touchdown needs a flown
+    vehicle, SITL)."""
     if not lnd or not lnd.get("landing_targets"):
         print("sim_flight: landing target: no LANDING_TARGET judged")
         return
     line = (f"sim_flight: landing target: {lnd['landing_targets']} LANDING_TARGET, angle error vs truth median "
             f"{lnd['angle_error_median_deg']:.4f} deg, p95 {lnd['angle_error_p95_deg']:.4f} deg, max "
             f"{lnd['angle_error_max_deg']:.4f} deg")
-    last, td = lnd.get("last_target"), lnd.get("touchdown")
+    last, td = lnd.get("last_target"), lnd.get("trajectory_end")
     if last:
         line += (f"; the last one {last['distance_m']:.2f} m from the pad, its offset off by "
                  f"{100 * last['offset_error_m']:.2f} cm")
     if td:
         tx, ty = td["offset_m"]
-        line += (f"; touchdown offset (truth, last frame, {td['height_m']:.2f} m above the pad): "
-                 f"{100 * td['offset_norm_m']:.1f} cm (forward {100 * tx:.1f}, right {100 * ty:.1f} cm)")
+        line += (f"; the scripted trajectory ended {td['height_m']:.2f} m above the pad, "
+                 f"{100 * td['offset_norm_m']:.1f} cm off its centre (forward {100 * tx:.1f}, right {100 * ty:.1f} cm; "
+                 "the trajectory's own, not measured)")
         if td.get("last_target_before_s", 0) > 0.2:
             line += f", with no LANDING_TARGET for the last {td['last_target_before_s']:.2f} s"
     print(line)

@@ -80,4 +80,5 @@ def test_ground_truth_judges_a_landing_target_against_the_true_direction():
     s = g.landing_summary()
     assert s["landing_targets"] == 1 and s["last_target"]["offset_error_m"] == pytest.approx(0.01, abs=1e-9)
     # the pad straight below the camera at the last frame, 1.5 m down: no offset
-    assert s["touchdown"]["height_m"] == pytest.approx(1.5) and s["touchdown"]["offset_norm_m"] == pytest.approx(0)
+    end = s["trajectory_end"]  # where the scripted trajectory ended (not a measured touchdown)
+    assert end["height_m"] == pytest.approx(1.5) and end["offset_norm_m"] == pytest.approx(0)

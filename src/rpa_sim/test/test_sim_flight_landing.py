@@ -42,7 +42,7 @@ def test_report_lines_name_the_figures(capsys):
     sim_flight._report_landing({
         "landing_targets": 12, "angle_error_median_deg": 0.0123, "angle_error_p95_deg": 0.05,
         "angle_error_max_deg": 0.1, "last_target": {"distance_m": 0.74, "offset_error_m": 0.0021},
-        "touchdown": {"height_m": 0.15, "offset_m": [0.03, -0.04], "offset_norm_m": 0.05,
+        "trajectory_end": {"height_m": 0.15, "offset_m": [0.03, -0.04], "offset_norm_m": 0.05,
                       "last_target_before_s": 1.5}})
     sim_flight._report_attitude({"attitude_sent": 100, "latency_ms": 10.0, "noise_deg": 0.5, "imu_matched": 90,
                                  "stamp_error_median_ms": -0.3, "stamp_error_p95_abs_ms": 2.1})
@@ -50,7 +50,21 @@ def test_report_lines_name_the_figures(capsys):
     out = capsys.readouterr().out.splitlines()
     assert "angle error vs truth median 0.0123 deg, p95 0.0500 deg" in out[0]
     assert "0.74 m from the pad, its offset off by 0.21 cm" in out[0]
-    assert "touchdown offset (truth, last frame, 0.15 m above the pad): 5.0 cm (forward 3.0, right -4.0 cm)" in out[0]
+    assert ("the scripted trajectory ended 0.15 m above the pad, 5.0 cm off its centre (forward 3.0, right -4.0 cm; "
+            "the trajectory's own, not measured)") in out[0]
+    assert "touchdown" not in out[0]  # nothing in the line claims a measured landing
     assert "no LANDING_TARGET for the last 1.50 s" in out[0]
     assert "median -0.30 ms, p95 |error| 2.10 ms" in out[1]
     assert out[2] == "sim_flight: landing target: no LANDING_TARGET judged"
+
+
+def test_verbose_report_gives_the_vps_latency_per_detector_path(capsys):
+    sim_flight._report_latency_by_path({
+        "roi": {"frames": 90, "latency_median_ms": 7.04, "latency_p95_ms": 12.46},
+        "no pose": {"frames": 3, "latency_median_ms": 1.0, "latency_p95_ms": 1.2},
+        "guided": {"frames": 10, "latency_median_ms": 30.0, "latency_p95_ms": 47.51}})
+    sim_flight._report_latency_by_path({})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == ("sim_flight: VPS latency by detector path: roi 90 frames, p50 7.0 / p95 12.5 ms; "
+                      "guided 10 frames, p50 30.0 / p95 47.5 ms; no pose 3 frames, p50 1.0 / p95 1.2 ms")
+    assert out[1] == "sim_flight: VPS latency by detector path: no frames"

@@ -374,19 +374,27 @@ def track_summary(status: Sequence[Any]) -> dict[str, Any]:
     lat = np.array([float(s.latency_ms) for s in status])
     rejected: dict[str, int] = {}
     paths: dict[str, int] = {}
+    by_path: dict[str, list[float]] = {}
     for s in status:
         if s.rejected_reason:
             rejected[s.rejected_reason] = rejected.get(s.rejected_reason, 0) + 1
         if s.detected and s.detector_path:
             paths[s.detector_path] = paths.get(s.detector_path, 0) + 1
+        key = (s.detector_path or "unnamed path") if s.detected else "no pose"
+        by_path.setdefault(key, []).append(float(s.latency_ms))
     return {
         "processed_frames": n,
         "detected": detected,
         "detection_rate": detected / n if n else math.nan,
         "resets": int(sum((b - a) % 256 for a, b in itertools.pairwise(resets))),
         "latency_median_ms": float(np.median(lat)) if n else math.nan,
+        "latency_p95_ms": float(np.percentile(lat, 95)) if n else math.nan,
         "rejected": rejected,
         "detector_paths": paths,
+        # vps/status latency_ms (image receipt to publication, in vps_node) per detector path, and of the
+        # frames without a pose ("no pose": a failed search costs too)
+        "latency_by_path": {k: {"frames": len(v), "latency_median_ms": float(np.median(v)),
+                                "latency_p95_ms": float(np.percentile(v, 95))} for k, v in sorted(by_path.items())},
     }
 
 

@@ -93,4 +93,10 @@ def test_track_summary_counts_processed_frames_detections_resets_and_reasons():
     assert s["resets"] == 3
     assert s["rejected"] == {"reprojection": 1, "jump": 1} and s["detector_paths"] == {"roi": 2, "full": 1}
     assert s["latency_median_ms"] == pytest.approx(2.0)
+    # p95 of [2, 2, 2, 2, 4] by linear interpolation: rank 0.95 * 4 = 3.8, between 2 and 4 -> 2 + 0.8 * 2
+    assert s["latency_p95_ms"] == pytest.approx(3.6)
+    assert s["latency_by_path"] == {"full": {"frames": 1, "latency_median_ms": 2.0, "latency_p95_ms": 2.0},
+                                    "no pose": {"frames": 2, "latency_median_ms": 3.0, "latency_p95_ms": 3.9},
+                                    "roi": {"frames": 2, "latency_median_ms": 2.0, "latency_p95_ms": 2.0}}
     assert math.isnan(an.track_summary([])["detection_rate"])
+    assert math.isnan(an.track_summary([])["latency_p95_ms"]) and an.track_summary([])["latency_by_path"] == {}

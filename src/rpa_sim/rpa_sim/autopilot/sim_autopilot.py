@@ -17,8 +17,8 @@ orientation only), which it streams as ATTITUDE_QUATERNION at the interval the b
 (slerp between frames, with ``--attitude-noise-deg``, ``--attitude-bias-deg`` and
 ``--attitude-latency-s``), its boot clock and its TIMESYNC answers running on ROS time; and it
 judges each LANDING_TARGET against the truth at its ``time_usec`` (the image stamp): the angle
-error, and at the end the touchdown offset (where the pad was relative to the camera at the
-last LANDING_TARGET, true and as sent).
+error, the last LANDING_TARGET's offset (true and as sent), and where the scripted trajectory ended
+(the pad relative to the camera at the last frame: the trajectory's own, not a measured touchdown).
 """
 
 from __future__ import annotations
@@ -158,8 +158,9 @@ class GroundTruth:
         self.last_target = (stamp, (m.x, m.y, m.z), tuple(R_frd @ p), float(m.distance))
 
     def landing_summary(self) -> dict:
-        """The angle errors; the last LANDING_TARGET (its distance and offset error, in body FRD); and the
-        touchdown offset: where the pad's centre was relative to the camera at the last frame (truth)."""
+        """The angle errors; the last LANDING_TARGET (its distance and offset error, in body FRD); and
+        ``trajectory_end``: where the pad's centre was relative to the camera at the last frame (scripted
+        truth: the trajectory's own offset, not a measurement of the VPS nor a landing)."""
         e = sorted(self.angle_errors_deg)
         out: dict = {"landing_targets": len(e)}
         if e:
@@ -177,11 +178,11 @@ class GroundTruth:
             last = self._stamps[-1]
             R_tc, t = self.frames[last]
             p = (self._np.diag([1.0, -1.0, -1.0]) @ self.R_cam_in_base) @ (R_tc @ self.aim + t)
-            out["touchdown"] = {"stamp_ns": last, "height_m": round(float(p[2]), 3),
+            out["trajectory_end"] = {"stamp_ns": last, "height_m": round(float(p[2]), 3),
                                 "offset_m": [round(float(p[0]), 4), round(float(p[1]), 4)],
                                 "offset_norm_m": round(math.hypot(p[0], p[1]), 4)}
             if self.last_target is not None:
-                out["touchdown"]["last_target_before_s"] = round((last - self.last_target[0]) / 1e9, 3)
+                out["trajectory_end"]["last_target_before_s"] = round((last - self.last_target[0]) / 1e9, 3)
         return out
 
 
