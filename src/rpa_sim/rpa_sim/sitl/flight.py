@@ -33,7 +33,8 @@ SITL_SIZE = (640, 480)
 PAD = "charuco"
 
 
-def pad_origin(args: argparse.Namespace) -> tuple[float, float, float]:
+def pad_origin() -> tuple[float, float, float]:
+    """The pad centre's point where the vehicle rests (map's origin): SITL's home, lat, lon, alt AMSL."""
     from rpa_sim.sitl.runner import DEFAULT_HOME
 
     return DEFAULT_HOME[0], DEFAULT_HOME[1], DEFAULT_HOME[2]
@@ -44,7 +45,7 @@ def plan(args: argparse.Namespace, work: Path, sitl: object, board: dict, aim: l
     """The aircraft's processes for a SITL flight (see the module doc)."""
     from rpa_vision_bringup.runner import ProcessSpec
 
-    origin = list(pad_origin(args))
+    origin = list(pad_origin())
     pad_xyz = [0.0, 0.0, -PAD_BELOW_REST_M]
     camera = ProcessSpec("camera", "rpa_camera", "camera_node", params={
         "source": "sim", "fps": args.fps, "width": args.width, "height": args.height, "encoding": "bgr8",
@@ -95,9 +96,11 @@ class RosSide:
                 return
 
     def bridge_health(self) -> str:
-        return {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE", None: "?"}.get(
-            None if self.bridge.level is None else int.from_bytes(self.bridge.level, "little")
-            if isinstance(self.bridge.level, bytes) else int(self.bridge.level), "?")
+        """The bridge's /diagnostics level by name (OK, WARN, ERROR, STALE; ? before the first)."""
+        level = self.bridge.level
+        if isinstance(level, bytes):  # diagnostic_msgs' byte field arrives as bytes
+            level = level[0]
+        return {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}.get(level, "?")
 
     def cover_camera(self, covered: bool) -> None:
         from rpa_common.testing import set_parameters
@@ -131,10 +134,10 @@ def run(args: argparse.Namespace, board: dict, aim: list, size: list, effects: d
           f", real time", flush=True)
     codes: dict = {}
     with sitl:
-        pilot = Pilot(sitl.url("pilot"), pad_origin(args)).connect()
+        pilot = Pilot(sitl.url("pilot"), pad_origin()).connect()
         try:
             if vicon:
-                threading.Thread(target=pilot.set_origin, args=pad_origin(args), daemon=True).start()
+                threading.Thread(target=pilot.set_origin, args=pad_origin(), daemon=True).start()
                 # the baseline's camera loss: SITL's motion capture fails for the same 3 s
                 result = run_scenario(args.scenario, pilot, cover=lambda on: pilot.set_param("SIM_VICON_FAIL", int(on)),
                                       **_scenario_kw(args))
