@@ -1,8 +1,9 @@
 """Run benchmark scripts: ``./rpa bench`` (all), ``./rpa bench vps renderer``, ``./rpa bench --quick``.
 
 Each ``bench_<name>.py`` prints its own table and writes ``bench_results/<name>.json``.
-Extra flags (``--quick`` ...) are passed to every script that is run. ``soak`` (30 minutes)
-runs only when named: ``./rpa bench soak`` (``--quick``: 3 minutes).
+Extra flags (``--quick`` ...) are passed to every script that is run. ``soak`` (30 minutes) and
+``sitl`` (ArduCopter SITL in real time, about 25 minutes) run only when named: ``./rpa bench soak``
+(``--quick``: 3 minutes), ``./rpa bench sitl`` (``--quick``: about 3 minutes).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-LONG = {"bench_soak"}
+LONG = {"bench_soak", "bench_sitl"}  # run only when named (30 and ~25 minutes)
 
 
 def main(argv: list[str]) -> int:
@@ -24,7 +25,7 @@ def main(argv: list[str]) -> int:
         print("available:", ", ".join(p.stem[6:] for p in sorted(HERE.glob("bench_*.py"))))
         return 0
     if not names or names == ["all"]:
-        # The 30-minute soak runs only when named (./rpa bench soak).
+        # The long ones run only when named (./rpa bench soak, ./rpa bench sitl).
         scripts = [p for p in sorted(HERE.glob("bench_*.py")) if p.stem not in LONG]
     else:
         scripts = [HERE / f"bench_{n}.py" for n in names]
