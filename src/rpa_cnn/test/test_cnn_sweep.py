@@ -176,7 +176,7 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
     assert sweep.main(args) == 0
     printed = capsys.readouterr().out
     assert "baseline" in printed and "filters_64" in printed and "pool_4x4" in printed
-    assert printed.count("decoded the 60 images once") == 1
+    assert printed.count("decoded the 60 images once") == 1 and "warmed torch up" in printed
     doc = json.loads((out / "effects.json").read_text())
     assert [r["variant"] for r in doc["table"]] == ["baseline", "filters_64", "pool_4x4"]
     assert len(doc["runs"]) == 6 and {r["seed"] for r in doc["runs"]} == {0, 1}
@@ -188,7 +188,7 @@ def test_sweep_cli_end_to_end_and_resume(tiny_data, tmp_path, capsys):
     for row in doc["table"][1:]:
         assert row["effect"] == "not enough repeats" and row["pairs"] == 2
         assert row["diff"] == pytest.approx((sum(finals[row["variant"]]) - sum(finals["baseline"])) / 2)
-    assert doc["decode_seconds"] > 0
+    assert doc["decode_seconds"] > 0 and doc["warmup_seconds"] > 0
     assert (out / "curves.png").read_bytes()[:8] == PNG_MAGIC
     assert (out / "runs" / "pool_4x4" / "seed1" / "history.csv").is_file()
     assert not (out / "runs" / "pool_4x4" / "seed1" / "checkpoint.pt").exists()   # only with --run-checkpoints

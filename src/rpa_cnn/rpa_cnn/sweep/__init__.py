@@ -19,7 +19,8 @@ p < 0.05, else "within noise"; with fewer than 3 pairs there is no test and the 
 enough repeats" (``--quick``'s 2 repeats show the differences, not a verdict). The table gives
 the mean d, its 95 % t-interval and p. The spread column (``spread: std``, the default, or half
 the min-max range with ``spread: minmax``) describes each configuration's repeats. Images are
-decoded once before the first run (reported once), so s/run is training only.
+decoded and torch is warmed up once before the first run (reported once), so s/run is training
+only.
 
 ``sweep DATA_DIR --data-size --sizes 50,100,250,500,1000`` trains the baseline on at most N
 training images per class (the validation set stays the same for every N), ``repeats`` times

@@ -119,7 +119,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
         res = run_data_size(cfg, split, args.out, progress=progress, sizes=sizes, overrides=overrides,
                             checkpoints=args.run_checkpoints)
         print(format_data_size(res["rows"]))
-        _print_decode(res.get("decode_seconds"), split)
+        _print_decode(res.get("decode_seconds"), res.get("warmup_seconds"), split)
         if res["dropped_sizes"]:
             print(f"sweep: sizes {res['dropped_sizes']} exceed the {res['available_per_class']} training images per "
                   f"class available; ran 'all' instead", file=sys.stderr)
@@ -128,7 +128,7 @@ def _main(argv: Sequence[str] | None = None) -> int:
     res = run_sweep(cfg, split, args.out, progress=progress, variants=variants, overrides=overrides,
                     checkpoints=args.run_checkpoints)
     print(format_table(res.rows))
-    _print_decode(res.decode_seconds, split)
+    _print_decode(res.decode_seconds, res.warmup_seconds, split)
     reused = sum(r.reused for r in res.runs)
     print(f"sweep: {len(res.runs)} runs ({reused} reused from an earlier sweep) in {res.seconds:.0f} s; "
           f"wrote {', '.join(res.paths.values())}")
@@ -137,10 +137,11 @@ def _main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _print_decode(seconds: float | None, split: Any) -> None:
+def _print_decode(seconds: float | None, warmup: float | None, split: Any) -> None:
     if seconds is not None:
-        print(f"sweep: decoded the {len(split.train) + len(split.val)} images once in {seconds:.1f} s, before the "
-              f"timed runs (s/run is training only)")
+        warm = "" if warmup is None else f" and warmed torch up in {warmup:.1f} s"
+        print(f"sweep: decoded the {len(split.train) + len(split.val)} images once in {seconds:.1f} s{warm}, before "
+              f"the timed runs (s/run is training only)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -13,7 +13,8 @@ from rpa_cnn.sweep.plots import plot_curves, plot_data_size
 
 EFFECT_RULE = ("paired same-seed differences d = final(variant) - final(baseline), two-sided paired t-test: "
                "positive / negative when p < 0.05, else within noise; fewer than 3 pairs: not enough repeats; "
-               "s/run is timed after the images are decoded (decode_seconds, once)")
+               "s/run is timed after the images are decoded and torch is warmed up (decode_seconds, "
+               "warmup_seconds, once)")
 
 if TYPE_CHECKING:
     from rpa_cnn.sweep.config import SweepConfig
@@ -80,6 +81,8 @@ def write_sweep(out: Path, res: SweepResult, cfg: SweepConfig, split: Any) -> di
            "seconds": res.seconds}
     if res.decode_seconds is not None:
         doc["decode_seconds"] = res.decode_seconds
+    if res.warmup_seconds is not None:
+        doc["warmup_seconds"] = res.warmup_seconds
     paths["json"].write_text(json.dumps(doc, indent=1, default=str))
     _write_csv(paths["csv"], res.rows)
     paths["md"].write_text(f"Final validation accuracy over {cfg.repeats} repeat(s); spread = {cfg.spread}. "
@@ -110,7 +113,7 @@ def write_data_size(out: Path, res: dict[str, Any], cfg: SweepConfig, split: Any
            "knobs": knobs, "repeats": cfg.repeats, "dataset": _split_info(split),
            "available_per_class": res["available_per_class"], "dropped_sizes": res["dropped_sizes"],
            "table": res["rows"], "runs": [r.to_dict() for r in res["runs"]], "seconds": res["seconds"],
-           "decode_seconds": res.get("decode_seconds")}
+           "decode_seconds": res.get("decode_seconds"), "warmup_seconds": res.get("warmup_seconds")}
     paths["json"].write_text(json.dumps(doc, indent=1, default=str))
     _write_csv(paths["csv"], res["rows"])
     paths["md"].write_text(format_data_size(res["rows"], markdown=True) + "\n")

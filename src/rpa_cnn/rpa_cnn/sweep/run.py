@@ -156,6 +156,7 @@ class SweepResult:
     paths: dict[str, str] = field(default_factory=dict)
     seconds: float = 0.0
     decode_seconds: float | None = None  # the one-time decode before the timed runs (None: nothing to decode)
+    warmup_seconds: float | None = None  # torch's first-use cost, paid before the timed runs (None: not torch)
 
 
 def warm_decode(split: Any, configs: Iterable[dict[str, Any]], channels: int | None = None) -> float | None:
@@ -175,11 +176,32 @@ def warm_decode(split: Any, configs: Iterable[dict[str, Any]], channels: int | N
     return time.perf_counter() - t0
 
 
+def warm_torch(knobs: dict[str, Any], num_classes: int, channels: int | None = None) -> float:
+    """One forward, backward and optimizer step of the configuration's model on zeros, thrown away: torch's
+    first-use cost (about 2.5 s here, against 0.07 s for a whole later run) would otherwise land in the
+    first timed run. Returns its seconds."""
+    import torch
+
+    from rpa_cnn.model import build_model
+    from rpa_cnn.train import _optimizer
+
+    mcfg, tcfg = split_knobs(knobs, num_classes, channels)
+    t0 = time.perf_counter()
+    model = build_model(mcfg).train()
+    opt = _optimizer(model.parameters(), tcfg)
+    x = torch.zeros(2, mcfg.channels, mcfg.input_size, mcfg.input_size)
+    loss = torch.nn.functional.cross_entropy(model(x), torch.zeros(2, dtype=torch.long))
+    loss.backward()
+    opt.step()
+    return time.perf_counter() - t0
+
+
 def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, progress: bool = True,
               trainer: Trainer | None = None, variants: Sequence[str] | None = None,
               overrides: dict[str, Any] | None = None, channels: int | None = None,
               checkpoints: bool = False) -> SweepResult:
     """Baseline + variants x repeats on ``split``; writes the table, JSON/CSV/MD and curves.png."""
+    real = trainer is None  # the default trainer is train.train: warm torch up before timing it
     trainer = trainer or _train_fn()
     out = Path(out_dir) if out_dir is not None else None
     chosen = cfg.variants
@@ -200,10 +222,11 @@ def run_sweep(cfg: SweepConfig, split: Any, out_dir: str | Path | None = None, p
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     t0 = time.perf_counter()
     decode_s = warm_decode(split, (knobs for _, knobs, _ in plan), channels)
+    warm_s = warm_torch(base, len(split.classes), channels) if real else None
     runs = _run_all(((name, name, knobs, split) for name, knobs, _ in plan), len(plan), seeds, "sweep", progress,
                     out, trainer, channels, checkpoints)
     rows = effects_table(runs, plan, cfg)
-    res = SweepResult(runs, rows, seconds=time.perf_counter() - t0, decode_seconds=decode_s)
+    res = SweepResult(runs, rows, seconds=time.perf_counter() - t0, decode_seconds=decode_s, warmup_seconds=warm_s)
     if out is not None:
         res.paths = write_sweep(out, res, cfg, split)
     return res
@@ -223,6 +246,7 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
                   overrides: dict[str, Any] | None = None, channels: int | None = None,
                   checkpoints: bool = False) -> dict[str, Any]:
     """Baseline accuracy against training images per class (validation fixed); writes datasize.*."""
+    real = trainer is None
     trainer = trainer or _train_fn()
     out = Path(out_dir) if out_dir is not None else None
     counts = split.counts()["train"] if hasattr(split, "counts") else None
@@ -233,6 +257,7 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
     seeds = [cfg.seed + r for r in range(cfg.repeats)]
     t0 = time.perf_counter()
     decode_s = warm_decode(split, [knobs], channels)  # the limited splits share the full split's cache
+    warm_s = warm_torch(knobs, len(split.classes), channels) if real else None
     jobs = ((f"n={n}", f"n{n}", knobs, split.limit(n, seed=cfg.seed) if n < per_class else split) for n in run_sizes)
     runs = _run_all(jobs, len(run_sizes), seeds, "data size", progress, out, trainer, channels, checkpoints)
     rows = []
@@ -243,7 +268,8 @@ def run_data_size(cfg: SweepConfig, split: Any, out_dir: str | Path | None = Non
                      "spread_mode": cfg.spread, "min": summ.min, "max": summ.max,
                      "seconds_per_run": statistics.fmean(secs)})
     res = {"rows": rows, "dropped_sizes": dropped, "available_per_class": per_class, "runs": runs,
-           "seconds": time.perf_counter() - t0, "decode_seconds": decode_s, "paths": {}}
+           "seconds": time.perf_counter() - t0, "decode_seconds": decode_s,
+           "warmup_seconds": warm_s, "paths": {}}
     if out is not None:
         res["paths"] = write_data_size(out, res, cfg, split, knobs)
     return res
