@@ -141,3 +141,48 @@ def test_an_undecodable_frame_is_skipped_and_counted(tmp_path):
     assert stamps == [T0_NS, T0_NS + 2]
     assert stats.read_failures == 1 and "frame 1" in stats.last_error and "not decodable" in stats.last_error
     assert any(level == "warning" and "skipped" in m for level, m in events)
+
+
+def test_a_bag_of_compressed_images_plays_back_decoded_with_its_siblings(tmp_path):
+    """What ``./rpa sim --bag`` records: camera/image_raw/compressed (no raw images) beside camera_info and the
+    ground truth. PNG frames (lossless) must come back pixel for pixel; a JPEG one within its quality; an
+    undecodable one is skipped and counted."""
+    import cv2
+
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(3)]
+    smooth = np.dstack([np.tile(np.linspace(0, 255, 32, dtype=np.uint8), (24, 1))] * 3)  # JPEG-friendly
+
+    def compressed(ns, fmt, data):
+        return T["sensor_msgs/msg/CompressedImage"](header=_header(ns), format=fmt,
+                                                    data=np.frombuffer(data, np.uint8).copy())
+
+    payloads = [("bgr8; png compressed bgr8", cv2.imencode(".png", f)[1].tobytes()) for f in frames]
+    payloads.append(("bgr8; jpeg compressed bgr8", cv2.imencode(".jpg", smooth, [cv2.IMWRITE_JPEG_QUALITY, 95])[1]
+                     .tobytes()))
+    payloads.insert(1, ("bgr8; jpeg compressed bgr8", b"\xff\xd8 not a jpeg"))
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+        cj = wr.add_connection("/camera/image_raw/compressed", "sensor_msgs/msg/CompressedImage", typestore=STORE)
+        cc = wr.add_connection("/camera/camera_info", "sensor_msgs/msg/CameraInfo", typestore=STORE)
+        cg = wr.add_connection("/camera/ground_truth/target_pose", "geometry_msgs/msg/PoseStamped", typestore=STORE)
+        for i, (fmt, data) in enumerate(payloads):
+            ns = T0_NS + i * 10_000_000
+            wr.write(cj, ns, STORE.serialize_cdr(compressed(ns, fmt, data), "sensor_msgs/msg/CompressedImage"))
+            wr.write(cc, ns, STORE.serialize_cdr(_info(ns, 32, 24), "sensor_msgs/msg/CameraInfo"))
+            wr.write(cg, ns, STORE.serialize_cdr(_pose(ns, (0.1 * i, 0.0, 1.0)), "geometry_msgs/msg/PoseStamped"))
+    events = []
+    with open_source(SourceConfig(f"bag://{tmp_path / 'bag'}", fps=0.0, encoding="bgr8"),
+                     on_event=lambda level, msg: events.append((level, msg))) as src:
+        assert src.topic == "/camera/image_raw/compressed" and src.camera_model().fx == 400.0
+        got = [src.next_frame() for _ in range(4)]
+        with pytest.raises(EndOfStream):
+            src.next_frame()
+        stats = src.snapshot()
+    for f, want in zip(got[:3], frames, strict=True):
+        np.testing.assert_array_equal(f.image, want)
+    assert np.abs(got[3].image.astype(int) - smooth).max() <= 8  # JPEG q95 of a smooth ramp
+    assert [f.stamp_ns for f in got] == [T0_NS + i * 10_000_000 for i in (0, 2, 3, 4)]
+    assert [f.ground_truth.T_target_in_cam.t[0] for f in got] == pytest.approx([0.0, 0.2, 0.3, 0.4])
+    assert stats.read_failures == 1 and any("not decodable" in m for _, m in events)
+    with open_source(SourceConfig(f"bag://{tmp_path / 'bag'}", fps=0.0, encoding="mono8")) as src:
+        assert src.next_frame().image.shape == (24, 32)  # decoded BGR, converted as asked

@@ -96,7 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera height above the pad in m (default: where the pad spans half the image)")
     p.add_argument("--ideal", action="store_true",
                    help="render without optical blur, sensor noise and JPEG artefacts (default: a Wi-Fi drone camera)")
-    p.add_argument("--bag", type=Path, default=None, help="keep the recorded bag here (default: a temp folder)")
+    p.add_argument("--bag", type=Path, default=None, help="keep the recorded bag here (default: a temp folder); it "
+                   "holds the camera's images too (see --bag-images), so it replays: camera_node source:=bag://DIR")
+    p.add_argument("--bag-images", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --bag, record camera/image_raw/compressed (the camera's JPEG) beside camera_info "
+                        "(default; --no-bag-images: poses, status and truth only)")
     p.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
     p.add_argument("--timing", choices=("sim_time", "realtime"), default="sim_time",
                    help="sim_time: every tick rendered, /clock, use_sim_time everywhere (default); "
@@ -150,7 +154,10 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
         "topics": [names.CAMERA_INFO, names.CAMERA_GROUND_TRUTH, names.VPS_TARGET_POSE,
                    names.VPS_TARGET_POSE_COV, names.VPS_VEHICLE_POSE, names.VPS_VEHICLE_POSE_COV, names.VPS_STATUS,
                    names.AUTOPILOT_STATE, names.AUTOPILOT_LOCAL_POSITION, names.AUTOPILOT_IMU,
-                   names.DIAGNOSTICS], **clock})
+                   names.DIAGNOSTICS,
+                   # a kept bag replays (camera_node source:=bag://): its images, as JPEG (camera_node encodes
+                   # only while subscribed, so a flight without --bag pays nothing for it)
+                   *([names.CAMERA_IMAGE_COMPRESSED] if args.bag and args.bag_images else [])], **clock})
     # Consumers first, so that nothing the camera publishes goes unseen.
     return [monitor, recorder, autopilot, bridge, vps, camera]
 

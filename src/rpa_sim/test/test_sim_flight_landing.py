@@ -1,4 +1,5 @@
-"""sim_flight's precision-landing and attitude wiring and report lines (no processes started)."""
+"""sim_flight's precision-landing and attitude wiring, report lines, and what its recorder records (no processes
+started)."""
 
 from __future__ import annotations
 
@@ -68,3 +69,14 @@ def test_verbose_report_gives_the_vps_latency_per_detector_path(capsys):
     assert out[0] == ("sim_flight: VPS latency by detector path: roi 90 frames, p50 7.0 / p95 12.5 ms; "
                       "guided 10 frames, p50 30.0 / p95 47.5 ms; no pose 3 frames, p50 1.0 / p95 1.2 ms")
     assert out[1] == "sim_flight: VPS latency by detector path: no frames"
+
+
+def test_no_bag_images_records_no_image_topic(tmp_path: Path) -> None:
+    def topics(*argv: str) -> list[str]:
+        specs = {s.name: s for s in sim_flight.plan(sim_flight.build_parser().parse_args(list(argv)), tmp_path)}
+        return specs["recorder"].params["topics"]
+
+    assert "camera/image_raw/compressed" in topics("--bag", str(tmp_path / "b"))
+    assert "camera/image_raw/compressed" not in topics("--bag", str(tmp_path / "b"), "--no-bag-images")
+    assert "camera/image_raw/compressed" not in topics()  # a bag in a temp folder, not kept: no JPEG cost
+    assert "camera/camera_info" in topics() and "camera/camera_info" in topics("--no-bag-images")

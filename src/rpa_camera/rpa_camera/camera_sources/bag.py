@@ -1,8 +1,10 @@
 """A recorded flight as a camera: ``bag://PATH`` plays a rosbag2 bag's images back.
 
 The images of one ``sensor_msgs/msg/Image`` topic (``camera/image_raw`` where the bag has several;
-``bag://PATH?topic=/uav1/camera/image_raw`` picks one) come out with their **original header
-stamps**, so that a new VPS run on them can be compared frame by frame with the recorded one
+``bag://PATH?topic=/uav1/camera/image_raw`` picks one), or where the bag has none, of one
+``sensor_msgs/msg/CompressedImage`` topic (``camera/image_raw/compressed``: JPEG or PNG, decoded with
+OpenCV; what ``./rpa sim --bag`` records), come out with their **original header stamps**, so
+that a new VPS run on them can be compared frame by frame with the recorded one
 (``analyze_flight NEW --compare OLD``). The camera_info recorded beside them (the sibling
 ``camera_info`` topic) is the source's camera model, and a recorded ground truth (the sibling
 ``ground_truth/target_pose``) rides along with its frame, as the simulated camera's does.
@@ -38,6 +40,7 @@ from rpa_common import names
 
 SCHEME = "bag://"
 IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
 INFO = "sensor_msgs/msg/CameraInfo"
 POSE = "geometry_msgs/msg/PoseStamped"
 _NATIVE = ("mono8", "mono16", "bgr8", "bgra8")  # what OutputFormat.apply takes as it is
@@ -100,13 +103,14 @@ class BagSource(CameraSource):
             return topic
         if len(images) == 1:
             return images[0]
-        raw = [t for t in images if t.endswith(names.CAMERA_IMAGE)]
+        raw = [t for t in images if t.endswith((names.CAMERA_IMAGE, names.CAMERA_IMAGE_COMPRESSED))]
         if len(raw) != 1:
             self.close()
             raise CameraSourceError(
                 f"bag {self.path}: " + (f"several image topics ({', '.join(images)}); pick one with "
                                         f"bag://{self.path}?topic=NAME" if images else
-                                        "no sensor_msgs/msg/Image topic (record camera/image_raw)"))
+                                        "no sensor_msgs/msg/Image or CompressedImage topic (record "
+                                        "camera/image_raw or camera/image_raw/compressed)"))
         return raw[0]
 
     def _open_reader(self, topic: str) -> None:
@@ -120,9 +124,17 @@ class BagSource(CameraSource):
             first = next((x.strip() for x in str(exc).splitlines() if x.strip()), type(exc).__name__)
             raise CameraSourceError(f"cannot read bag {self.path}: {first}") from None
         conns = self._reader.connections
-        topic = self._pick_topic(topic, sorted({c.topic for c in conns if c.msgtype == IMAGE}))
+        raw_topics = sorted({c.topic for c in conns if c.msgtype == IMAGE})
+        jpeg_topics = sorted({c.topic for c in conns if c.msgtype == COMPRESSED})
+        # raw images where the bag has them (as before); else its compressed ones (./rpa sim --bag)
+        if topic:
+            images = raw_topics + jpeg_topics
+        else:
+            images = raw_topics or jpeg_topics
+        topic = self._pick_topic(topic, images)
         self.topic = topic
-        base = topic.rsplit("/", 1)[0]
+        # camera/image_raw/compressed: its siblings are those of camera/image_raw
+        base = topic.removesuffix("/compressed").rsplit("/", 1)[0]
         self._conns = [c for c in conns if c.topic == topic]
         self.frames_in_bag = sum(c.msgcount for c in self._conns)
         if self.frames_in_bag == 0:
@@ -196,9 +208,7 @@ class BagSource(CameraSource):
             index = self._index
             self._index += 1
             try:
-                image = image_to_array(msg)
-                if msg.encoding not in _NATIVE:
-                    image = convert(image, msg.encoding, "bgr8")
+                image = _decode(msg, conn.msgtype)
             except ImageCodecError as exc:
                 with self._lock:
                     self.stats.read_failures += 1
@@ -227,3 +237,16 @@ class BagSource(CameraSource):
             return False
         period = 1.0 / self.recorded_fps if self.recorded_fps else 0.0
         return now - due > period
+
+
+def _decode(msg: Any, msgtype: str) -> np.ndarray:
+    """A recorded image as ``OutputFormat.apply`` takes it (mono8, mono16, bgr8 or bgra8)."""
+    if msgtype == COMPRESSED:
+        import cv2
+
+        image = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise ImageCodecError(f"compressed image ({msg.format or 'no format'}) cannot be decoded")
+        return image  # grey (2-D) or BGR, as OpenCV decodes a JPEG or PNG
+    image = image_to_array(msg)
+    return image if msg.encoding in _NATIVE else convert(image, msg.encoding, "bgr8")
