@@ -113,9 +113,11 @@ def test_the_library_reader_refuses_a_big_file_and_reads_at_most_the_limit(tmp_p
     assert "\n" not in str(e.value)
     assert read_user_bytes(big, "x", max_bytes=2 << 20) == b"a" * (1 << 20 | 1)
     # a process reading /dev/zero through it stays small (the CLI grew to 23.8 GB)
+    # a process reading /dev/zero through it does not grow (the CLI grew to 23.8 GB)
     code = ("import resource; from rpa_common.errors import read_user_bytes, UserError\n"
-            "try: read_user_bytes('/dev/zero', 'x')\nexcept UserError: pass\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
-    rss_kb = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30,
-                                check=True).stdout)
-    assert rss_kb < 200_000
+            "before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+            "try: read_user_bytes('/dev/zero', 'x')\nexcept UserError as e: print(e)\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30,
+                         check=True).stdout.splitlines()
+    assert "it is a character device" in out[0] and int(out[1]) < 10_000  # kB

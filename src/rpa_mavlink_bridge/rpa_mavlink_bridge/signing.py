@@ -19,9 +19,13 @@ one we sent, in a state file (:func:`state_file_for`: the key file's name plus
 ``.timestamps``, next to it, mode 600 like the key). It is written atomically (a temporary
 file, fsync, rename), at most every ``save_period_s`` while packets are accepted (never per
 packet), at start-up (so a file that cannot be written is reported at once) and on a clean
-close. A crash can lose what was accepted since the last write; so a state file that was not
-closed cleanly is taken as ``2 * save_period_s`` newer for every stream, which covers it (a
-live peer's timestamps follow its clock: it is accepted again a few seconds after the restart).
+close. A crash (kill -9, power loss) can lose what was accepted since the last write, at most
+``save_period_s`` of it: a recording of that window is accepted once more after the restart.
+It cannot hold the lock: the live autopilot's next heartbeat is newer than anything recorded
+and takes the lock back (:meth:`SignatureCheck.check` with ``takeover``). No margin is added
+for it: ArduPilot without GPS or RTC, like pymavlink, advances its timestamp by one per packet
+and otherwise follows ours, so on udpin (where the bridge is silent until it locks) a margin
+in seconds would lock it out for hours.
 """
 
 from __future__ import annotations
@@ -100,6 +104,7 @@ class SignatureCheck:
         self._saved_sent = 0
         self._next_save = -float("inf")
         self.restored = 0  # streams read back from the state file
+        self.restored_clean = True  # the file read back was written by a clean close
         if self.state_file is not None:
             self._load()
             self.save()  # marks the file as in use (not closed cleanly), and says at once if it cannot be written
@@ -171,11 +176,12 @@ class SignatureCheck:
             streams, sent, clean, period = _parse_state(self.state_file)
         except FileNotFoundError:
             return  # the first run with this key
-        margin = 0 if clean else int(2 * period * TICKS_PER_S)  # what a crash may have left unsaved
-        self._streams = {k: v + margin for k, v in streams.items()}
+        self._streams = dict(streams)
         self.newest = max(self._streams.values(), default=0)
-        self._sent_floor = sent + margin if sent else 0
+        # Ours follow the wall clock; after a crash, what we sent since the last write is covered too.
+        self._sent_floor = sent + (0 if clean else int(2 * period * TICKS_PER_S)) if sent else 0
         self.restored = len(self._streams)
+        self.restored_clean = clean
 
 
 def _parse_state(path: Path) -> tuple[dict[Stream, int], int, bool, float]:

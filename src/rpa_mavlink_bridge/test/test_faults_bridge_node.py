@@ -62,6 +62,19 @@ class Graph(DiagnosticsWatch):
         self.status_pub.publish(vps_status_message(stamp_ns, reset_counter))
 
 
+def sim_clock(node, sim: dict) -> None:
+    """Publish ``sim["t"]`` on /clock every 20 ms, advancing it 20 ms per tick (a test may move it)."""
+    clock = node.create_publisher(Clock, "/clock", 10)
+
+    def tick() -> None:
+        sim["t"] += S // 50
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(sim["t"], S)
+        clock.publish(c)
+
+    node.create_timer(0.02, tick)
+
+
 def bridge(peer: AutopilotPeer | None, **params):
     url = f"udpout:127.0.0.1:{peer.port}" if peer is not None else params.pop("url")
     return node_process("rpa_mavlink_bridge", "bridge_node", params={"url": url, **params})
@@ -183,15 +196,7 @@ def test_fault7_staleness_follows_the_node_clock_under_use_sim_time():
     sim = {"t": 1000 * S}  # simulated time, far behind the wall clock, advancing 20 ms per tick
     with AutopilotPeer() as peer, bridge(peer, use_sim_time=True) as proc, ros_context("mb_fault7") as node:
         g = Graph(node, proc)
-        clock = node.create_publisher(Clock, "/clock", 10)
-
-        def tick() -> None:
-            sim["t"] += S // 50
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = divmod(sim["t"], S)
-            clock.publish(c)
-
-        node.create_timer(0.02, tick)
+        sim_clock(node, sim)
         g.ready()
         assert wait_for(lambda: g.values, 10), g.out()  # the bridge has been on the simulated clock for a while
         sim_t = sim["t"]
@@ -242,15 +247,7 @@ def test_issue22_a_future_status_and_a_clock_stepped_back_60_s_on_simulated_time
     sim = {"t": 1000 * S}
     with AutopilotPeer() as peer, bridge(peer, use_sim_time=True) as proc, ros_context("mb_issue22") as node:
         g = Graph(node, proc)
-        clock = node.create_publisher(Clock, "/clock", 10)
-
-        def tick() -> None:
-            sim["t"] += S // 50
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = divmod(sim["t"], S)
-            clock.publish(c)
-
-        node.create_timer(0.02, tick)
+        sim_clock(node, sim)
         g.ready()
 
         def fly(seconds: float, counter: int) -> list[int]:

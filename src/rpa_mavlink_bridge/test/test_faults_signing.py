@@ -72,25 +72,34 @@ def test_a_recorded_sequence_is_refused_after_a_clean_restart_and_the_live_strea
     assert all(amnesic.check(m) == Verdict.OK for m in recording)
 
 
-def test_after_a_crash_what_was_accepted_since_the_last_write_stays_refused(tmp_path):
+def test_after_a_crash_only_the_unsaved_window_replays_and_the_live_stream_ends_it(tmp_path):
+    """kill -9 loses what was accepted since the last write (at most save_period_s). Everything before it
+    stays refused; the window itself is accepted once more, until the live stream's next packet, which is
+    newer than all of it (the lock follows that one: see the takeover test)."""
     state = tmp_path / "k.timestamps"
     clock = Clock()
     now = signing_timestamp()
     check = SignatureCheck(KEY, state, save_period_s=2.0, clock=clock)
-    assert check.check(signed(now)) == Verdict.OK  # written: the first write after start was at start-up
-    clock.t += 2.0
-    assert check.check(signed(now + 1)) == Verdict.OK  # due: written
-    saved = json.loads(state.read_text())
-    assert saved["clean"] is False and saved["streams"] == [[0, 1, 1, now + 1]]
+    saved = []
+    for i in range(21):                           # 2 s at 10/s: written at start-up and when 2 s are due
+        saved.append(signed(now + i * 10_000))
+        assert check.check(saved[-1]) == Verdict.OK
+        clock.t += 0.1
+    doc = json.loads(state.read_text())
+    assert doc["clean"] is False and doc["streams"] == [[0, 1, 1, now + 20 * 10_000]]
     unsaved = []
-    for i in range(1, 19):                      # 1.8 s more, not written yet (rate limit), then kill -9
+    for i in range(21, 39):                       # 1.8 s more, not written yet (rate limit), then kill -9
         clock.t += 0.1
         unsaved.append(signed(now + i * 10_000))
         assert check.check(unsaved[-1]) == Verdict.OK
-    assert json.loads(state.read_text())["streams"] == [[0, 1, 1, now + 1]]
+    assert json.loads(state.read_text())["streams"] == [[0, 1, 1, now + 20 * 10_000]]
     restarted = SignatureCheck(KEY, state, save_period_s=2.0, clock=Clock())
+    assert not restarted.restored_clean
+    assert [restarted.check(m) for m in saved] == [Verdict.REPLAYED] * len(saved)
+    assert restarted.check(unsaved[0]) == Verdict.OK          # the window: accepted once more ...
+    assert restarted.check(signed(now + 40 * 10_000)) == Verdict.OK  # ... until the live stream goes on
+    assert [restarted.check(m, takeover=True) for m in unsaved] == [Verdict.REPLAYED] * len(unsaved)
     assert [restarted.check(m) for m in unsaved] == [Verdict.REPLAYED] * len(unsaved)
-    assert restarted.check(signed(now + 4 * TICKS_PER_S + 2)) == Verdict.OK  # 4 s on: the live stream again
 
 
 def test_the_state_file_is_written_rate_limited_atomically_with_the_keys_mode(tmp_path):
@@ -288,3 +297,55 @@ def test_a_rebooted_autopilot_on_a_new_port_takes_the_lock_at_once_and_after_a_b
         for p in (second, third):
             if p is not None:
                 p.stop()
+
+
+@pytest.mark.ros
+def test_bridge_node_killed_and_restarted_keeps_a_recorded_sequence_out(tmp_path):
+    """The issue's attack A end to end: bridge_node with a key file, kill -9 (no clean close: up to 2 s of
+    accepted packets were not written), restart, the recording replayed from another port while the real
+    autopilot goes on. The unsaved window may take the lock until the real autopilot's next heartbeat (0.1 s
+    here, 1 s for ArduPilot); before the fix the attacker kept it and got 110 of 150 poses in 5 s."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rpa_common.qos import RELIABLE_QOS
+    from rpa_common.testing import node_process, ros_context
+
+    from rpa_mavlink_bridge.signing import load_signing_key
+    from rpa_mavlink_bridge.testing import pose_message
+
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text("issue 22 signing state\n")
+    key_file.chmod(0o600)
+    assert load_signing_key(key_file) == KEY
+    port = free_port()
+    params = {"url": f"udpin:127.0.0.1:{port}", "signing_key_file": str(key_file)}
+    recording: list[bytes] = []
+    peer = recording_peer(port, recording).start()
+    attacker = None
+    try:
+        with node_process("rpa_mavlink_bridge", "bridge_node", params=params) as first:
+            assert wait_for(lambda: peer.messages("HEARTBEAT"), 20), "\n".join(first.output_lines)
+            time.sleep(3.0)                                # signed traffic recorded; the state file written
+            first.kill()                                   # kill -9: no clean close; the autopilot goes on
+            first.wait(5)
+        state = state_file_for(key_file)
+        assert stat.S_IMODE(state.stat().st_mode) == 0o600 and json.loads(state.read_text())["clean"] is False
+        attacker = Replayer()
+        attacker.play(("127.0.0.1", port), list(recording), 0.1)
+        with node_process("rpa_mavlink_bridge", "bridge_node", params=params) as second, \
+                ros_context("mb_replay_restart") as node:
+            pub = node.create_publisher(PoseWithCovarianceStamped, "vps/vehicle/pose_cov", RELIABLE_QOS)
+            assert wait_for(lambda: pub.get_subscription_count() > 0, 20), "\n".join(second.output_lines)
+            peer.clear()
+            t_end = time.monotonic() + 6.0                 # poses while the recording is played
+            while time.monotonic() < t_end:
+                pub.publish(pose_message(PoseWithCovarianceStamped, node.get_clock().now().nanoseconds))
+                time.sleep(1 / 30)
+            time.sleep(0.3)
+        real = len(peer.messages("VISION_POSITION_ESTIMATE"))
+    finally:
+        if attacker is not None:
+            attacker.close()
+        peer.stop()
+    print(f"bridge_node kill -9 + restart + replay: attacker {attacker.poses()} poses, real autopilot {real}")
+    assert attacker.poses() <= 3                           # at most until the real autopilot's next heartbeat
+    assert real > 120                                      # 6 s at 30/s: all but those
