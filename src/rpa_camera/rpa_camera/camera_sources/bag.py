@@ -157,8 +157,9 @@ class BagSource(CameraSource):
             if len(stamps) >= 200:
                 break
             msg = self._reader.deserialize(raw, conn.msgtype)
-            if self.native_size is None and msg.width and msg.height:
-                self.native_size = (int(msg.width), int(msg.height))  # the recorded size, known before playing
+            w, h = getattr(msg, "width", 0), getattr(msg, "height", 0)  # a CompressedImage has none
+            if self.native_size is None and w and h:
+                self.native_size = (int(w), int(h))  # the recorded size, known before playing
             stamps.append(header_stamp_ns(msg))
         dt = np.diff(np.sort(np.array(stamps, dtype=np.int64))) * 1e-9
         dt = dt[dt > 0]
