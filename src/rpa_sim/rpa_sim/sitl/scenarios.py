@@ -162,15 +162,14 @@ def land(pilot: Pilot, res: ScenarioResult, **_: object) -> None:
     z0 = pilot.history.samples()[0].p_ned[2]
     off = LAND_OFFSET_M / math.sqrt(2.0)
     point = np.array([off, off, z0 - LAND_HEIGHT_M])
-    t_hold = time.time()
     hold(pilot, point, SETTLE_S)
     # as a pilot does: switch to LAND once precision landing has locked on ("PrecLand: Init Complete"
     # after 2 s of LANDING_TARGET without a 0.5 s gap), or after PRECLAND_WAIT_S without it
-    locked = _precland_locked(pilot, t_hold)
+    locked = _precland_locked(pilot)
     deadline = time.time() + PRECLAND_WAIT_S
     while not locked and time.time() < deadline:
         hold(pilot, point, 0.5)
-        locked = _precland_locked(pilot, t_hold)
+        locked = _precland_locked(pilot)
     res.figures["precland_locked_before_land"] = locked
     start = pilot.truth_ned()
     res.figures["start_offset_m"] = float(np.hypot(start[0], start[1]))
@@ -188,11 +187,12 @@ def land(pilot: Pilot, res: ScenarioResult, **_: object) -> None:
               f"{ARDUPILOT_PRECLAND_ACCEPT_M:g} m)")
 
 
-def _precland_locked(pilot: Pilot, since: float) -> bool:
-    """ArduCopter's precision landing has locked on since ``since`` and not lost the target after."""
+def _precland_locked(pilot: Pilot) -> bool:
+    """ArduCopter's precision landing is locked on: its last word was "Init Complete" (it locks once and
+    stays locked, on the ground too, until "Target Lost" or "Init Failed")."""
     state = None
     for e in pilot.log.events:
-        if e.kind == "text" and e.t >= since and e.text.startswith("PrecLand: "):
+        if e.kind == "text" and e.text.startswith("PrecLand: ") and e.text != "PrecLand: Target Found":
             state = e.text
     return state == "PrecLand: Init Complete"
 
