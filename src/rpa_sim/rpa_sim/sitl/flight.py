@@ -223,7 +223,7 @@ def _print_figures(result: object) -> None:
     ev = f.get("ekf_vs_truth", {})
     if ev.get("samples"):
         print(f"sim_flight: EKF3 position vs truth: horizontal median {100 * ev['horizontal_median_m']:.1f} cm, "
-              f"p95 {100 * ev['horizontal_p95_m']:.1f} cm")
+              f"p95 {100 * ev['horizontal_p95_m']:.1f} cm; height {100 * ev['height_error_median_m']:+.1f} cm")
     if "cross_track_p95_m" in f:
         print(f"sim_flight: square {f['square_m']:g} m at {f['speed_mps']:g} m/s: cross-track median "
               f"{100 * f['cross_track_median_m']:.1f} cm, p95 {100 * f['cross_track_p95_m']:.1f} cm, max "

@@ -83,14 +83,16 @@ def ekf_figures(pilot: Pilot, t0: float, t1: float) -> dict:
 
 def ekf_estimate_errors(pilot: Pilot, t0: float, t1: float) -> dict:
     """The EKF's own position (LOCAL_POSITION_NED) against the truth at the same instants."""
-    errs = []
+    errs, dz = [], []
     for t, p in pilot.log.local:
         if t0 <= t <= t1:
             truth = pilot.history.at(t)
             if truth is not None:
                 errs.append(np.linalg.norm(p[:2] - truth[0][:2]))
-    a = np.array(errs)
-    return {"samples": len(a), "horizontal_median_m": _pct(a, 50), "horizontal_p95_m": _pct(a, 95)}
+                dz.append(truth[0][2] - p[2])  # > 0: the EKF puts the vehicle higher than it is
+    a, z = np.array(errs), np.array(dz)
+    return {"samples": len(a), "horizontal_median_m": _pct(a, 50), "horizontal_p95_m": _pct(a, 95),
+            "height_error_median_m": _pct(z, 50)}
 
 
 def take_off(pilot: Pilot, height_m: float) -> tuple[float, float]:
