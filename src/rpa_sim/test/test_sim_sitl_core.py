@@ -13,7 +13,7 @@ from rpa_common.rotations import matrix_from_euler_zyx, so3_exp
 
 from rpa_camera.target import target_from_params
 from rpa_sim.sitl import runner
-from rpa_sim.sitl.scenarios import _cross_track, square_path
+from rpa_sim.sitl.scenarios import _cross_track, square_corners
 from rpa_sim.sitl.trajectory import SitlTrajectory
 from rpa_sim.sitl.truth import TruthFilter, TruthHistory, TruthState, ned_from_geodetic
 from rpa_vps.vps.frames import FrameChain, pose_from_xyz_rpy_deg
@@ -117,15 +117,10 @@ def test_the_camera_sees_what_vps_nodes_frame_chain_inverts():
     assert np.allclose(centre_in_cam, [0, 0, 1.65], atol=1e-9)
 
 
-def test_square_path_and_cross_track():
-    duration, at, corners = square_path(0.8, 1.0, -1.5, laps=2)
-    assert duration == pytest.approx(6.4)
-    p, v = at(0.4)
-    assert np.allclose(p, [0.4, 0.0, -1.5])
-    assert np.allclose(v, [0.0, -1.0, 0.0])
-    assert np.allclose(at(duration)[0][:2], corners[0])
-    speeds = [np.linalg.norm(at(t)[1]) for t in np.linspace(0, duration - 1e-6, 50)]
-    assert np.allclose(speeds, 1.0)
+def test_square_corners_and_cross_track():
+    corners = square_corners(0.8)
+    assert np.allclose(corners[0], corners[-1]) and np.allclose(np.abs(corners), 0.4)
+    assert np.allclose(np.linalg.norm(np.diff(corners, axis=0), axis=1), 0.8)  # four legs of the side
     assert _cross_track(np.array([0.4, 0.1]), corners) == pytest.approx(0.0)
     assert _cross_track(np.array([0.0, 0.0]), corners) == pytest.approx(0.4)
     assert _cross_track(np.array([0.5, 0.5]), corners) == pytest.approx(math.hypot(0.1, 0.1))

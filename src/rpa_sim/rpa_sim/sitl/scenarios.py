@@ -12,9 +12,9 @@ with its measured value and threshold. The truth is ``SIM_STATE`` in the pad's f
   ``PLND_TYPE 1``): touchdown within 5 cm of the pad's centre (ArduPilot's autotest: 1.5 m);
 - ``camera_loss``: hover, cover the camera for 3 s, uncover: what ArduPilot did (its texts, the
   EKF flags, the mode), how far the vehicle drifted, and how long until the EKF fused vision again;
-- ``fast``: a square of ``square_m`` (1 m, the pad in view at its corners) flown twice at 1 m/s at
-  1.5 m as a moving GUIDED setpoint with velocity feed-forward: the tracking error against the
-  commanded path (cross-track) and against the moving setpoint.
+- ``fast``: a square of ``square_m`` (1.2 m, the pad partly in view at its corners) flown twice at
+  1.5 m, as a GCS flies a pattern: GUIDED position targets at the corners at 1 m/s
+  (MAV_CMD_DO_CHANGE_SPEED): the tracking error against the commanded path (cross-track).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from rpa_sim.sitl.pilot import EKF_NAV_FLAGS, FlightError, Pilot
 
@@ -41,6 +42,8 @@ COVER_S = 3.0
 RECOVER_TIMEOUT_S = 10.0
 FAST_SPEED_MPS = 1.0
 PRECLAND_WAIT_S = 10.0
+CORNER_REACHED_M = 0.08
+LEG_TIMEOUT_S = 15.0
 
 
 @dataclass
@@ -249,24 +252,10 @@ def camera_loss(pilot: Pilot, res: ScenarioResult, cover: Callable[[bool], None]
         _finish(pilot, res)
 
 
-def square_path(side_m: float, speed_mps: float, z: float, laps: int = 2):
-    """The commanded square, centred on the pad: ``(duration_s, f(t) -> (position, velocity))``."""
+def square_corners(side_m: float) -> np.ndarray:
+    """The commanded square's corners, centred on the pad (north, east), the first one repeated at the end."""
     h = side_m / 2
-    corners = np.array([[h, h], [h, -h], [-h, -h], [-h, h], [h, h]])
-    leg_s = side_m / speed_mps
-    duration = 4 * leg_s * laps
-
-    def at(t: float) -> tuple[np.ndarray, np.ndarray]:
-        if t >= duration:
-            return np.array([*corners[0], z]), np.zeros(3)
-        t = max(t, 0.0)
-        k = int(t // leg_s) % 4
-        a, b = corners[k], corners[k + 1]
-        v = (b - a) / leg_s
-        p = a + ((t % leg_s) / leg_s) * (b - a)
-        return np.array([p[0], p[1], z]), np.array([v[0], v[1], 0.0])
-
-    return duration, at, corners
+    return np.array([[h, h], [h, -h], [-h, -h], [-h, h], [h, h]])
 
 
 def _cross_track(p: np.ndarray, corners: np.ndarray) -> float:
@@ -278,37 +267,38 @@ def _cross_track(p: np.ndarray, corners: np.ndarray) -> float:
     return best
 
 
-def fast(pilot: Pilot, res: ScenarioResult, square_m: float = 1.0, **_: object) -> None:
+def fast(pilot: Pilot, res: ScenarioResult, square_m: float = 1.2, laps: int = 2, **_: object) -> None:
     take_off(pilot, HOVER_HEIGHT_M)
     z = pilot.history.samples()[0].p_ned[2] - HOVER_HEIGHT_M
-    duration, at, corners = square_path(square_m, FAST_SPEED_MPS, z)
-    p0, _ = at(0.0)
-    hold(pilot, p0, SETTLE_S)
+    corners = square_corners(square_m)
+    # as a GCS flies a pattern: GUIDED position targets at the corners, at 1 m/s (MAV_CMD_DO_CHANGE_SPEED)
+    pilot.command_long(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 1, FAST_SPEED_MPS, -1)
+    hold(pilot, np.array([*corners[0], z]), SETTLE_S)
     t0 = time.time()
-    cmds: list[tuple[float, np.ndarray]] = []
-    while (t := time.time() - t0) <= duration + 0.05:
-        p, v = at(t)
-        pilot.goto(p, v)
-        cmds.append((t0 + t, p))
-        time.sleep(0.05)
+    for _lap in range(laps):
+        for c in corners[1:]:
+            target = np.array([c[0], c[1], z])
+            t_leg = time.time()
+            while np.linalg.norm(pilot.truth_ned()[:2] - c) > CORNER_REACHED_M:
+                if time.time() - t_leg > LEG_TIMEOUT_S:
+                    raise FlightError(f"the corner {c.round(2).tolist()} was not reached in {LEG_TIMEOUT_S:g} s")
+                pilot.goto(target)
+                time.sleep(0.1)
+    t1 = time.time()
     hold(pilot, np.array([0.0, 0.0, z]), 3.0)  # back over the pad's centre to land
-    along, cross = [], []
-    for s in pilot.history.samples():
-        if t0 + 0.5 <= s.t <= t0 + duration:
-            p_cmd, _ = at(s.t - t0)
-            along.append(np.linalg.norm(s.p_ned[:2] - p_cmd[:2]))
-            cross.append(_cross_track(s.p_ned[:2], corners))
-    a, c = np.array(along), np.array(cross)
-    res.figures.update({"square_m": square_m, "speed_mps": FAST_SPEED_MPS, "laps": 2, "path_s": duration,
-                        "error_to_setpoint_median_m": _pct(a, 50), "error_to_setpoint_p95_m": _pct(a, 95),
+    samples = [s for s in pilot.history.samples() if t0 <= s.t <= t1]
+    c = np.array([_cross_track(s.p_ned[:2], corners) for s in samples])
+    speed = np.array([np.hypot(s.v_ned[0], s.v_ned[1]) for s in samples])
+    path_m = 4 * square_m * laps
+    res.figures.update({"square_m": square_m, "speed_mps": FAST_SPEED_MPS, "laps": laps, "path_s": t1 - t0,
+                        "mean_speed_mps": path_m / (t1 - t0), "max_speed_mps": float(speed.max()) if len(speed) else 0,
                         "cross_track_median_m": _pct(c, 50), "cross_track_p95_m": _pct(c, 95),
                         "cross_track_max_m": float(c.max()) if len(c) else math.nan,
-                        "ekf": ekf_figures(pilot, t0, t0 + duration),
-                        "ekf_vs_truth": ekf_estimate_errors(pilot, t0, t0 + duration)})
+                        "ekf": ekf_figures(pilot, t0, t1), "ekf_vs_truth": ekf_estimate_errors(pilot, t0, t1)})
     res.judge("tracked", len(c) > 0 and pilot.armed,
-              f"flew {2 * 4 * square_m:.1f} m of a {square_m:g} m square at {FAST_SPEED_MPS:g} m/s: cross-track p95 "
-              f"{100 * _pct(c, 95):.1f} cm, max {100 * float(c.max()) if len(c) else math.nan:.1f} cm; distance "
-              f"to the moving setpoint p95 {100 * _pct(a, 95):.1f} cm (reported, not judged)")
+              f"flew {laps} laps of a {square_m:g} m square ({path_m:.1f} m) at up to {FAST_SPEED_MPS:g} m/s in "
+              f"{t1 - t0:.1f} s (top speed {res.figures['max_speed_mps']:.2f} m/s): cross-track p95 "
+              f"{100 * _pct(c, 95):.1f} cm, max {100 * res.figures['cross_track_max_m']:.1f} cm (reported)")
     _finish(pilot, res)
 
 
