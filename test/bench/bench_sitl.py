@@ -41,7 +41,7 @@ FIGURES = {
                     ("EKF back after uncover", ("ekf_recovered_after_uncover_s",), 1, "s")],
     "fast": [("cross-track p95", ("cross_track_p95_m",), 100, "cm"),
              ("cross-track max", ("cross_track_max_m",), 100, "cm"),
-             ("to setpoint p95", ("error_to_setpoint_p95_m",), 100, "cm")],
+             ("mean speed", ("mean_speed_mps",), 1, "m/s")],
 }
 
 

@@ -225,10 +225,10 @@ def _print_figures(result: object) -> None:
         print(f"sim_flight: EKF3 position vs truth: horizontal median {100 * ev['horizontal_median_m']:.1f} cm, "
               f"p95 {100 * ev['horizontal_p95_m']:.1f} cm; height {100 * ev['height_error_median_m']:+.1f} cm")
     if "cross_track_p95_m" in f:
-        print(f"sim_flight: square {f['square_m']:g} m at {f['speed_mps']:g} m/s: cross-track median "
-              f"{100 * f['cross_track_median_m']:.1f} cm, p95 {100 * f['cross_track_p95_m']:.1f} cm, max "
-              f"{100 * f['cross_track_max_m']:.1f} cm; to the moving setpoint p95 "
-              f"{100 * f['error_to_setpoint_p95_m']:.1f} cm")
+        print(f"sim_flight: square {f['square_m']:g} m at up to {f['speed_mps']:g} m/s ({f['laps']} laps in "
+              f"{f['path_s']:.1f} s, mean {f['mean_speed_mps']:.2f} m/s, top {f['max_speed_mps']:.2f} m/s): "
+              f"cross-track median {100 * f['cross_track_median_m']:.1f} cm, p95 {100 * f['cross_track_p95_m']:.1f} cm, max "
+              f"{100 * f['cross_track_max_m']:.1f} cm")
     if "drift_max_m" in f:
         print(f"sim_flight: camera covered {f['cover_s']:.1f} s: drift max {100 * f['drift_max_m']:.1f} cm, EKF "
               f"flags off for {f['ekf_flags_lost_for_s']:.1f} s, navigating on vision again "
