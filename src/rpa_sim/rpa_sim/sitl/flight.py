@@ -227,8 +227,8 @@ def _print_figures(result: object) -> None:
     if "cross_track_p95_m" in f:
         print(f"sim_flight: square {f['square_m']:g} m at up to {f['speed_mps']:g} m/s ({f['laps']} laps in "
               f"{f['path_s']:.1f} s, mean {f['mean_speed_mps']:.2f} m/s, top {f['max_speed_mps']:.2f} m/s): "
-              f"cross-track median {100 * f['cross_track_median_m']:.1f} cm, p95 {100 * f['cross_track_p95_m']:.1f} cm, max "
-              f"{100 * f['cross_track_max_m']:.1f} cm")
+              f"cross-track median {100 * f['cross_track_median_m']:.1f} cm, p95 "
+              f"{100 * f['cross_track_p95_m']:.1f} cm, max {100 * f['cross_track_max_m']:.1f} cm")
     if "drift_max_m" in f:
         print(f"sim_flight: camera covered {f['cover_s']:.1f} s: drift max {100 * f['drift_max_m']:.1f} cm, EKF "
               f"flags off for {f['ekf_flags_lost_for_s']:.1f} s, navigating on vision again "
