@@ -29,9 +29,12 @@ How the pose is found:
    pipeline raises that floor to the median of the recent frames' own estimates
    (:class:`NoiseHistory`, ``noise_window`` frames): one frame's 64 degrees of freedom sometimes
    fit far below the true noise.
-   An intrinsics term adds the pose scatter that the stated calibration uncertainty
-   (relative focal length, principal point) would cause, because a calibration error, or
-   any error common to all corners, is a bias the residuals cannot see.
+   An intrinsics term adds the pose scatter that the calibration's uncertainty (focal
+   lengths, principal point) would cause, because a calibration error, or any error common
+   to all corners, is a bias the residuals cannot see. The uncertainty is the calibration's
+   own when it carries one (``intrinsics_sigma_px``, from calibrate_camera's report: OpenCV's
+   ``stdDeviationsIntrinsics``; zero for a simulator's exact model), else the fallback
+   ``focal_sigma_rel`` / ``principal_sigma_px``.
 5. The planar likelihood has two modes, so the covariance is that of a two-component
    mixture about the chosen one: ``+ w d d^T`` with ``d`` the pose difference to the other
    mode and ``w`` its tempered likelihood weight, at least 1/4 when ambiguous (near
@@ -68,6 +71,11 @@ class CovarianceModel:
     principal_sigma_px: float = 0.1
     """1-sigma uncertainty of cx, cy in pixels. It also stands for any error common to all
     corners (a shift of the whole pattern in the image), which the residuals cannot see."""
+    intrinsics_sigma_px: tuple[float, float, float, float] | None = None
+    """The calibration's own 1-sigma uncertainty of fx, fy, cx, cy (px), as calibrate_camera reports it
+    (``camera.std`` in its report JSON; OpenCV's ``stdDeviationsIntrinsics``). When given it replaces
+    ``focal_sigma_rel`` and ``principal_sigma_px``, which are the fallback for a calibration that carries
+    no uncertainty. All zero: an exact model (a simulator's true camera)."""
     mode_temper: float = 4.0
     """The likelihood ratio of the two planar modes is computed as if only 1 in this many
     residuals were independent (blur and JPEG correlate neighbouring corner errors)."""
@@ -207,12 +215,21 @@ def intrinsics_covariance(info_inv: np.ndarray, J: np.ndarray, JK: np.ndarray, c
     (``H = J^T J``; ``J``, ``J_K`` and ``H`` whitened alike or not at all, the factors cancel),
     so ``C = S C_k S^T`` with ``S = -H^-1 J^T J_K`` and ``C_k`` from the model.
     """
-    if model.focal_sigma_rel <= 0 and model.principal_sigma_px <= 0:
+    sk = intrinsics_sigma(camera, model)
+    if not np.any(sk > 0):
         return np.zeros((6, 6))
     S = -info_inv @ J.T @ JK
-    ck = np.diag([(model.focal_sigma_rel * camera.fx) ** 2, (model.focal_sigma_rel * camera.fy) ** 2,
-                  model.principal_sigma_px ** 2, model.principal_sigma_px ** 2])
-    return S @ ck @ S.T
+    return S @ np.diag(sk ** 2) @ S.T
+
+
+def intrinsics_sigma(camera: CameraModel, model: CovarianceModel) -> np.ndarray:
+    """The 1-sigma of fx, fy, cx, cy (px) the covariance uses: the calibration's own
+    (``model.intrinsics_sigma_px``) when it has one, else the fallback ``focal_sigma_rel`` and
+    ``principal_sigma_px``."""
+    if model.intrinsics_sigma_px is not None:
+        return np.asarray(model.intrinsics_sigma_px, dtype=np.float64).reshape(4)
+    f, c = model.focal_sigma_rel, model.principal_sigma_px
+    return np.array([f * camera.fx, f * camera.fy, c, c], dtype=np.float64)
 
 
 def mixture_weight(gap: float, model: CovarianceModel) -> float:
