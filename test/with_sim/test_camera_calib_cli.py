@@ -14,6 +14,7 @@ import pytest
 import yaml
 
 from rpa_camera.calibration.cli import main
+from rpa_camera.calibration.report import read_intrinsics_std
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.target import ChessboardTarget
 from rpa_sim.calibration_views import render_set, varied_view_set
@@ -81,6 +82,13 @@ def test_folder_calibration_writes_yaml_report_and_pictures(folder, tmp_path, ca
     assert rep["board"] == {"type": "chessboard", "inner_cols": 9, "inner_rows": 6, "square_size_m": 0.03}
     assert rep["coverage"]["good_enough"] and set(rep["coverage"]) >= {"X", "Y", "Size", "Skew", "image_corners"}
     assert rep["rms_px"] == pytest.approx(float(text.split("rms_reprojection_error_px: ")[1].split()[0]), abs=1e-4)
+    # the intrinsics' 1-sigma (vps_node's calibration_report reads them): small, and honest about the real error
+    std = rep["camera"]["std"]
+    assert set(std) == {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}
+    assert read_intrinsics_std(tmp_path / "out" / "cam_report.json") == (std["fx"], std["fy"], std["cx"], std["cy"])
+    for k, true in (("fx", TRUTH.fx), ("fy", TRUTH.fy), ("cx", TRUTH.cx), ("cy", TRUTH.cy)):
+        assert 0 < std[k] < 2.0, (k, std[k])
+        assert abs(getattr(cam, k) - true) < 5 * std[k] + 0.05, (k, getattr(cam, k) - true, std[k])
     for key, size in (("coverage_png", None), ("errors_png", None), ("undistorted_png", (480, 640 * 2 + 8))):
         img = cv2.imread(rep["files"][key])
         assert img is not None, key

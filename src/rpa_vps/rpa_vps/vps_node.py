@@ -55,6 +55,7 @@ from rpa_common.stamps import header_stamp_s
 from sensor_msgs.msg import CameraInfo, Image, Imu
 from tf2_msgs.msg import TFMessage
 
+from rpa_camera.calibration.report import read_intrinsics_std
 from rpa_camera.camera_model import CameraModel
 from rpa_camera.errors import CameraInfoError, ImageCodecError
 from rpa_camera.image_codec import image_to_array, to_gray
@@ -128,6 +129,9 @@ PARAMETERS = ParamSpec(
     Param("cov_focal_sigma_rel", 0.001, "1-sigma relative focal length uncertainty of the calibration", 0.0, 1.0),
     Param("cov_principal_sigma_px", 0.1, "1-sigma principal point uncertainty (px); also covers errors common "
           "to all corners", 0.0, 1000.0),
+    Param("calibration_report", "", "calibrate_camera's OUT_report.json of the camera_info in use: the covariance "
+          "takes the calibration's own fx fy cx cy 1-sigma from it (camera.std) instead of cov_focal_sigma_rel and "
+          "cov_principal_sigma_px; empty = those fallbacks"),
     Param("attitude_aiding", True, "constrain roll and pitch by the autopilot's attitude (autopilot/imu) when "
           "it is fresh and consistent; off = the image alone"),
     Param("attitude_topic", names.AUTOPILOT_IMU, "sensor_msgs/Imu topic of base_link's attitude (ENU/FLU)"),
@@ -201,10 +205,7 @@ class VpsNode(Node):
             max_reprojection_px=p["gate_max_reprojection_px"], max_jump_m=p["gate_max_jump_m"],
             max_speed_mps=p["gate_max_speed_mps"], max_jump_deg=p["gate_max_jump_deg"],
             max_rate_dps=p["gate_max_rate_dps"], reinit_after=p["gate_reinit_after"])
-        cov = CovarianceModel(
-            sigma_floor_px=p["cov_sigma_floor_px"], inflation=p["cov_inflation"],
-            focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"],
-            noise_window=p["cov_noise_window"])
+        cov = self._covariance_model(p)
         det = DetectorConfig(search_width_px=p["detector_search_width_px"], budget_px=p["detector_budget_px"],
                              max_window_px=p["detector_max_window_px"])
         timeout = p["track_timeout_s"]
@@ -267,7 +268,26 @@ class VpsNode(Node):
         self.log.info(
             f"vps_node: {self.target.description}; "
             f"camera in base_link xyz={cam_xyz} rpy_deg={cam_rpy}; board in {self.map_frame} "
-            f"xyz={board_xyz} rpy_deg={board_rpy}", throttle=False)
+            f"xyz={board_xyz} rpy_deg={board_rpy}; {self.calibration_sigma_text}", throttle=False)
+
+    def _covariance_model(self, p: dict) -> CovarianceModel:
+        """The covariance settings; the calibration's 1-sigma from ``calibration_report`` when one is named
+        (a bad one is a startup error: silently falling back would misstate the covariance)."""
+        sigma = None
+        if p["calibration_report"]:
+            try:
+                sigma = read_intrinsics_std(p["calibration_report"])
+            except ValueError as exc:
+                raise UserError(f"vps_node: calibration_report: {exc}") from None
+            self.calibration_sigma_text = ("calibration 1-sigma fx fy cx cy " + ", ".join(f"{x:.3g}" for x in sigma)
+                                           + f" px from {p['calibration_report']}")
+        else:
+            self.calibration_sigma_text = (f"calibration 1-sigma: the fallback, focal {p['cov_focal_sigma_rel']:g} "
+                                           f"relative, principal point {p['cov_principal_sigma_px']:g} px")
+        return CovarianceModel(
+            sigma_floor_px=p["cov_sigma_floor_px"], inflation=p["cov_inflation"],
+            focal_sigma_rel=p["cov_focal_sigma_rel"], principal_sigma_px=p["cov_principal_sigma_px"],
+            intrinsics_sigma_px=sigma, noise_window=p["cov_noise_window"])
 
     def _aiding_config(self, p: dict) -> AidingConfig:
         self.aiding = bool(p["attitude_aiding"])

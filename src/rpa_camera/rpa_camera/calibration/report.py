@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -89,7 +90,11 @@ def build_report(run: CalibrationRun, files: dict[str, Path] | None = None) -> d
         "median_view_error_px": round(float(np.median(errors)), 5),
         "worst_view": {"name": r.worst_view.name, "error_px": round(r.worst_view.error_px, 5)},
         "camera": {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "distortion_model": c.distortion_model,
-                   "D": [float(x) for x in c.D], "hfov_deg": round(c.hfov_deg, 3), "vfov_deg": round(c.vfov_deg, 3)},
+                   "D": [float(x) for x in c.D], "hfov_deg": round(c.hfov_deg, 3), "vfov_deg": round(c.vfov_deg, 3),
+                   # 1-sigma of each intrinsic (OpenCV's stdDeviationsIntrinsics; null for fisheye): vps_node's
+                   # covariance reads fx fy cx cy from here (its calibration_report parameter)
+                   "std": None if r.intrinsics_std is None else
+                   {k: float(v) if math.isfinite(v) else None for k, v in r.intrinsics_std.items()}},
         "views": [_view_dict(v) for v in r.views],
         "coverage": {
             **{p.name: {"lo": round(p.lo, 4), "hi": round(p.hi, 4), "progress": round(p.progress, 4)}
@@ -265,3 +270,28 @@ def write_outputs(run: CalibrationRun, yaml_path: str | Path, plots: bool = True
     paths["report"].write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     return written
 
+
+def read_intrinsics_std(report_path: str | Path) -> tuple[float, float, float, float]:
+    """The 1-sigma of fx, fy, cx, cy (px) from a calibrate_camera report (``camera.std``).
+
+    Raises ValueError with one readable line when the file is missing, is not such a report, or
+    carries no uncertainty (a fisheye calibration, a report from before it was written)."""
+    path = Path(report_path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read calibration report {path}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"calibration report {path} is not JSON: {exc}") from None
+    std = data.get("camera", {}).get("std") if isinstance(data, dict) and isinstance(data.get("camera"), dict) \
+        else None
+    if not isinstance(std, dict):
+        raise ValueError(f"calibration report {path} has no camera.std (the intrinsics' 1-sigma); "
+                         "recalibrate with calibrate_camera (pinhole model)")
+    try:
+        out = tuple(float(std[k]) for k in ("fx", "fy", "cx", "cy"))
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"calibration report {path}: camera.std needs numbers fx, fy, cx, cy") from None
+    if not all(math.isfinite(x) and x >= 0 for x in out):
+        raise ValueError(f"calibration report {path}: camera.std fx, fy, cx, cy must be finite and >= 0, got {out}")
+    return out  # type: ignore[return-value]
