@@ -189,6 +189,7 @@ search stages and ``subpix``, ``pose`` includes ``covariance``."""
 def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
     from rpa_common.ros2run import resolve_executable
 
+    from rpa_camera.calibration.report import read_intrinsics_std
     from rpa_sim.calibration_views import render_set, varied_view_set
 
     sim = SimCamera(TRUE_CAMERA, CALIB_BOARD, effects=Effects(**STREAM, seed=11), supersampling=2,
@@ -208,7 +209,10 @@ def calibrate(n_views: int, workdir: Path) -> tuple[CameraModel, dict]:
     info = {"views": n_views, "seconds": round(time.monotonic() - t0, 1), "yaml": out.read_text(),
             "fx_err_pct": 100 * (cam.fx / TRUE_CAMERA.fx - 1), "fy_err_pct": 100 * (cam.fy / TRUE_CAMERA.fy - 1),
             "cx_err_px": cam.cx - TRUE_CAMERA.cx, "cy_err_px": cam.cy - TRUE_CAMERA.cy,
-            "k1": float(cam.D[0]), "k1_true": float(TRUE_CAMERA.D[0])}
+            "k1": float(cam.D[0]), "k1_true": float(TRUE_CAMERA.D[0]),
+            # the calibration's own 1-sigma of fx fy cx cy (px), from its report: what vps_node's
+            # calibration_report parameter gives the covariance
+            "std": read_intrinsics_std(out.with_name(f"{out.stem}_report.json"))}
     return cam, info
 
 

@@ -82,12 +82,14 @@ def camera_pose(rng: np.random.Generator, d: float, oblique: bool) -> Pose:
     return Pose(T.R @ so3_exp([0.0, 0.0, math.radians(rng.uniform(-10, 10))]), T.t)
 
 
-def run(camera, n_per_bin: int, seed: int, progress: bool, config: PipelineConfig | None = None) -> list[dict]:
-    config = PipelineConfig() if config is None else config
+def run(camera, n_per_bin: int, seed: int, progress: bool,
+        configs: dict[str, PipelineConfig] | None = None) -> dict[str, list[dict]]:
+    """The records per config label, every config on the same rendered frames."""
+    configs = {"default": PipelineConfig()} if configs is None else configs
     sim = SimCamera(TRUE_CAMERA, BOARD, effects=Effects(**STREAM, seed=seed), supersampling=2,
                     background=Background("noise", seed=3))
     rng = np.random.default_rng(seed)
-    recs = []
+    recs: dict[str, list[dict]] = {label: [] for label in configs}
     cases = [(rig, geo, c) for rig in ("landing", "thesis") for geo in ("face_on", "oblique") for c in BINS_M]
     bar = tqdm(total=len(cases) * n_per_bin, disable=not progress, desc="frames", mininterval=2)
     key = 0
@@ -95,7 +97,8 @@ def run(camera, n_per_bin: int, seed: int, progress: bool, config: PipelineConfi
         chain = chain_for(rig)
         # one pipeline per case and mode, as a node hovering in that bin keeps one: the track is reset
         # before every frame (no prior, no ROI), the running corner-noise estimate is kept (issue 21)
-        pipes = {mode: VpsPipeline(BOARD, chain, config) for mode in ("unaided", "aided")}
+        pipes = {(label, mode): VpsPipeline(BOARD, chain, config) for label, config in configs.items()
+                 for mode in ("unaided", "aided")}
         for _ in range(n_per_bin):
             key += 1
             d = float(rng.uniform(c - 0.25, c + 0.25))
@@ -109,24 +112,26 @@ def run(camera, n_per_bin: int, seed: int, progress: bool, config: PipelineConfi
             noise = np.radians(ATT_SIGMA_DEG) * rng.normal(size=2)
             att = Attitude(0.0, quaternion_from_matrix(so3_exp([noise[0], noise[1], 0.0]) @ vt.R),
                            np.eye(2) * math.radians(ATT_SIGMA_DEG) ** 2)
-            rec = {"rig": rig, "geometry": geo, "bin_m": float(c), "range_m": d, "visible": f.all_corners_visible,
-                   # the attitude's own tilt error as a vehicle position error (lever arm = the range)
-                   "attitude_floor_pct": float(100 * np.linalg.norm(noise))}
-            for mode, a in (("unaided", None), ("aided", (att, AidingState.AIDED))):
-                pipe = pipes[mode]
-                pipe.reset()  # every frame on its own: no track
-                res = pipe.process(gray, camera, key / 30.0, attitude=a)
-                rec[f"{mode}_ok"] = bool(res.detected)
-                rec[f"{mode}_state"] = str(res.aiding)
-                if res.detected:
-                    e = pose_error(res.vehicle_in_map.R, res.vehicle_in_map.t, vt.R, vt.t)
-                    rec[f"{mode}_err_pct"] = float(100 * np.linalg.norm(e[:3]) / d)
-                    rec[f"{mode}_nees6"] = nees(e, res.vehicle_cov) / 6
-                    et = pose_error(res.target_in_cam.R, res.target_in_cam.t, truth.R, truth.t)
-                    rec[f"{mode}_nees6_target"] = nees(et, res.target_cov) / 6
-                    rec[f"{mode}_err6"] = e.tolist()
-                    rec[f"{mode}_sd6"] = np.sqrt(np.diag(res.vehicle_cov)).tolist()
-            recs.append(rec)
+            for label in configs:
+                rec = {"rig": rig, "geometry": geo, "bin_m": float(c), "range_m": d,
+                       "visible": f.all_corners_visible,
+                       # the attitude's own tilt error as a vehicle position error (lever arm = the range)
+                       "attitude_floor_pct": float(100 * np.linalg.norm(noise))}
+                for mode, a in (("unaided", None), ("aided", (att, AidingState.AIDED))):
+                    pipe = pipes[label, mode]
+                    pipe.reset()  # every frame on its own: no track
+                    res = pipe.process(gray, camera, key / 30.0, attitude=a)
+                    rec[f"{mode}_ok"] = bool(res.detected)
+                    rec[f"{mode}_state"] = str(res.aiding)
+                    if res.detected:
+                        e = pose_error(res.vehicle_in_map.R, res.vehicle_in_map.t, vt.R, vt.t)
+                        rec[f"{mode}_err_pct"] = float(100 * np.linalg.norm(e[:3]) / d)
+                        rec[f"{mode}_nees6"] = nees(e, res.vehicle_cov) / 6
+                        et = pose_error(res.target_in_cam.R, res.target_in_cam.t, truth.R, truth.t)
+                        rec[f"{mode}_nees6_target"] = nees(et, res.target_cov) / 6
+                        rec[f"{mode}_err6"] = e.tolist()
+                        rec[f"{mode}_sd6"] = np.sqrt(np.diag(res.vehicle_cov)).tolist()
+                recs[label].append(rec)
             bar.update()
     bar.close()
     return recs
@@ -179,13 +184,13 @@ def print_table(rows: list[dict]) -> None:
               f"{_f(r['aided_used_pct'], '3.0f')}     | {_f(r['attitude_floor_pct'])}")
 
 
-def print_compare(by_window: dict[int, list[dict]]) -> None:
+def print_compare(by_window: dict[str, list[dict]]) -> None:
     """NEES/6 (mean) of the target pose and the vehicle pose, unaided / aided, and the share of frames above
-    10, per bin, for each noise window, on the same frames."""
+    10, per bin, for each config (noise window, calibration sigma), on the same frames."""
     ws = list(by_window)
-    print(f"\nNEES/6 mean by corner-noise window {' vs '.join(map(str, ws))} (same frames; goal 0.5-2 in every bin, "
+    print(f"\nNEES/6 mean by config {' vs '.join(map(str, ws))} (same frames; goal 0.5-2 in every bin, "
           "<= 1 % of frames above 10); target = vps/target/pose, vehicle = vps/vehicle/pose_cov, u / a")
-    print("  rig      geometry  bin m | " + " | ".join(f"w={w}: target u / a, vehicle u / a, >10 %" for w in ws))
+    print("  rig      geometry  bin m | " + " | ".join(f"{w}: target u / a, vehicle u / a, >10 %" for w in ws))
     for i, r in enumerate(by_window[ws[0]]):
         cells = []
         for w in ws:
@@ -198,7 +203,10 @@ def print_compare(by_window: dict[int, list[dict]]) -> None:
         rows = by_window[w]
         keys = [f"{m}_nees6{k}_mean" for m in ("unaided", "aided") for k in ("", "_target")]
         outside = sum(not 0.5 <= r[k] <= 2.0 for r in rows for k in keys if math.isfinite(r[k]))
-        print(f"  w={w}: {outside} of {len(rows) * len(keys)} bin means outside 0.5-2")
+        over = sum(r[f"{m}_nees6{k}_over10_pct"] > 1.0 for r in rows for m in ("unaided", "aided")
+                   for k in ("", "_target") if math.isfinite(r[f"{m}_nees6{k}_over10_pct"]))
+        print(f"  {w}: {outside} of {len(rows) * len(keys)} bin means outside 0.5-2, {over} with > 1 % of frames "
+              "above 10")
 
 
 def verdicts(rows: list[dict]) -> dict:
@@ -256,31 +264,39 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--noise-windows", default="30",
                    help="comma-separated CovarianceModel.noise_window values, each run on the same frames; 0 = each "
                    "frame's residuals alone (before issue 21), 30 = the default running estimate")
+    p.add_argument("--calib-sigma", default="own",
+                   help="comma-separated calibration uncertainty rules, each run on the same frames: 'fallback' = the "
+                   "fixed cov_focal_sigma_rel / cov_principal_sigma_px defaults, 'own' = the calibration's own "
+                   "(calibrate_camera's report camera.std; zero for the true camera, whose model is exact)")
     p.add_argument("--out", type=Path, default=ROOT / "bench_results")
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     if args.true_camera:
-        camera, calib = TRUE_CAMERA, {"true_camera": True}
+        camera, calib = TRUE_CAMERA, {"true_camera": True, "std": (0.0, 0.0, 0.0, 0.0)}
     else:
         print("calibrating with calibrate_camera on a rendered set ...", flush=True)
         with tempfile.TemporaryDirectory(prefix="bench_vps_aiding_") as tmp:
             camera, calib = calibrate(15 if args.quick else 25, Path(tmp))
         print(f"  fx {calib['fx_err_pct']:+.2f} %, fy {calib['fy_err_pct']:+.2f} %, cx {calib['cx_err_px']:+.2f} px, "
-              f"cy {calib['cy_err_px']:+.2f} px, k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f})", flush=True)
+              f"cy {calib['cy_err_px']:+.2f} px, k1 {calib['k1']:.4f} (true {calib['k1_true']:.4f}); reported "
+              "1-sigma fx fy cx cy " + ", ".join(f"{x:.2f}" for x in calib["std"]) + " px", flush=True)
     n = args.frames_per_bin or (8 if args.quick else 20)
     windows = [int(w) for w in args.noise_windows.split(",")]
-    by_window = {}
-    for w in windows:
-        print(f"noise window {w} ...", flush=True)
-        cfg = PipelineConfig(covariance=CovarianceModel(noise_window=w))
-        recs = run(camera, n, args.seed, progress=True, config=cfg)
-        by_window[w] = (recs, table(recs))
-    recs, rows = by_window[windows[-1]]
+    sigmas = args.calib_sigma.split(",")
+    if not set(sigmas) <= {"own", "fallback"}:
+        p.error(f"--calib-sigma: 'own' or 'fallback', got {args.calib_sigma!r}")
+    configs = {f"w{w}/{sg}": PipelineConfig(covariance=CovarianceModel(
+        noise_window=w, intrinsics_sigma_px=tuple(calib["std"]) if sg == "own" else None))
+        for w in windows for sg in sigmas}
+    print(f"configs {', '.join(configs)} on the same frames ...", flush=True)
+    recs_by = run(camera, n, args.seed, progress=True, configs=configs)
+    by_config = {label: (r, table(r)) for label, r in recs_by.items()}
+    recs, rows = by_config[list(configs)[-1]]
     print_table(rows)
-    if len(windows) > 1:
-        print_compare({w: rw for w, (_, rw) in by_window.items()})
+    if len(configs) > 1:
+        print_compare({w: rw for w, (_, rw) in by_config.items()})
     v = verdicts(rows)
     for rig, s in v.items():
         print(f"  {rig}: worst bin aided mean {s['aided_err_mean_max_pct']:.2f} % (median "
@@ -290,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {"bench": "vps_aiding", "quick": args.quick, "frames_per_bin": n, "attitude_sigma_deg": ATT_SIGMA_DEG,
               "oblique_deg": OBLIQUE_DEG, "calibration": {k: v for k, v in calib.items() if k != "yaml"},
               "bins": rows, "verdicts": v, "frames": recs, "wall_s": round(time.monotonic() - t0, 1),
-              "bins_by_noise_window": {str(w): rw for w, (_, rw) in by_window.items()}}
+              "bins_by_config": {w: rw for w, (_, rw) in by_config.items()}}
     (args.out / "vps_aiding.json").write_text(json.dumps(result, indent=1, default=float))
     plot(rows, args.out / "vps_aiding.png")
     print(f"\nwrote {args.out / 'vps_aiding.json'} and {args.out / 'vps_aiding.png'} in {time.monotonic() - t0:.0f} s")

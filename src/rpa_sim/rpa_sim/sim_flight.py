@@ -152,7 +152,10 @@ def plan(args: argparse.Namespace, work: Path) -> list[ProcessSpec]:
 
     port = free_port()
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
-        **BOARD, "target_type": args.target, **clock})
+        **BOARD, "target_type": args.target, **clock,
+        # the sim's camera_info is the renderer's own camera, an exact model: no calibration uncertainty
+        # (a real camera's comes from calibrate_camera's report, vps_node's calibration_report)
+        "cov_focal_sigma_rel": 0.0, "cov_principal_sigma_px": 0.0})
     aim, size = _pad_aim_and_size(args.target)
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": f"udpin:127.0.0.1:{port}", "set_origin": True, "pose_publisher_node": "vps_node",

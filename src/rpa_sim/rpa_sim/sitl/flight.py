@@ -55,7 +55,10 @@ def plan(args: argparse.Namespace, work: Path, sitl: object, board: dict, aim: l
     monitor = ProcessSpec("flight_monitor", "rpa_vision_bringup", "flight_monitor", params={
         "expected_fps": args.fps, "summary_path": str(work / "monitor.json"), "duration_s": 1e6})
     vps = ProcessSpec("vps_node", "rpa_vps", "vps_node", params={
-        **board, "target_type": PAD, "board_xyz_m": pad_xyz})
+        **board, "target_type": PAD, "board_xyz_m": pad_xyz,
+        # the sim's camera_info is the renderer's own camera, an exact model: no calibration uncertainty
+        # (a real camera's comes from calibrate_camera's report, vps_node's calibration_report)
+        "cov_focal_sigma_rel": 0.0, "cov_principal_sigma_px": 0.0})
     bridge = ProcessSpec("mavlink_bridge", "rpa_mavlink_bridge", "bridge_node", params={
         "url": sitl.url("bridge"), "set_origin": True, "pose_publisher_node": "vps_node",
         "origin_latitude_deg": origin[0], "origin_longitude_deg": origin[1], "origin_altitude_m": origin[2],
