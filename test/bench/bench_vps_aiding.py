@@ -267,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--calib-sigma", default="own",
                    help="comma-separated calibration uncertainty rules, each run on the same frames: 'fallback' = the "
                    "fixed cov_focal_sigma_rel / cov_principal_sigma_px defaults, 'own' = the calibration's own "
-                   "(calibrate_camera's report camera.std; zero for the true camera, whose model is exact)")
+                   "(calibrate_camera's report camera.std; zero for the true camera, whose model is exact), "
+                   "'zero' = no calibration term (a diagnostic: what the pixel noise alone gives)")
     p.add_argument("--out", type=Path, default=ROOT / "bench_results")
     args = p.parse_args(argv)
     cv2.setNumThreads(1)
@@ -285,11 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     n = args.frames_per_bin or (8 if args.quick else 20)
     windows = [int(w) for w in args.noise_windows.split(",")]
     sigmas = args.calib_sigma.split(",")
-    if not set(sigmas) <= {"own", "fallback"}:
-        p.error(f"--calib-sigma: 'own' or 'fallback', got {args.calib_sigma!r}")
-    configs = {f"w{w}/{sg}": PipelineConfig(covariance=CovarianceModel(
-        noise_window=w, intrinsics_sigma_px=tuple(calib["std"]) if sg == "own" else None))
-        for w in windows for sg in sigmas}
+    if not set(sigmas) <= {"own", "fallback", "zero"}:
+        p.error(f"--calib-sigma: 'own', 'fallback' or 'zero', got {args.calib_sigma!r}")
+    rule = {"own": tuple(calib["std"]), "fallback": None, "zero": (0.0, 0.0, 0.0, 0.0)}
+    configs = {f"w{w}/{sg}": PipelineConfig(covariance=CovarianceModel(noise_window=w, intrinsics_sigma_px=rule[sg]))
+               for w in windows for sg in sigmas}
     print(f"configs {', '.join(configs)} on the same frames ...", flush=True)
     recs_by = run(camera, n, args.seed, progress=True, configs=configs)
     by_config = {label: (r, table(r)) for label, r in recs_by.items()}

@@ -66,6 +66,10 @@
     cov_sigma_floor_px: 0.02
     cov_noise_window: 30            # floor: the median corner noise of the last 30 frames (0 = this frame's)
     cov_inflation: 1.0
+    # The calibration's own 1-sigma of fx fy cx cy: calibrate_camera's OUT_report.json (camera.std) for the
+    # camera_info in use. Empty: the fallback cov_focal_sigma_rel / cov_principal_sigma_px below (0 and 0 for
+    # an exact model, e.g. the sim's true camera).
+    calibration_report: ""
     cov_focal_sigma_rel: 0.001
     cov_principal_sigma_px: 0.1
 
