@@ -23,6 +23,10 @@ position error in % of range (mean and median) and NEES/6 (mean and median; hone
 with 0.5 deg per axis its mean is 1.25 x 0.5 deg = 1.09 % of range, the floor of any aided solve
 once the image's own tilt information has faded (far, face-on).
 
+``--calib-sigma fallback,own`` runs the covariance's calibration term both ways on the same frames: the fixed
+``cov_focal_sigma_rel`` / ``cov_principal_sigma_px`` against the calibration's own 1-sigma (calibrate_camera's
+report; zero for ``--true-camera``, an exact model); ``zero`` drops the term (a diagnostic).
+
 Writes bench_results/vps_aiding.json and .png. ``--quick``: fewer frames per bin and calibration views.
 """
 
