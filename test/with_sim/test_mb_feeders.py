@@ -69,8 +69,10 @@ def test_poses_only_from_the_configured_node_while_it_is_the_one_publisher():
         assert arrived(peer, refused, 1.0) == set()     # none of either: they cannot be told apart
 
         other.destroy_publisher(bad)                    # the intruder leaves: the VPS's poses flow again
-        assert wait_for(lambda: b.level != DiagnosticStatus.ERROR, 5), b.message
+        # (health may still be ERROR for the poses that stopped flowing meanwhile, until one goes out)
+        assert wait_for(lambda: "2 publishers" not in b.message, 5), b.message
         assert wait_for(lambda: goes_out(peer, vps, good), 5), log()
+        assert wait_for(lambda: b.level != DiagnosticStatus.ERROR, 5), b.message
 
         vps.destroy_publisher(good)                     # and a publisher of another node alone is refused too
         impostor = other.create_publisher(PoseWithCovarianceStamped, TOPIC, RELIABLE_QOS)
