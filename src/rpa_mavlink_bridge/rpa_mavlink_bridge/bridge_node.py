@@ -209,10 +209,10 @@ class BridgeNode(Node):
         self.diag.set("signing", "on" if key else "off")
         # "connected" alone is not health: the autopilot's heartbeats and the poses must keep coming.
         self.diag.expect_flow("link_autopilot_heartbeats", p["autopilot_timeout_s"], "autopilot heartbeats", ERROR)
-        # WARN while none has been sent yet; once poses have flowed, a stop of 2 s is ERROR: the autopilot is
-        # dead-reckoning without vision
+        # WARN while none has been sent yet; once poses have flowed, a stop of 5 x pose_timeout_s (1.5 s) is
+        # ERROR: the autopilot is dead-reckoning without vision
         self.diag.expect_flow("sent", max(1.0, p["pose_timeout_s"]), "poses sent", WARN,
-                              error_after_s=max(2.0, 2 * p["pose_timeout_s"]))
+                              error_after_s=max(1.5, 5 * p["pose_timeout_s"]))
         if p["attitude_rate_hz"] > 0:
             self.diag.expect_flow("attitude_received", self.attitude.stall_s, "autopilot attitude", ERROR)
         self.pub_imu = self.create_publisher(Imu, names.AUTOPILOT_IMU, RELIABLE_QOS)
