@@ -58,6 +58,7 @@ class Diagnostics:
         self.last_error = ""
         self._rate_base: dict[str, int] = {}
         self._rate_t = time.monotonic()
+        self.clock = time.monotonic  # the flows' clock (steady; a test may replace it)
         self.rates: dict[str, float] = {}
         self._flows: dict[str, _Flow] = {}
         self._lock = threading.Lock()
@@ -70,6 +71,9 @@ class Diagnostics:
     def count(self, key: str, n: int = 1) -> None:
         with self._lock:
             self.counters[key] += n
+            flow = self._flows.get(key)
+            if flow is not None and n:  # a flow's age runs from its last count, not from the next publish
+                flow.last_value, flow.last_change = self.counters[key], self.clock()
 
     def expect_flow(self, key: str, within_s: float, what: str = "", level: int = ERROR,
                     error_after_s: float | None = None) -> None:
@@ -79,7 +83,7 @@ class Diagnostics:
         with self._lock:
             self.counters[key] += 0
             self._flows[key] = _Flow(key, float(within_s), what or key, level,
-                                     self.counters[key], time.monotonic(), error_after_s)
+                                     self.counters[key], self.clock(), error_after_s)
 
     def stop_expecting(self, key: str) -> None:
         with self._lock:
@@ -87,7 +91,7 @@ class Diagnostics:
 
     def flow_problem(self, now: float | None = None) -> tuple[int, str]:
         """The worst stalled flow as (level, message), or (OK, "") when all move."""
-        now = time.monotonic() if now is None else now
+        now = self.clock() if now is None else now
         worst = (OK, "")
         with self._lock:
             for f in self._flows.values():
@@ -127,7 +131,7 @@ class Diagnostics:
         self._rate_base = counters
         self._rate_t = now
         level, message = self.level, self.message
-        flow_level, flow_message = self.flow_problem(now)
+        flow_level, flow_message = self.flow_problem()
         if flow_level > level:
             level, message = flow_level, flow_message
         elif flow_message:

@@ -178,15 +178,14 @@ def test_diagnostics_turn_error_when_a_flow_stops_and_ok_when_it_resumes():
         node = rclpy.create_node("flow", context=ctx)
         diag = Diagnostics(node, "unit", period_s=60.0)
         diag.status(OK, "connected")
+        now = [1000.0]
+        diag.clock = lambda: now[0]
         diag.expect_flow("frames", 0.2, "frames")
-        import time
-
-        t0 = time.monotonic() - 10.0
-        diag.flow_problem(t0)
         diag.count("frames")
-        assert diag.flow_problem(t0 + 0.1) == (OK, "")
-        level, msg = diag.flow_problem(t0 + 0.5)
-        assert level == ERROR and msg.startswith("no frames for 0.4")
+        assert diag.flow_problem(1000.1) == (OK, "")
+        level, msg = diag.flow_problem(1000.5)
+        assert level == ERROR and msg.startswith("no frames for 0.5")  # from the last count, not a publish
+        now[0] = 1000.5
         st = diag.snapshot()  # "connected" alone is not health
         assert st.level == ERROR and "no frames" in st.message
         diag.count("frames", 3)
@@ -370,16 +369,18 @@ def test_a_flow_that_stopped_escalates_to_error_but_one_not_started_stays_warn()
     try:
         node = rclpy.create_node("flow2", context=ctx)
         diag = Diagnostics(node, "unit", period_s=60.0)
-        import time
-
-        t0 = time.monotonic()
+        t0 = 1000.0
+        now = [t0]
+        diag.clock = lambda: now[0]
         diag.expect_flow("sent", 1.0, "poses sent", WARN, error_after_s=2.0)
         assert diag.flow_problem(t0 + 5.0) == (WARN, "no poses sent for 5.0 s")  # never sent: waiting, not lost
+        now[0] = t0 + 5.1
         diag.count("sent")
         assert diag.flow_problem(t0 + 5.1) == (OK, "")
         assert diag.flow_problem(t0 + 6.5)[0] == WARN   # 1.4 s without a pose
         level, msg = diag.flow_problem(t0 + 7.2)        # 2.1 s: the vision has stopped
         assert level == ERROR and msg == "no poses sent for 2.1 s"
+        now[0] = t0 + 7.3
         diag.count("sent")
         assert diag.flow_problem(t0 + 7.3) == (OK, "")
     finally:
