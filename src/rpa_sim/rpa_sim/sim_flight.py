@@ -369,14 +369,13 @@ def _wait_until_ready(run: Runner, timeout_s: float = 15.0) -> None:
           "starting the camera anyway", flush=True)
 
 
-def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: Verdict) -> None:
+def report_vps(bag: Path, summary: dict, verbose: bool = False) -> list:
+    """The VPS lines from the bag: frames processed, detection, latency p50/p95 (per detector path with
+    ``verbose``) and the target-in-camera error against the sim's ground truth; fills ``summary['vps_track']``
+    and ``summary['vps']``; the recorded target poses."""
     from rpa_vision_bringup import analysis as an
     from rpa_vision_bringup.recording import read_bag
 
-    ap_json = work / "autopilot.json"
-    ap = json.loads(ap_json.read_text()) if ap_json.exists() else {}
-    summary["autopilot"] = ap
-    bag = args.bag or work / "bag"
     est, ref, status = [], [], []
     for m in read_bag(bag, [an.VPS_POSE, an.GROUND_TRUTH, an.VPS_STATUS]):
         (est if m.topic == an.VPS_POSE else ref if m.topic == an.GROUND_TRUTH else status).append(m.msg)
@@ -390,7 +389,7 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
         print(f"sim_flight: VPS: processed {trk['processed_frames']}/{len(ref)} frames (skipping stale ones), "
               f"pose in {trk['detected']} ({100 * trk['detection_rate']:.1f} %), resets {trk['resets']}, "
               f"latency p50 {trk['latency_median_ms']:.1f} ms / p95 {trk['latency_p95_ms']:.1f} ms")
-        if args.verbose:
+        if verbose:
             _report_latency_by_path(trk["latency_by_path"])
     if est and ref:
         acc = an.accuracy(an.PoseSeries.from_msgs(est), an.PoseSeries.from_msgs(ref)).summary()
@@ -401,6 +400,16 @@ def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: V
               f" deg")
     else:
         print(f"sim_flight: VPS: no poses to compare ({len(est)} estimates, {len(ref)} ground-truth frames)")
+    return est
+
+
+def _report_full(args: argparse.Namespace, work: Path, summary: dict, verdict: Verdict) -> None:
+
+    ap_json = work / "autopilot.json"
+    ap = json.loads(ap_json.read_text()) if ap_json.exists() else {}
+    summary["autopilot"] = ap
+    bag = args.bag or work / "bag"
+    est = report_vps(bag, summary, args.verbose)
     if ap.get("vision_position_estimates"):
         print(f"sim_flight: autopilot: {ap['vision_position_estimates']} VISION_POSITION_ESTIMATE at "
               f"{ap['rate_hz']:.1f} Hz, {ap['gaps_over_300ms']} gaps > 300 ms, resets {ap['resets']}, "

@@ -167,7 +167,14 @@ def run(args: argparse.Namespace, board: dict, aim: list, size: list, effects: d
     except Exception as exc:  # a plot is a report, never a failed flight
         print(f"sim_flight: no plot ({type(exc).__name__}: {exc})", file=sys.stderr)
     if not vicon:
-        print(f"sim_flight: bag: {args.bag or work / 'bag'}")
+        from rpa_sim.sim_flight import report_vps
+
+        bag = args.bag or work / "bag"
+        try:
+            report_vps(bag, summary, args.verbose)
+        except Exception as exc:  # the bag is a report: a flight without one is still judged on its truth
+            print(f"sim_flight: no VPS report from the bag ({type(exc).__name__}: {exc})", file=sys.stderr)
+        print(f"sim_flight: bag: {bag}  (analyse again: ./rpa run rpa_vision_bringup analyze_flight {bag})")
     return summary
 
 
