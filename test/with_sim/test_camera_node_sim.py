@@ -81,3 +81,27 @@ def test_sim_source_publishes_ground_truth_that_matches_the_image() -> None:
         errors.append((est.distance_to(truth), math.degrees(est.rotation_angle_to(truth))))
     dist_m, angle_deg = min(errors)
     assert dist_m < 0.005 and angle_deg < 1.0, errors
+
+
+@pytest.mark.slow
+def test_the_lens_cover_is_a_live_parameter_that_darkens_the_frames() -> None:
+    # what the SITL camera-loss flight does: ros2 param set /camera_node sim_lens_covered true, then false
+    from rpa_common.testing import set_parameters
+
+    params = {"source": "sim", "fps": 10.0, "width": 320, "height": 240, "encoding": "mono8",
+              "sim_timing": "sim_time", "sim_supersampling": 1}
+    images: list[Image] = []
+    with ros_context("camera_node_cover_test") as node:
+        node.create_subscription(Image, "camera/image_raw", images.append, SENSOR_QOS)
+        with node_process("rpa_camera", "camera_node", params=params) as proc:
+            log = lambda: "\n".join(proc.output_lines)  # noqa: E731
+            assert wait_for(lambda: len(images) >= 2, 60.0), log()
+            assert image_to_array(images[-1]).std() > 30  # the pad is in view
+            res = set_parameters(node, "/camera_node", {"sim_lens_covered": True})
+            assert all(r.successful for r in res), [r.reason for r in res]
+            n = len(images)
+            assert wait_for(lambda: len(images) >= n + 4 and image_to_array(images[-1]).max() < 20, 20.0), log()
+            set_parameters(node, "/camera_node", {"sim_lens_covered": False})
+            n = len(images)
+            assert wait_for(lambda: len(images) >= n + 4 and image_to_array(images[-1]).std() > 30, 20.0), log()
+            assert any("sim_lens_covered: now True" in ln for ln in proc.output_lines), log()

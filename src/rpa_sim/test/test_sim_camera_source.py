@@ -74,3 +74,27 @@ def test_sim_rejects_bad_settings() -> None:
         open_source(SourceConfig("sim", options={"trajectory": "loop-the-loop"}))
     with pytest.raises(CameraSourceError, match=r"sim: .*distortion"):
         open_source(SourceConfig("sim", width=160, height=90, options={"distortion": [0.1, 0.2]}))
+
+
+def test_a_covered_lens_gives_dark_frames_until_uncovered() -> None:
+    # sim_lens_covered (live in camera_node): the camera-loss flights' cover, frames dark and nothing in view
+    cfg = SourceConfig("sim", fps=30, width=320, height=180, encoding="mono8",
+                       options={"timing": "sim_time", "supersampling": 1})
+    with open_source(cfg) as src:
+        seen = src.next_frame()
+        src.set_live("lens_covered", True)
+        frames = [src.next_frame() for _ in range(4)]  # the renderer works up to two frames ahead
+        dark = frames[-1]
+        src.set_live("lens_covered", False)
+        back = [src.next_frame() for _ in range(4)][-1]
+        with pytest.raises(CameraSourceError, match="no live parameter"):
+            src.set_live("nonsense", 1)
+    assert seen.ground_truth.in_view and seen.image.std() > 30
+    assert dark.image.max() < 20 and not dark.ground_truth.in_view and not dark.ground_truth.corners_visible.any()
+    assert back.ground_truth.in_view and back.image.std() > 30
+    assert "sim_lens_covered" in {p.name for p in SimSource.PARAMETERS if getattr(p, "live", False)}
+
+
+def test_the_sitl_trajectory_needs_its_truth_port() -> None:
+    with pytest.raises(CameraSourceError, match="sim_sitl_url"):
+        open_source(SourceConfig("sim", fps=30, width=320, height=180, options={"trajectory": "sitl"}))
