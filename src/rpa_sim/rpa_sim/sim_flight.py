@@ -43,6 +43,10 @@ The verdict lists what it judged, each with its threshold:
 - full profile only: ``VPS``: a pose on >= 90 % of the frames it processed, and ``autopilot``:
   VISION_POSITION_ESTIMATE received.
 
+``--autopilot sitl`` flies ArduPilot's real ArduCopter SITL instead of the stand-in, GPS off, in a closed
+loop through the camera, one ``--scenario`` at a time, judged on SITL's own truth (:mod:`rpa_sim.sitl.flight`,
+docs/ardupilot.md).
+
 Exit code 0 when every judged check passes, 1 otherwise, 2 for a usage error.
 """
 
