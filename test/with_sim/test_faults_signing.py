@@ -310,7 +310,7 @@ def test_bridge_node_killed_and_restarted_keeps_a_recorded_sequence_out(tmp_path
     from rpa_common.testing import node_process, ros_context
 
     from rpa_mavlink_bridge.signing import load_signing_key
-    from rpa_mavlink_bridge.testing import pose_message
+    from rpa_sim.autopilot.testing import pose_message
 
     key_file = tmp_path / "mavlink.key"
     key_file.write_text("issue 22 signing state\n")
