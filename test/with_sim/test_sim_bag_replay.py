@@ -50,11 +50,14 @@ def test_the_main_jobs_bag_replays_through_a_fresh_vps_node(tmp_path: Path) -> N
             n = {k: int(vps_diag.get(k, "0")) for k in ("frames_received", "poses_published")}
             return n["frames_received"] >= len(images) and len(got) >= n["poses_published"]
 
-        with node_process("rpa_vps", "vps_node", params=BOARD) as vps, \
-                node_process("rpa_camera", "camera_node", params={
+        with node_process("rpa_vps", "vps_node", params=BOARD) as vps:
+            # the first replayed pose must find this test subscribed (no frame before the match)
+            assert wait_for(lambda: node.count_publishers("/vps/target/pose") > 0, 60.0), vps.output_lines[-3:]
+            with node_process("rpa_camera", "camera_node", params={
                     "source": f"bag://{bag}", "fps": 5.0, "wait_for_subscribers": 1}) as cam:
-            # 5 fps, slower than the VPS runs here: it can process every replayed frame
-            assert wait_for(replayed, 120.0), (len(got), dict(vps_diag), cam.output_lines[-3:], vps.output_lines[-3:])
+                # 5 fps, slower than the VPS runs here: it can process every replayed frame
+                assert wait_for(replayed, 120.0), (len(got), dict(vps_diag), cam.output_lines[-3:],
+                                                   vps.output_lines[-3:])
 
     assert set(got) <= set(images)  # the replayed poses carry the recorded images' stamps
     both = sorted(set(got) & set(recorded))
